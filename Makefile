@@ -1,0 +1,35 @@
+# Thin Makefile: it owns the virtual environment and calls the `repro` CLI; all logic lives in repro/.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: all figures test test-all check bench clean-results help
+
+all: figures
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## figures: run every config, write every figure and paper_check/REPORT.md
+figures: $(STAMP)
+	$(BIN)/repro figures --all --out figures --results results --report paper_check/REPORT.md
+
+## test: the default test run (fast tiers; the slow paper scenarios are `make test-all`)
+test: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" -q
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+## check: Theorem 3.1 table for every topology of every config
+check: $(STAMP)
+	$(BIN)/repro check
+
+clean-results:
+	rm -rf results

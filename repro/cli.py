@@ -1,0 +1,63 @@
+"""Command-line entry point ``repro``: the only module that prints or exits.
+
+Each subcommand lives in ``repro.commands.<name>`` and exposes ``add_parser(subparsers)`` and
+``run(args) -> int``. Commands are imported only when listed, so ``repro check`` does not pay for
+matplotlib. Any :class:`~repro.errors.ReproError` becomes a one-line message and exit status 2
+(``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from repro.errors import ReproError
+
+#: subcommand name -> module under repro.commands
+COMMANDS = {
+    "check": "check",
+    "simulate": "simulate",
+    "figures": "figures",
+    "replay": "replay",
+    "export-vicon": "export_vicon",
+    "sweep": "sweep",
+    "bench": "bench",
+}
+
+
+def _available_commands():
+    for name, module in COMMANDS.items():
+        try:
+            yield name, importlib.import_module(f"repro.commands.{module}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"repro.commands.{module}":
+                raise  # a real missing dependency inside an existing command
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="repro", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for _name, module in _available_commands():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ReproError as exc:
+        if args.debug:
+            raise
+        print(f"repro {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"repro {args.command}: interrupted; finished results are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,317 @@
+"""Evaluation metrics of the paper's figures, as pure functions of trajectory arrays (SPEC §1.19).
+
+Positions ``p`` and velocities ``v`` have shape ``(T, n, 3)`` (time, UAV, xyz); every metric is
+vectorised over time. The same functions serve simulated runs and replayed motion capture.
+
+- inter-UAV ellipsoidal distance ``d_ij = ||Theta^-1 (p_i - p_j)||`` (threshold 1, all pairs);
+- obstacle distance ``d_im = ||L_o p_i - p_o^m|| - (R_cyl^m + r_uav)`` (threshold 0, A7, E16);
+- formation error ``eps_f = sum_i sum_j a_ij ||p_i - p_j - delta*_ij||``, ``delta*_ij = delta_i - delta_j``;
+- velocity error ``eps_v^i = ||v_i - v*||``.
+
+Numerical core: imports only numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from repro.errors import ShapeError
+
+__all__ = [
+    "pairwise_ellipsoidal_distance",
+    "min_pair_distance",
+    "closest_pair",
+    "obstacle_distance",
+    "obstacle_clearance",
+    "min_obstacle_distance",
+    "min_obstacle_clearance",
+    "formation_error",
+    "max_pair_offset_error",
+    "velocity_error",
+    "tracking_errors",
+]
+
+
+def _traj(arr, name: str, where: str, min_agents: int = 1) -> np.ndarray:
+    arr = np.asarray(arr, dtype=float)
+    if arr.ndim != 3 or arr.shape[-1] != 3:
+        raise ShapeError(f"metrics.{where}: {name} expected shape (T, n, 3), got {arr.shape}")
+    if arr.shape[1] < min_agents:
+        raise ShapeError(f"metrics.{where}: {name} needs at least {min_agents} UAVs, got shape {arr.shape}")
+    return arr
+
+
+def _per_time(arr, tail: tuple[int, ...], n_steps: int, name: str, where: str) -> np.ndarray:
+    """Accept ``tail`` (constant) or ``(T,) + tail`` (piecewise constant over time)."""
+    arr = np.asarray(arr, dtype=float)
+    if arr.shape == tail:
+        return arr[None]
+    if arr.shape == (n_steps,) + tail:
+        return arr
+    raise ShapeError(f"metrics.{where}: {name} expected shape {tail} or {(n_steps,) + tail}, got {arr.shape}")
+
+
+def _obstacles(obstacles, where: str) -> np.ndarray:
+    obs = np.asarray(obstacles, dtype=float)
+    if obs.size == 0:
+        return obs.reshape(0, 3)
+    if obs.ndim != 2 or obs.shape[1] != 3:
+        raise ShapeError(
+            f"metrics.{where}: obstacles expected shape (m, 3) rows (x, y, R_cyl), got {obs.shape}"
+        )
+    return obs
+
+
+def pairwise_ellipsoidal_distance(p, theta) -> np.ndarray:
+    """All inter-UAV ellipsoidal distances ``d_ij = ||Theta^-1 (p_i - p_j)||``.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    theta : array_like, shape (3,)
+        Semi-axes of the collision ellipsoid [m].
+
+    Returns
+    -------
+    ndarray, shape (T, n, n)
+        Symmetric; the diagonal is ``inf`` so that minima skip self-pairs.
+    """
+    p = _traj(p, "p", "pairwise_ellipsoidal_distance")
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (3,):
+        raise ShapeError(
+            f"metrics.pairwise_ellipsoidal_distance: theta expected shape (3,), got {theta.shape}"
+        )
+    scaled = p / theta
+    d = np.linalg.norm(scaled[:, :, None, :] - scaled[:, None, :, :], axis=-1)
+    n = p.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    return d
+
+
+def min_pair_distance(p, theta) -> np.ndarray:
+    """Minimum ellipsoidal distance over all pairs i < j, per time step (`fig:safe_distance`).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3), n >= 2
+        Positions [m].
+    theta : array_like, shape (3,)
+        Semi-axes [m].
+
+    Returns
+    -------
+    ndarray, shape (T,)
+    """
+    p = _traj(p, "p", "min_pair_distance", min_agents=2)
+    return pairwise_ellipsoidal_distance(p, theta).min(axis=(1, 2))
+
+
+def closest_pair(p, theta) -> np.ndarray:
+    """0-based indices ``(i, j)``, ``i < j``, of the pair attaining :func:`min_pair_distance`.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3), n >= 2
+        Positions [m].
+    theta : array_like, shape (3,)
+        Semi-axes [m].
+
+    Returns
+    -------
+    ndarray of int, shape (T, 2)
+    """
+    p = _traj(p, "p", "closest_pair", min_agents=2)
+    d = pairwise_ellipsoidal_distance(p, theta)
+    n = p.shape[1]
+    flat = d.reshape(d.shape[0], n * n).argmin(axis=1)
+    i, j = np.divmod(flat, n)
+    return np.stack([np.minimum(i, j), np.maximum(i, j)], axis=-1)
+
+
+def obstacle_clearance(p, obstacles) -> np.ndarray:
+    """Horizontal distance from each UAV centre to each cylinder surface, ``||L_o p_i - p_o|| - R_cyl``.
+
+    This is the physical clearance ``d_im + r_uav`` (A7); ``L_o = [I_2 0]`` (E16), cylinders are
+    infinite in z.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    obstacles : array_like, shape (m, 3)
+        Rows ``(x_o, y_o, R_cyl)`` [m].
+
+    Returns
+    -------
+    ndarray, shape (T, n, m)
+    """
+    p = _traj(p, "p", "obstacle_clearance")
+    obs = _obstacles(obstacles, "obstacle_clearance")
+    horiz = np.linalg.norm(p[:, :, None, :2] - obs[:, :2], axis=-1)
+    return horiz - obs[:, 2]
+
+
+def obstacle_distance(p, obstacles, r_uav: float) -> np.ndarray:
+    """Obstacle distance ``d_im = ||L_o p_i - p_o^m|| - (R_cyl^m + r_uav)``, eq. (12) with A7.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    obstacles : array_like, shape (m, 3)
+        Rows ``(x_o, y_o, R_cyl)`` [m].
+    r_uav : float
+        UAV radius [m] (0.30 in simulation, 0.15 hardware-like).
+
+    Returns
+    -------
+    ndarray, shape (T, n, m)
+        ``> 0`` means the constraint holds.
+    """
+    return obstacle_clearance(p, obstacles) - r_uav
+
+
+def min_obstacle_distance(p, obstacles, r_uav: float) -> np.ndarray:
+    """Minimum of :func:`obstacle_distance` over UAVs and cylinders, per time step.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    obstacles : array_like, shape (m, 3)
+        Rows ``(x_o, y_o, R_cyl)`` [m].
+    r_uav : float
+        UAV radius [m].
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        ``inf`` at every step when there are no obstacles.
+    """
+    d = obstacle_distance(p, obstacles, r_uav)
+    if d.shape[2] == 0:
+        return np.full(d.shape[0], np.inf)
+    return d.min(axis=(1, 2))
+
+
+def min_obstacle_clearance(p, obstacles) -> np.ndarray:
+    """Minimum physical clearance ``d_im + r_uav`` to the cylinder surfaces, per time step.
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    obstacles : array_like, shape (m, 3)
+        Rows ``(x_o, y_o, R_cyl)`` [m].
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        ``inf`` when there are no obstacles.
+    """
+    return min_obstacle_distance(p, obstacles, 0.0)
+
+
+def formation_error(p, offsets, adjacency) -> np.ndarray:
+    """Formation error ``eps_f = sum_i sum_j a_ij ||p_i - p_j - delta*_ij||`` (`fig:formation_error`).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    offsets : array_like, shape (n, 3) or (T, n, 3)
+        Offsets ``delta_i`` [m]; ``delta*_ij = delta_i - delta_j``. Per-step values follow
+        formation switches.
+    adjacency : array_like, shape (n, n) or (T, n, n)
+        ``a[i, j] = 1`` when UAV i receives from j (j in N_i); per-step values follow graph
+        switches.
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        [m].
+    """
+    p = _traj(p, "p", "formation_error")
+    n_steps, n = p.shape[:2]
+    delta = _per_time(offsets, (n, 3), n_steps, "offsets", "formation_error")
+    adj = _per_time(adjacency, (n, n), n_steps, "adjacency", "formation_error")
+    # p_i - p_j - (delta_i - delta_j) = (p_i - delta_i) - (p_j - delta_j)
+    q = p - delta
+    err = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=-1)
+    return np.sum(adj * err, axis=(1, 2))
+
+
+def max_pair_offset_error(p, offsets) -> np.ndarray:
+    """Largest offset error ``max_ij ||p_i - p_j - delta*_ij||`` over all pairs, per time step.
+
+    Graph-independent "is the shape formed" measure (SPEC §6, time to form).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3), n >= 2
+        Positions [m].
+    offsets : array_like, shape (n, 3) or (T, n, 3)
+        Offsets ``delta_i`` [m].
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        [m].
+    """
+    p = _traj(p, "p", "max_pair_offset_error", min_agents=2)
+    n_steps, n = p.shape[:2]
+    q = p - _per_time(offsets, (n, 3), n_steps, "offsets", "max_pair_offset_error")
+    return np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=-1).max(axis=(1, 2))
+
+
+def velocity_error(v, v_star) -> np.ndarray:
+    """Velocity error ``eps_v^i = ||v_i - v*||`` (`fig:velocity_tracking_error`).
+
+    Parameters
+    ----------
+    v : array_like, shape (T, n, 3)
+        Velocities [m/s].
+    v_star : array_like, shape (3,) or (T, 3)
+        Desired common velocity [m/s].
+
+    Returns
+    -------
+    ndarray, shape (T, n)
+        [m/s].
+    """
+    v = _traj(v, "v", "velocity_error")
+    vs = _per_time(v_star, (3,), v.shape[0], "v_star", "velocity_error")
+    return np.linalg.norm(v - vs[:, None, :], axis=-1)
+
+
+def tracking_errors(p, v, z, z_v) -> tuple[np.ndarray, np.ndarray]:
+    """Tracking errors of each UAV against its reference model, ``||p - z||`` and ``||v - z_v||``.
+
+    Parameters
+    ----------
+    p, v : array_like, shape (T, n, 3)
+        Positions [m] and velocities [m/s].
+    z, z_v : array_like, shape (T, n, 3)
+        Reference-model positions [m] and velocities [m/s] (eq. 3).
+
+    Returns
+    -------
+    position_error : ndarray, shape (T, n)
+        [m].
+    velocity_error : ndarray, shape (T, n)
+        [m/s].
+    """
+    p = _traj(p, "p", "tracking_errors")
+    arrs = {"v": v, "z": z, "z_v": z_v}
+    for name, arr in arrs.items():
+        arrs[name] = _traj(arr, name, "tracking_errors")
+        if arrs[name].shape != p.shape:
+            raise ShapeError(
+                f"metrics.tracking_errors: {name} expected the shape of p {p.shape}, got {arrs[name].shape}"
+            )
+    return (
+        np.linalg.norm(p - arrs["z"], axis=-1),
+        np.linalg.norm(arrs["v"] - arrs["z_v"], axis=-1),
+    )

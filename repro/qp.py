@@ -1,0 +1,319 @@
+"""Linearise one agent's OCP at an iterate into a sparse QP with a fixed sparsity pattern.
+
+The QP is written in a **local frame** whose origin is the UAV's measured position (SPEC §6-7:
+OSQP's relative tolerances scale with the data, so absolute coordinates solve far-away UAVs
+loosely). Decision vector, for horizon N::
+
+    w = [x_0 .. x_N (9 each) | u_0 .. u_{N-1} (4 each) | s_1 .. s_N (4 each)]
+
+``s_l`` holds one non-negative slack per stage and constraint family (area, speed, obstacle,
+reciprocal): exact-penalty soft constraints, so every QP is feasible; inputs stay hard.
+A slack variable is ``slack_scale`` x the violation it absorbs (SPEC §6 slack scaling).
+
+Rows of ``A`` (``l <= A w <= u``), in this order:
+
+=============  ================  ======================================================
+block          rows              meaning
+=============  ================  ======================================================
+init           9                 x_0 = measured state (local frame)
+dynamics       9 N               x_{l+1} - A_l x_l - B_l u_l = c_l (Euler, eq. 2, linearised)
+inputs         4 N               u_min <= u_l <= u_max (hard, eq. 17)
+slack          4 N               s >= 0
+area           6 N               p_min <= p_l +- s/scale <= p_max, l = 1..N (eq. 15)
+speed          N                 n_l . v_l - s/scale <= v_max - margin (eq. 16, tangent)
+obstacle       M N               n . (L_o p_l - c_m) + s/scale >= r_o (eq. 12, tangent half-space)
+reciprocal     J N               a . (p_l - p_j[l]) + s/scale >= 1 (eq. 14, tangent half-space)
+=============  ================  ======================================================
+
+Obstacle and reciprocal rows exist for ``M`` obstacle and ``J`` neighbour *slots* at every stage,
+whether used or not, so the pattern never changes (STYLE §5); unused rows get infinite bounds.
+In the paper's ``reciprocal_mode = "first"`` only the first flagged stage of each neighbour is
+given finite bounds. The Gauss-Newton Hessian ``P`` is constant.
+
+Everything here is vectorised over a leading batch axis ``B`` (UAVs linearised together): the
+per-UAV path is the same code with ``B = 1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from repro import dynamics
+from repro.dynamics import QuadrotorParams
+
+NX, NU, NS = 9, 4, 4
+INF = np.inf
+#: slack families, in their order inside s_l
+SLACK_FAMILIES = ("area", "speed", "obstacle", "reciprocal")
+
+# Structural non-zeros of the Euler Jacobians (independent of the values, so the pattern is fixed).
+_AD_ROWS, _AD_COLS = np.nonzero(
+    np.eye(NX)
+    + np.block([[np.zeros((3, 3)), np.eye(3), np.zeros((3, 3))],
+                [np.zeros((3, 3)), np.eye(3), np.ones((3, 3))],
+                [np.zeros((3, 9))]])
+)
+_BD_ROWS = np.array([3, 4, 5, 6, 7, 8])
+_BD_COLS = np.array([0, 0, 0, 1, 2, 3])
+
+
+@dataclass(frozen=True)
+class QPWeights:
+    """Cost weights of eq. (18) and the exact-penalty slack weights."""
+
+    q_diag: np.ndarray  # (9,)
+    qu_diag: np.ndarray  # (4,)
+    slack_l1: float
+    slack_l2: float
+    slack_scale: float
+
+
+class QPLayout:
+    """Index maps and the fixed sparsity pattern of one agent's QP.
+
+    Parameters
+    ----------
+    horizon : int
+        N.
+    n_obstacles : int
+        Obstacle slots M (cylinders perceived at once).
+    n_neighbours : int
+        Neighbour slots J (other UAVs avoided at once).
+    weights : QPWeights
+    """
+
+    def __init__(self, horizon: int, n_obstacles: int, n_neighbours: int, weights: QPWeights):
+        N, M, J = horizon, n_obstacles, n_neighbours
+        self.N, self.M, self.J = N, M, J
+        self.weights = weights
+        self.ix = lambda l, a=0: l * NX + a  # noqa: E731  (index helpers, documented above)
+        self.n_x = NX * (N + 1)
+        self.n_u = NU * N
+        self.n_var = self.n_x + self.n_u + NS * N
+        self.u0 = self.n_x  # first input column
+        self.s0 = self.n_x + self.n_u  # first slack column
+
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        self.blocks: dict[str, slice] = {}  # entry ranges (COO order) of the value blocks
+        self.row_blocks: dict[str, slice] = {}
+        n_rows = 0
+        n_ent = 0
+
+        def add(name, r, c, nrows):
+            nonlocal n_rows, n_ent
+            r = np.asarray(r).ravel() + n_rows
+            c = np.asarray(c).ravel()
+            rows.append(r)
+            cols.append(c)
+            self.blocks[name] = slice(n_ent, n_ent + r.size)
+            n_ent += r.size
+            return r
+
+        def rows_start(name, nrows):
+            nonlocal n_rows
+            self.row_blocks[name] = slice(n_rows, n_rows + nrows)
+            n_rows += nrows
+
+        L = np.arange(N)
+        # init: x_0
+        add("init", np.arange(NX), np.arange(NX), NX)
+        rows_start("init", NX)
+        # dynamics rows r = 9 l + a: +x_{l+1}, -A_l x_l, -B_l u_l
+        a = np.arange(NX)
+        add("dyn_next", (NX * L[:, None] + a).ravel(), (NX * (L[:, None] + 1) + a).ravel(), 0)
+        add("dyn_A", NX * L[:, None] + _AD_ROWS, NX * L[:, None] + _AD_COLS, 0)
+        add("dyn_B", NX * L[:, None] + _BD_ROWS, self.u0 + NU * L[:, None] + _BD_COLS, 0)
+        rows_start("dyn", NX * N)
+        # inputs
+        add("inputs", np.arange(NU * N), self.u0 + np.arange(NU * N), 0)
+        rows_start("inputs", NU * N)
+        # slack >= 0
+        add("slack", np.arange(NS * N), self.s0 + np.arange(NS * N), 0)
+        rows_start("slack", NS * N)
+        # area: row 6(l-1) + 2*axis + side; side 0: p + s/sc >= p_min, side 1: p - s/sc <= p_max
+        ax = np.arange(3)
+        r_area = (6 * L[:, None, None] + 2 * ax[None, :, None] + np.arange(2)[None, None, :])
+        c_p = np.broadcast_to(NX * (L[:, None, None] + 1) + ax[None, :, None], r_area.shape)
+        c_s = np.broadcast_to(self.s0 + NS * L[:, None, None] + 0, r_area.shape)
+        add("area_p", r_area, c_p, 0)
+        add("area_s", r_area, c_s, 0)
+        rows_start("area", 6 * N)
+        # speed: n . v_l - s/sc <= vmax
+        add("speed_v", np.repeat(L, 3), (NX * (L[:, None] + 1) + 3 + ax).ravel(), 0)
+        add("speed_s", L, self.s0 + NS * L + 1, 0)
+        rows_start("speed", N)
+        # obstacles: row l*M + m; entries on p_x, p_y, slack
+        if M:
+            r_obs = (M * L[:, None] + np.arange(M)).ravel()  # (N*M,)
+            lstage = np.repeat(L, M)
+            add("obs_p", np.repeat(r_obs, 2), (NX * (lstage[:, None] + 1) + np.arange(2)).ravel(), 0)
+            add("obs_s", r_obs, self.s0 + NS * lstage + 2, 0)
+        rows_start("obstacle", M * N)
+        if J:
+            r_rec = (J * L[:, None] + np.arange(J)).ravel()
+            lstage = np.repeat(L, J)
+            add("rec_p", np.repeat(r_rec, 3), (NX * (lstage[:, None] + 1) + ax).ravel(), 0)
+            add("rec_s", r_rec, self.s0 + NS * lstage + 3, 0)
+        rows_start("reciprocal", J * N)
+        self.n_con = n_rows
+        self.nnz = n_ent
+
+        r_all = np.concatenate(rows)
+        c_all = np.concatenate(cols)
+        # Map COO entry order -> CSC data order, by converting entry ids (1-based, never zero).
+        ids = sp.csc_matrix((np.arange(1, self.nnz + 1, dtype=float), (r_all, c_all)),
+                            shape=(self.n_con, self.n_var))
+        ids.sort_indices()
+        if ids.nnz != self.nnz:
+            raise RuntimeError("QPLayout: duplicate entries in the constraint pattern")  # programming error
+        self.csc_perm = ids.data.astype(np.int64) - 1
+        self.A_indptr = ids.indptr.copy()
+        self.A_indices = ids.indices.copy()
+
+        # constant entries (template) and constant bounds
+        t = np.zeros(self.nnz)
+        t[self.blocks["init"]] = 1.0
+        t[self.blocks["dyn_next"]] = 1.0
+        t[self.blocks["inputs"]] = 1.0
+        t[self.blocks["slack"]] = 1.0
+        t[self.blocks["area_p"]] = 1.0
+        inv = 1.0 / weights.slack_scale
+        t[self.blocks["area_s"]] = np.tile([inv, -inv], 3 * N)
+        t[self.blocks["speed_s"]] = -inv
+        if M:
+            t[self.blocks["obs_s"]] = inv
+        if J:
+            t[self.blocks["rec_s"]] = inv
+        self.template = t
+
+        # constant Hessian (Gauss-Newton: P = 2 blkdiag(Q, .., Q, Q_u, .., 2 l2 I)), upper triangle
+        pdiag = np.concatenate([
+            np.tile(2.0 * np.asarray(weights.q_diag, float), N + 1),
+            np.tile(2.0 * np.asarray(weights.qu_diag, float), N),
+            np.full(NS * N, 2.0 * weights.slack_l2),
+        ])
+        self.P = sp.diags(pdiag).tocsc()
+        self.pdiag = pdiag
+
+    # ------------------------------------------------------------------------------------------
+    def pattern(self, data: np.ndarray | None = None) -> sp.csc_matrix:
+        """The constraint matrix with this layout's fixed pattern (``data`` in CSC order)."""
+        if data is None:
+            data = self.template[self.csc_perm]
+        return sp.csc_matrix((data, self.A_indices, self.A_indptr), shape=(self.n_con, self.n_var))
+
+    def split(self, w: np.ndarray):
+        """Split decision vectors (..., n_var) into x (..., N+1, 9), u (..., N, 4), s (..., N, 4)."""
+        lead = w.shape[:-1]
+        x = w[..., : self.n_x].reshape(lead + (self.N + 1, NX))
+        u = w[..., self.n_x : self.s0].reshape(lead + (self.N, NU))
+        s = w[..., self.s0 :].reshape(lead + (self.N, NS))
+        return x, u, s
+
+    def join(self, x: np.ndarray, u: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
+        lead = x.shape[:-2]
+        if s is None:
+            s = np.zeros(lead + (self.N, NS))
+        return np.concatenate([x.reshape(lead + (-1,)), u.reshape(lead + (-1,)), s.reshape(lead + (-1,))], axis=-1)
+
+
+@dataclass
+class QPData:
+    """Stage-wise problem data of a batch of agents at one control step, in each agent's local frame.
+
+    Shapes use B = batch, N = horizon, M = obstacle slots, J = neighbour slots.
+    """
+
+    x0: np.ndarray  # (B, 9) measured state (position 0 in the local frame)
+    x_ref: np.ndarray  # (B, N+1, 9) reference states
+    u_ref: np.ndarray  # (B, 4) reference input (held)
+    p_min: np.ndarray  # (B, 3) box, local frame
+    p_max: np.ndarray  # (B, 3)
+    v_limit: float  # v_max - speed margin
+    obstacles: np.ndarray  # (B, M, 3) local centre x, y and control radius r_o; unused slots ignored
+    obstacle_used: np.ndarray  # (B, M) bool
+    neighbours: np.ndarray  # (B, J, N+1, 3) predicted neighbour positions, local frame
+    rec_active: np.ndarray  # (B, J, N+1) bool: constrain stage l against slot j
+    theta_tilde: np.ndarray  # (N+1, 3) outer-ellipsoid semi-axes per stage
+
+
+def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarray, params: QuadrotorParams,
+              h: float):
+    """Fill the QP at the linearisation point (``x_lin`` (B, N+1, 9), ``u_lin`` (B, N, 4)).
+
+    Returns
+    -------
+    Ax : ndarray (B, nnz)
+        Constraint values in CSC order of :meth:`QPLayout.pattern`.
+    q, lo, hi : ndarrays (B, n_var), (B, n_con), (B, n_con)
+    """
+    N, M, J = layout.N, layout.M, layout.J
+    B = data.x0.shape[0]
+    w = layout.weights
+    vals = np.broadcast_to(layout.template, (B, layout.nnz)).copy()
+    lo = np.full((B, layout.n_con), -INF)
+    hi = np.full((B, layout.n_con), INF)
+    rb = layout.row_blocks
+
+    # init
+    lo[:, rb["init"]] = data.x0
+    hi[:, rb["init"]] = data.x0
+    # dynamics: x_{l+1} - A x_l - B u_l = f(xb, ub) - A xb - B ub
+    xl, ul = x_lin[:, :N], u_lin
+    Ad, Bd = dynamics.euler_jacobians(xl, ul, h, params)  # (B, N, 9, 9), (B, N, 9, 4)
+    fx = dynamics.euler_step(xl, ul, h, params)
+    c = fx - np.einsum("bnij,bnj->bni", Ad, xl) - np.einsum("bnij,bnj->bni", Bd, ul)
+    vals[:, layout.blocks["dyn_A"]] = -Ad[:, :, _AD_ROWS, _AD_COLS].reshape(B, -1)
+    vals[:, layout.blocks["dyn_B"]] = -Bd[:, :, _BD_ROWS, _BD_COLS].reshape(B, -1)
+    lo[:, rb["dyn"]] = c.reshape(B, -1)
+    hi[:, rb["dyn"]] = c.reshape(B, -1)
+    # inputs (hard)
+    lo[:, rb["inputs"]] = np.tile(params.u_min, N)
+    hi[:, rb["inputs"]] = np.tile(params.u_max, N)
+    # slack >= 0
+    lo[:, rb["slack"]] = 0.0
+    # area: side 0 lower bound p_min, side 1 upper bound p_max
+    area_lo = lo[:, rb["area"]].reshape(B, N, 3, 2)
+    area_hi = hi[:, rb["area"]].reshape(B, N, 3, 2)
+    area_lo[..., 0] = data.p_min[:, None, :]
+    area_hi[..., 1] = data.p_max[:, None, :]
+    lo[:, rb["area"]] = area_lo.reshape(B, -1)
+    hi[:, rb["area"]] = area_hi.reshape(B, -1)
+    # speed: tangent of the ball at the linearisation velocity (outer approximation, hence the margin)
+    vbar = x_lin[:, 1:, 3:6]
+    vn = np.linalg.norm(vbar, axis=-1, keepdims=True)
+    nrm = np.where(vn > 1e-9, vbar / np.maximum(vn, 1e-9), np.array([1.0, 0.0, 0.0]))
+    vals[:, layout.blocks["speed_v"]] = nrm.reshape(B, -1)
+    hi[:, rb["speed"]] = data.v_limit
+    # obstacles: half-space tangent to the inflated disc at the point nearest the linearised position
+    if M:
+        d = x_lin[:, 1:, None, :2] - data.obstacles[:, None, :, :2]  # (B, N, M, 2)
+        dn = np.linalg.norm(d, axis=-1, keepdims=True)
+        n_obs = np.where(dn > 1e-9, d / np.maximum(dn, 1e-9), np.array([1.0, 0.0]))
+        vals[:, layout.blocks["obs_p"]] = n_obs.reshape(B, -1)
+        bound = data.obstacles[:, None, :, 2] + np.einsum("bnmk,bmk->bnm", n_obs, data.obstacles[..., :2])
+        used = np.broadcast_to(data.obstacle_used[:, None, :], bound.shape)
+        lo[:, rb["obstacle"]] = np.where(used, bound, -INF).reshape(B, -1)
+    # reciprocal: half-space tangent to the outer ellipsoid around the predicted neighbour
+    if J:
+        th = data.theta_tilde[1:]  # (N, 3)
+        pj = np.moveaxis(data.neighbours[:, :, 1:], 1, 2)  # (B, N, J, 3)
+        y = (x_lin[:, 1:, None, :3] - pj) / th[None, :, None, :]
+        yn = np.linalg.norm(y, axis=-1, keepdims=True)
+        yhat = np.where(yn > 1e-9, y / np.maximum(yn, 1e-9), np.array([0.0, 0.0, 1.0]))
+        a = yhat / th[None, :, None, :]  # gradient direction in p
+        vals[:, layout.blocks["rec_p"]] = a.reshape(B, -1)
+        bound = 1.0 + np.einsum("bnjk,bnjk->bnj", a, pj)
+        act = np.moveaxis(data.rec_active[:, :, 1:], 1, 2)
+        lo[:, rb["reciprocal"]] = np.where(act, bound, -INF).reshape(B, -1)
+
+    # linear cost: -2 Q x_ref, -2 Qu u_ref, l1 on slacks
+    q = np.empty((B, layout.n_var))
+    q[:, : layout.n_x] = -2.0 * (data.x_ref * np.asarray(w.q_diag)).reshape(B, -1)
+    q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
+    q[:, layout.s0 :] = w.slack_l1
+    return vals[:, layout.csc_perm], q, lo, hi

@@ -1,0 +1,238 @@
+"""Real-time-iteration NMPC (eq. 18): one sparse QP per control step, per UAV.
+
+Each step, for every UAV of the batch: shift the previous optimal plan, run the paper's
+first-collision check on it (SPEC §1.15), linearise dynamics and constraints around it
+(:func:`repro.qp.linearise`, vectorised over all UAVs and stages), update that UAV's own QP in
+place, warm-start and solve. ``mode = "sqp"`` iterates the same QP to convergence (full SQP) so
+RTI's suboptimality can be measured with the same code.
+
+The backend is passed in (``backend_factory(P, A, settings)``); this module never imports a
+solver. What a controller may use is exactly :class:`ControllerInput`: its own measured state,
+its reference, the obstacles it perceives and the *current* position and velocity of the UAVs in
+its sensing range (no trajectory communication, claim C13).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from repro import dynamics, ellipsoid
+from repro.dynamics import QuadrotorParams
+from repro.errors import ShapeError, SolverFailure
+from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
+from repro.solvers.status import QPStatus
+
+
+@dataclass
+class ControllerInput:
+    """What a batch of B UAVs knows at step k (absolute frame; slots padded, see ``*_used``).
+
+    Attributes
+    ----------
+    x : (B, 9)       own measured state
+    x_ref : (B, N+1, 9)  reference states x_r[l|k] (eq. 11 with flat attitude references)
+    u_ref : (B, 4)   reference input u_r
+    obstacles : (B, M, 3)  perceived cylinders: centre x, y [m] and constraint radius r_o [m]
+    obstacle_used : (B, M) bool
+    others_p, others_v : (B, J, 3)  current position / velocity of UAVs in sensing range
+    others_used : (B, J) bool
+    """
+
+    x: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    obstacles: np.ndarray
+    obstacle_used: np.ndarray
+    others_p: np.ndarray
+    others_v: np.ndarray
+    others_used: np.ndarray
+
+
+@dataclass
+class StepStats:
+    """Per-UAV solver statistics of one control step (arrays of length B)."""
+
+    status: list[QPStatus]
+    iterations: np.ndarray  # OSQP iterations, summed over SQP iterations
+    sqp_iterations: np.ndarray
+    solve_time_s: np.ndarray  # OSQP update + solve time
+    max_slack: np.ndarray  # largest constraint violation absorbed by a slack [m or m/s]
+    slack_family: np.ndarray  # index into repro.qp.SLACK_FAMILIES of that slack (-1 if none)
+    n_reciprocal: np.ndarray  # reciprocal constraints in the QP
+    failed: np.ndarray  # bool: the QP failed and the shifted previous plan was applied
+
+
+@dataclass
+class ControllerOutput:
+    u: np.ndarray  # (B, 4) input to apply (inside the input box)
+    x_plan: np.ndarray  # (B, N+1, 9) predicted states (absolute frame)
+    u_plan: np.ndarray  # (B, N, 4)
+    stats: StepStats = field(repr=False)
+
+
+class RTIController:
+    """NMPC for a batch of B UAVs, one QP backend each.
+
+    Parameters
+    ----------
+    batch : int
+        Number of UAVs linearised together (1 for the per-UAV path).
+    params : QuadrotorParams
+        Prediction model.
+    nmpc : repro.config.NMPCConfig
+    solver : repro.config.SolverConfig
+    p_min, p_max : (3,) array
+        Position box [m]; ``v_max`` [m/s] the speed limit.
+    n_obstacles, n_neighbours : int
+        Obstacle and neighbour slots M and J of the fixed QP pattern.
+    backend_factory : callable ``(P, A, settings) -> backend``
+    """
+
+    def __init__(self, batch: int, params: QuadrotorParams, nmpc, solver, p_min, p_max, v_max: float,
+                 n_obstacles: int, n_neighbours: int, backend_factory):
+        self.B = batch
+        self.params = params
+        self.nmpc = nmpc
+        self.solver = solver
+        self.h = nmpc.h
+        self.N = nmpc.horizon
+        self.p_min = np.asarray(p_min, float)
+        self.p_max = np.asarray(p_max, float)
+        self.v_limit = v_max - nmpc.speed_margin
+        weights = QPWeights(np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float),
+                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale)
+        self.layout = QPLayout(self.N, n_obstacles, n_neighbours, weights)
+        A = self.layout.pattern()
+        self.backends = [backend_factory(self.layout.P, A, solver) for _ in range(batch)]
+        l_idx = np.arange(self.N + 1)
+        self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
+        self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
+        self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
+        self._u_plan: np.ndarray | None = None
+        self._y: list[np.ndarray | None] = [None] * batch
+
+    # ------------------------------------------------------------------------------------------
+    def _check(self, inp: ControllerInput) -> None:
+        B, N = self.B, self.N
+        for name, arr, shape in (("x", inp.x, (B, NX)), ("x_ref", inp.x_ref, (B, N + 1, NX)),
+                                 ("u_ref", inp.u_ref, (B, NU)),
+                                 ("obstacles", inp.obstacles, (B, self.layout.M, 3)),
+                                 ("others_p", inp.others_p, (B, self.layout.J, 3))):
+            if arr.shape != shape:
+                raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {arr.shape}")
+
+    def shifted_plan(self, x_meas: np.ndarray, u_ref: np.ndarray):
+        """Shifted previous plan (x̄ (B, N+1, 9), ū (B, N, 4)); at the first step a hover roll-out."""
+        if self._x_plan is None:
+            u = np.broadcast_to(u_ref[:, None, :], (self.B, self.N, NU)).copy()
+            x = np.empty((self.B, self.N + 1, NX))
+            x[:, 0] = x_meas
+            for l in range(self.N):
+                x[:, l + 1] = dynamics.euler_step(x[:, l], u[:, l], self.h, self.params)
+            return x, u
+        xp, up = self._x_plan, self._u_plan
+        x = np.empty_like(xp)
+        u = np.empty_like(up)
+        x[:, :-1] = xp[:, 1:]
+        x[:, -1] = dynamics.euler_step(xp[:, -1], up[:, -1], self.h, self.params)
+        u[:, :-1] = up[:, 1:]
+        u[:, -1] = up[:, -1]
+        return x, u
+
+    def collision_check(self, p_bar: np.ndarray, others_pred: np.ndarray, used: np.ndarray) -> np.ndarray:
+        """Stages to constrain (SPEC §1.15): (B, J, N+1) bool.
+
+        ``p_bar`` (B, N+1, 3) shifted own plan, ``others_pred`` (B, J, N+1, 3) constant-velocity
+        predictions. A stage l >= 1 is flagged when ||Θ̃_l^{-1}(p̄_l - p̂_j[l])|| < 1 + check_margin;
+        mode "first" keeps the first flagged stage of each neighbour, "all" keeps every one.
+        """
+        c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
+        flagged = (c < 1.0 + self.nmpc.check_margin) & used[:, :, None]
+        flagged[:, :, 0] = False  # x̂[0] is fixed: nothing to constrain
+        if self.nmpc.reciprocal_mode == "all":
+            return flagged
+        first = np.zeros_like(flagged)
+        any_flag = flagged.any(axis=-1)
+        lc = np.argmax(flagged, axis=-1)
+        b, j = np.nonzero(any_flag)
+        first[b, j, lc[b, j]] = True
+        return first
+
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        """Solve one control step for the whole batch."""
+        self._check(inp)
+        B, N, lay = self.B, self.N, self.layout
+        origin = inp.x[:, :3].copy()
+        x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
+        x_bar[:, 0] = inp.x
+        steps = np.arange(N + 1)[None, None, :, None] * self.h
+        pred = inp.others_p[:, :, None, :] + steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
+        rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
+
+        def local(p):  # absolute -> local frame, broadcasting over middle axes
+            return p - origin.reshape((B,) + (1,) * (p.ndim - 2) + (3,))
+
+        x0 = inp.x.copy()
+        x0[:, :3] = 0.0
+        x_ref = inp.x_ref.copy()
+        x_ref[..., :3] = local(x_ref[..., :3])
+        obst = inp.obstacles.copy()
+        obst[..., :2] = obst[..., :2] - origin[:, None, :2]
+        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin, p_max=self.p_max - origin,
+                      v_limit=self.v_limit, obstacles=obst, obstacle_used=inp.obstacle_used,
+                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde)
+        x_lin = x_bar.copy()
+        x_lin[..., :3] = local(x_lin[..., :3])
+        u_lin = u_bar.copy()
+        shift_x, shift_u = x_lin.copy(), u_lin.copy()
+
+        status: list[QPStatus] = [QPStatus.SOLVED] * B
+        iters = np.zeros(B, dtype=np.int64)
+        sqp_iters = np.zeros(B, dtype=np.int64)
+        times = np.zeros(B)
+        w_sol = lay.join(x_lin, u_lin)
+        active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
+        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
+        for _ in range(n_iter):
+            Ax, q, lo, hi = linearise(lay, data, x_lin, u_lin, self.params, self.h)
+            for b in np.nonzero(active)[0]:
+                sol = self.backends[b].solve(q[b], lo[b], hi[b], Ax[b], warm_x=w_sol[b], warm_y=self._y[b])
+                iters[b] += sol.iterations
+                sqp_iters[b] += 1
+                times[b] += sol.solve_time_s
+                status[b] = sol.status
+                if not sol.status.usable:
+                    active[b] = False
+                    continue
+                self._y[b] = sol.y
+                step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
+                w_sol[b] = sol.x
+                if step_size < self.solver.sqp_tol:
+                    active[b] = False
+            if not active.any():
+                break
+            x_lin, u_lin, _ = lay.split(w_sol)
+            x_lin, u_lin = x_lin.copy(), u_lin.copy()
+
+        x_sol, u_sol, s_sol = lay.split(w_sol)
+        x_sol, u_sol, s_sol = x_sol.copy(), u_sol.copy(), s_sol.copy()
+        failed = np.array([not s.usable for s in status])
+        if failed.any():
+            if self.solver.on_failure == "raise":
+                b = int(np.argmax(failed))
+                raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
+                                    f"{iters[b]} OSQP iterations; set solver.on_failure = \"hold_last\" to apply "
+                                    "the shifted previous plan instead, or raise solver.max_iter")
+            x_sol[failed], u_sol[failed], s_sol[failed] = shift_x[failed], shift_u[failed], 0.0
+            self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
+        x_sol[..., :3] += origin[:, None, :]
+        self._x_plan, self._u_plan = x_sol, u_sol
+        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
+        fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
+        u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)  # hard box, exactly
+        stats = StepStats(status=status, iterations=iters, sqp_iterations=sqp_iters, solve_time_s=times,
+                          max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
+                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed)
+        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)

@@ -1,0 +1,198 @@
+"""Closed-loop swarm simulation -> :class:`SimResult` (arrays plus per-step solver statistics).
+
+Each control step k, synchronously: every UAV measures what it may know (:func:`repro.agent.perceive`),
+computes its own formation input u_f[k], builds its horizon reference from its own reference model,
+solves its NMPC and applies the first input; then every reference model advances with its own
+u_f[k] and the plant integrates the nonlinear model (RK4 + ZOH, or the paper's Euler model).
+Formation phases (offsets and graph together) switch on the configured schedule.
+
+No files, no prints: a progress callback may be passed in by the caller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from repro import agent, dynamics, reference
+from repro.config import Scenario
+from repro.dynamics import QuadrotorParams
+from repro.rti import RTIController
+from repro.solvers.status import STATUS_CODES
+from repro.topology import Digraph
+
+#: largest number of obstacle / neighbour slots in one QP (nearest first beyond that)
+MAX_OBSTACLE_SLOTS = 8
+MAX_NEIGHBOUR_SLOTS = 8
+
+
+@dataclass
+class SimResult:
+    """Arrays of one closed-loop run (conventions of :mod:`repro`): K steps, n UAVs.
+
+    ``t`` (K+1,), ``x`` (K+1, n, 9), ``u`` (K, n, 4), reference ``z``, ``z_v`` (K+1, n, 3),
+    ``u_f`` (K, n, 3), ``phase`` (K+1,) index of the active phase, and per step and UAV the solver
+    statistics ``status`` (int codes of :class:`repro.solvers.QPStatus`), ``iterations``,
+    ``sqp_iterations``, ``solve_time_s`` (OSQP), ``step_time_s`` (whole controller step divided
+    evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed``.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    z: np.ndarray
+    z_v: np.ndarray
+    u_f: np.ndarray
+    phase: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    sqp_iterations: np.ndarray
+    solve_time_s: np.ndarray
+    step_time_s: np.ndarray
+    max_slack: np.ndarray
+    slack_family: np.ndarray
+    n_reciprocal: np.ndarray
+    failed: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "info"}
+
+
+def plant_params(s: Scenario) -> QuadrotorParams:
+    """The simulated plant: the model with the configured mismatch (faults.mismatch_*)."""
+    m, f = s.model, s.faults
+    return dataclasses.replace(
+        m.params(),
+        tau_phi=m.tau_phi * (1 + f.mismatch_tau),
+        tau_theta=m.tau_theta * (1 + f.mismatch_tau),
+        k_phi=m.k_phi * (1 + f.mismatch_k),
+        k_theta=m.k_theta * (1 + f.mismatch_k),
+        drag=tuple(d * (1 + f.mismatch_drag) for d in m.drag),
+    )
+
+
+class Swarm:
+    """The n UAVs' on-board logic: reference models, perception and NMPC controllers.
+
+    ``batched=True`` linearises all UAVs in one vectorised call (one OSQP object per UAV);
+    ``batched=False`` runs one controller per UAV (the distributed reference semantics). Both give
+    the same controls.
+    """
+
+    def __init__(self, s: Scenario, backend_factory, batched: bool | None = None):
+        self.s = s
+        n = s.n_agents
+        self.params = s.model.params()
+        info = s.scenario
+        self.obstacles = s.obstacles_array().copy()
+        if self.obstacles.size:
+            self.obstacles[:, 2] += info.r_uav + s.nmpc.obstacle_margin  # constraint radius r_o^ctrl (A7)
+        self.M = min(self.obstacles.shape[0], MAX_OBSTACLE_SLOTS)
+        self.J = min(n - 1, MAX_NEIGHBOUR_SLOTS)
+        batched = s.sim.batched if batched is None else batched
+        make = lambda b: RTIController(b, self.params, s.nmpc, s.solver, info.p_min, info.p_max,  # noqa: E731
+                                       info.v_max, self.M, self.J, backend_factory)
+        self.controllers = [make(n)] if batched else [make(1) for _ in range(n)]
+        self.batched = batched
+        self.graphs = [Digraph.from_edges(n, ph.edges) for ph in s.phases]
+        self.offsets = [ph.offsets_array() for ph in s.phases]
+        self.v_star = np.asarray(info.v_star, float)
+
+    def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray):
+        """One control step from measured states (n, 9). Returns (u (n, 4), u_f (n, 3), stats list, wall time)."""
+        s, n = self.s, self.s.n_agents
+        g, offs = self.graphs[phase], self.offsets[phase]
+        p, v = x_meas[:, :3], x_meas[:, 3:6]
+        sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J)
+        seen_obs = agent.perceived_obstacles(p, self.obstacles, s.nmpc.obstacle_sensing_radius, self.M)
+        a = g.adjacency
+        obs = []
+        for i in range(n):
+            nb = g.neighbours(i)
+            obs.append(agent.perceive(i, p, v, x_meas[i], nb, a[i, nb], offs, sensed[i], self.obstacles,
+                                      seen_obs[i], z if s.law.source == "reference" else None))
+        u_f = np.stack([agent.formation_input(o, z_v[i], s.law.gamma, self.v_star, s.law.law, s.law.source)
+                        for i, o in enumerate(obs)])
+        x_ref, u_ref = agent.tracking_reference(z, z_v, u_f, s.nmpc.horizon, s.nmpc.h, self.params,
+                                                s.nmpc.thrust_ref)
+        t0 = time.perf_counter()
+        if self.batched:
+            ci = agent.controller_input(obs, x_ref, u_ref, self.M, self.J)
+            outs = [self.controllers[0].step(ci)]
+        else:
+            outs = [c.step(agent.controller_input([obs[i]], x_ref[i : i + 1], u_ref[i : i + 1], self.M, self.J))
+                    for i, c in enumerate(self.controllers)]
+        wall = time.perf_counter() - t0
+        u = np.concatenate([o.u for o in outs])
+        return u, u_f, [o.stats for o in outs], wall
+
+
+def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Generator) -> np.ndarray:
+    """Measured states at step k: delayed by faults.delay_steps and with Gaussian noise on p and v."""
+    f = s.faults
+    x = x_hist[max(k - f.delay_steps, 0)].copy()
+    if f.position_noise_std:
+        x[:, :3] += rng.normal(0.0, f.position_noise_std, x[:, :3].shape)
+    if f.velocity_noise_std:
+        x[:, 3:6] += rng.normal(0.0, f.velocity_noise_std, x[:, 3:6].shape)
+    return x
+
+
+def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched: bool | None = None,
+             progress: Callable[[int, int], None] | None = None) -> SimResult:
+    """Run the closed loop of scenario ``s``.
+
+    Parameters
+    ----------
+    s : Scenario
+    backend_factory : callable
+        QP backend factory, e.g. :func:`repro.solvers.osqp_backend.make_backend`.
+    steps : int, optional
+        Number of control steps (default: ``sim.duration / nmpc.h``).
+    batched : bool, optional
+        Override ``sim.batched``.
+    progress : callable ``(k, K)``, optional
+        Called after every step (the CLI draws a progress bar with it).
+    """
+    h, n = s.nmpc.h, s.n_agents
+    K = int(round(s.sim.duration / h)) if steps is None else int(steps)
+    rng = np.random.default_rng(s.scenario.seed)
+    plant = plant_params(s)
+    swarm = Swarm(s, backend_factory, batched)
+
+    x = np.zeros((K + 1, n, 9))
+    x[0, :, :3] = np.asarray(s.scenario.initial_positions, float)
+    z = np.zeros((K + 1, n, 3))
+    z_v = np.zeros((K + 1, n, 3))
+    z[0] = x[0, :, :3]  # A2: z[0] = p[0], z_v[0] = v[0] = 0
+    u = np.zeros((K, n, 4))
+    u_f = np.zeros((K, n, 3))
+    t = np.arange(K + 1) * h
+    phase = np.array([s.phase_at(tk) for tk in t])
+    stat = {name: np.zeros((K, n), dtype=dt) for name, dt in (
+        ("status", np.int8), ("iterations", np.int64), ("sqp_iterations", np.int64), ("solve_time_s", float),
+        ("step_time_s", float), ("max_slack", float), ("slack_family", np.int8), ("n_reciprocal", np.int64),
+        ("failed", bool))}
+    hist = [x[0]]
+    for k in range(K):
+        xm = _measure(hist, k, s, rng)
+        u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k])
+        stat["status"][k] = [STATUS_CODES[st] for sts in stats for st in sts.status]
+        for name in ("iterations", "sqp_iterations", "solve_time_s", "max_slack", "slack_family", "n_reciprocal",
+                     "failed"):
+            stat[name][k] = np.concatenate([getattr(sts, name) for sts in stats])
+        stat["step_time_s"][k] = wall / n
+        z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only
+        if s.sim.plant == "euler":
+            x[k + 1] = dynamics.euler_step(x[k], u[k], h, plant)
+        else:
+            x[k + 1] = dynamics.rk4_step(x[k], u[k], h, plant, s.sim.substeps)
+        hist.append(x[k + 1])
+        if progress is not None:
+            progress(k + 1, K)
+    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info={"batched": swarm.batched}, **stat)

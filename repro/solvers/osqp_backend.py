@@ -1,0 +1,93 @@
+"""OSQP backend: the only module that imports ``osqp``.
+
+One :class:`OSQPBackend` per UAV: set up once with the fixed pattern, then updated in place
+(``q``, ``l``, ``u``, ``Ax``) and warm-started every control step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from repro.solvers.status import QPStatus
+
+_FROM_OSQP = {
+    "OSQP_SOLVED": QPStatus.SOLVED,
+    "OSQP_SOLVED_INACCURATE": QPStatus.INACCURATE,
+    "OSQP_MAX_ITER_REACHED": QPStatus.MAX_ITER,
+    "OSQP_PRIMAL_INFEASIBLE": QPStatus.INFEASIBLE,
+    "OSQP_PRIMAL_INFEASIBLE_INACCURATE": QPStatus.INFEASIBLE,
+}
+_SETTINGS = ("eps_abs", "eps_rel", "max_iter", "polishing", "warm_starting", "check_termination",
+             "adaptive_rho_interval", "scaling", "rho", "sigma")
+
+
+@dataclass
+class QPSolution:
+    x: np.ndarray
+    y: np.ndarray
+    status: QPStatus
+    iterations: int
+    solve_time_s: float
+
+
+def _status(info) -> QPStatus:
+    try:
+        name = osqp.SolverStatus(info.status_val).name
+    except ValueError:
+        return QPStatus.FAILED
+    return _FROM_OSQP.get(name, QPStatus.FAILED)
+
+
+class OSQPBackend:
+    """Holds one OSQP problem with a fixed pattern.
+
+    Parameters
+    ----------
+    P : scipy.sparse.csc_matrix
+        Constant Hessian (upper triangle is used).
+    A : scipy.sparse.csc_matrix
+        Constraint matrix whose pattern stays fixed.
+    settings : object with the attributes named in ``_SETTINGS`` (a :class:`repro.config.SolverConfig`).
+    """
+
+    def __init__(self, P: sp.csc_matrix, A: sp.csc_matrix, settings):
+        self._indptr = A.indptr.copy()
+        self._indices = A.indices.copy()
+        self._prob = osqp.OSQP()
+        kw = {name: getattr(settings, name) for name in _SETTINGS}
+        kw["polishing"] = bool(kw["polishing"])
+        self._setup_args = (sp.triu(P, format="csc"), A, kw)
+        self._ready = False
+
+    def _setup(self, q, lo, hi, Ax):
+        P, A, kw = self._setup_args
+        A = sp.csc_matrix((np.array(Ax), self._indices, self._indptr), shape=A.shape)
+        # OSQP's wrapper keeps pointers into the arrays it was set up with: keep them alive.
+        self._keep = (P, A, np.array(q), np.array(lo), np.array(hi))
+        self._prob.setup(P=self._keep[0], q=self._keep[2], A=self._keep[1], l=self._keep[3], u=self._keep[4],
+                         verbose=False, **kw)
+        self._ready = True
+
+    def solve(self, q, lo, hi, Ax, warm_x=None, warm_y=None) -> QPSolution:
+        """Update the numbers (pattern unchanged), warm-start and solve."""
+        if not self._ready:
+            self._setup(q, lo, hi, Ax)
+        else:
+            # Fresh copies: with views into the caller's 2-D arrays, OSQP 1.1.3's update was seen to
+            # read wrong data (QPs reported infeasible that solve from a fresh setup).
+            self._prob.update(q=np.array(q), l=np.array(lo), u=np.array(hi), Ax=np.array(Ax))
+        if warm_x is not None:
+            self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
+        res = self._prob.solve()
+        status = _status(res.info)
+        return QPSolution(x=np.array(res.x), y=np.array(res.y), status=status, iterations=int(res.info.iter),
+                          solve_time_s=float(res.info.solve_time) + float(res.info.update_time))
+
+
+def make_backend(P, A, settings) -> OSQPBackend:
+    """Factory passed into :mod:`repro.rti` (the core never imports osqp)."""
+    return OSQPBackend(P, A, settings)
