@@ -92,7 +92,8 @@ class NMPCConfig:
     qu_diag: tuple[float, ...] = _f((1, 1, 1, 1), shape=(4,), gt=0, doc="input weight Q_u (diagonal)")
     theta: tuple[float, ...] = _f((0.6, 0.6, 0.72), shape=(3,), gt=0, doc="safety ellipsoid semi-axes [m]")
     thrust_ref: Literal["g", "flat"] = _f("g", doc="A4: thrust reference g (paper) or flat T_r")
-    reciprocal_mode: Literal["first", "all"] = _f("first", doc="A6: first flagged step (paper) or all")
+    reciprocal_mode: Literal["first", "all", "horizon"] = _f(
+        "first", doc="A6: first flagged step (paper), all flagged steps, or every step of the horizon")
     check_margin: float = _f(0.0, ge=0, lt=1, doc="flag a step when c_l < 1 + margin (collision check only)")
     sensing_radius: float = _f(6.0, gt=0, doc="other UAVs within this range are avoided [m]")
     obstacle_sensing_radius: float = _f(6.0, gt=0, doc="cylinders within this horizontal range [m]")
@@ -109,7 +110,7 @@ class SolverConfig:
 
     eps_abs: float = _f(1e-5, gt=0)
     eps_rel: float = _f(1e-5, gt=0)
-    max_iter: int = _f(20000, ge=1)
+    max_iter: int = _f(1000, ge=1)
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)
     check_termination: int = _f(5, ge=1)
@@ -121,6 +122,8 @@ class SolverConfig:
     sqp_max_iter: int = _f(30, ge=1)
     sqp_tol: float = _f(1e-6, gt=0, doc="SQP stops when max |step| < tol")
     on_failure: Literal["hold_last", "raise"] = _f("hold_last", doc="policy for a failed QP")
+    fallback: Literal["clarabel", "none"] = _f(
+        "clarabel", doc="interior-point solve of a QP that OSQP leaves unsolved after max_iter")
 
 
 @dataclass(frozen=True)

@@ -311,6 +311,16 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
         act = np.moveaxis(data.rec_active[:, :, 1:], 1, 2)
         lo[:, rb["reciprocal"]] = np.where(act, bound, -INF).reshape(B, -1)
 
+    # Stage 1 positions are p_0 + h v_0, fixed by the measured state whatever the inputs: a
+    # position constraint there cannot change the optimal (x, u) and would only force a slack
+    # (and hard, slow QPs) after plant-model mismatch. Leave those rows unbounded.
+    lo[:, rb["area"]][:, :6] = -INF
+    hi[:, rb["area"]][:, :6] = INF
+    if M:
+        lo[:, rb["obstacle"].start : rb["obstacle"].start + M] = -INF
+    if J:
+        lo[:, rb["reciprocal"].start : rb["reciprocal"].start + J] = -INF
+
     # linear cost: -2 Q x_ref, -2 Qu u_ref, l1 on slacks
     q = np.empty((B, layout.n_var))
     q[:, : layout.n_x] = -2.0 * (data.x_ref * np.asarray(w.q_diag)).reshape(B, -1)

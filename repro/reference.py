@@ -18,6 +18,8 @@ Numerical core: imports only numpy.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from repro.errors import ConfigError, ShapeError
@@ -41,8 +43,8 @@ def _sign(law: str, where: str) -> float:
         return LAWS[law]
     except (KeyError, TypeError):
         raise ConfigError(
-            f"{where}: law expected one of {sorted(LAWS)} ('corrected' = SPEC E5, 'printed' = eq. 4 as in the "
-            f"paper), got {law!r}"
+            f"{where}: law expected one of {sorted(LAWS)} ('corrected' = SPEC E5, 'printed' = eq. 4 as in "
+            f"the paper), got {law!r}"
         ) from None
 
 
@@ -93,10 +95,20 @@ def formation_input(p, v, offsets, adjacency, gamma, v_star, law: str = "correct
     v_star = _vec3(v_star, "v_star", "formation_input")
     for name, arr in (("p", p), ("v", v), ("offsets", offsets)):
         if arr.ndim < 2 or arr.shape[-2] != n:
-            raise ShapeError(f"formation_input: {name} expected shape (..., {n}, 3) for {n} UAVs, got {arr.shape}")
+            raise ShapeError(
+                f"formation_input: {name} expected shape (..., {n}, 3) for {n} UAVs, got {arr.shape}"
+            )
     lap = adjacency.laplacian if isinstance(adjacency, Digraph) else np.diag(a.sum(axis=1)) - a
     # sum_j a_ij (p_j - p_i + s (delta_i - delta_j)) = -(L (p - s delta))_i
     return -(lap @ (p - s * offsets)) - 2.0 * g * (v - v_star[..., None, :])
+
+
+def _rows3(x) -> np.ndarray | None:
+    """(m, 3) array, or None on a wrong shape; an empty list is (0, 3) (a UAV that hears no one)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return x.reshape(0, 3)
+    return x if x.ndim == 2 and x.shape[1] == 3 else None
 
 
 def formation_input_local(rel_positions, weights, rel_offsets, v_own, gamma, v_star, law: str = "corrected"):
@@ -125,13 +137,12 @@ def formation_input_local(rel_positions, weights, rel_offsets, v_own, gamma, v_s
     """
     s = _sign(law, "formation_input_local")
     g = _gamma(gamma, "formation_input_local")
-    rel_p = np.asarray(rel_positions, dtype=float).reshape(-1, 3) if np.size(rel_positions) else np.zeros((0, 3))
-    rel_d = np.asarray(rel_offsets, dtype=float).reshape(-1, 3) if np.size(rel_offsets) else np.zeros((0, 3))
+    rel_p, rel_d = (_rows3(x) for x in (rel_positions, rel_offsets))
     w = np.asarray(weights, dtype=float).ravel()
-    if not (rel_p.shape[0] == rel_d.shape[0] == w.shape[0]):
+    if rel_p is None or rel_d is None or not (rel_p.shape[0] == rel_d.shape[0] == w.shape[0]):
         raise ShapeError(
-            f"formation_input_local: expected rel_positions (m, 3), weights (m,), rel_offsets (m, 3) with the same m, "
-            f"got {np.shape(rel_positions)}, {np.shape(weights)}, {np.shape(rel_offsets)}"
+            f"formation_input_local: expected rel_positions (m, 3), weights (m,), rel_offsets (m, 3) with "
+            f"the same m, got {np.shape(rel_positions)}, {np.shape(weights)}, {np.shape(rel_offsets)}"
         )
     v_own = _vec3(v_own, "v_own", "formation_input_local")
     v_star = _vec3(v_star, "v_star", "formation_input_local")
@@ -174,12 +185,22 @@ def horizon_reference(z, z_v, u_f, horizon: int, h: float) -> tuple[np.ndarray, 
     """
     if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 0:
         raise ConfigError(f"horizon_reference: horizon expected an integer >= 0, got {horizon!r}")
+    lh, half = _horizon_coefficients(int(horizon), float(h))
     z = np.asarray(z, dtype=float)[..., None, :]
     z_v = np.asarray(z_v, dtype=float)[..., None, :]
     u_f = np.asarray(u_f, dtype=float)[..., None, :]
-    lh = (np.arange(horizon + 1) * h)[:, None]  # (N+1, 1): l h
-    half = (0.5 * np.arange(horizon + 1) * (np.arange(horizon + 1) - 1) * h * h)[:, None]
     return z + lh * z_v + half * u_f, z_v + lh * u_f
+
+
+@functools.lru_cache(maxsize=32)
+def _horizon_coefficients(horizon: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only ``(N+1, 1)`` columns ``l h`` and ``l (l - 1) h^2 / 2`` (called every control step)."""
+    ell = np.arange(horizon + 1, dtype=float)
+    lh = (ell * h)[:, None]
+    half = (0.5 * ell * (ell - 1.0) * h * h)[:, None]
+    lh.flags.writeable = False
+    half.flags.writeable = False
+    return lh, half
 
 
 def simulate_reference_model(

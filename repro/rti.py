@@ -62,6 +62,7 @@ class StepStats:
     slack_family: np.ndarray  # index into repro.qp.SLACK_FAMILIES of that slack (-1 if none)
     n_reciprocal: np.ndarray  # reciprocal constraints in the QP
     failed: np.ndarray  # bool: the QP failed and the shifted previous plan was applied
+    fallback: np.ndarray  # bool: OSQP did not converge within max_iter; the interior-point fallback solved it
 
 
 @dataclass
@@ -146,12 +147,20 @@ class RTIController:
 
         ``p_bar`` (B, N+1, 3) shifted own plan, ``others_pred`` (B, J, N+1, 3) constant-velocity
         predictions. A stage l >= 1 is flagged when ||Θ̃_l^{-1}(p̄_l - p̂_j[l])|| < 1 + check_margin;
-        mode "first" keeps the first flagged stage of each neighbour, "all" keeps every one.
+        mode "first" keeps the first flagged stage of each neighbour, "all" keeps every one, and
+        "horizon" constrains every stage regardless of the check.
         """
+        mode = self.nmpc.reciprocal_mode
+        if mode == "horizon":  # every stage against every sensed UAV (benchmark / IPOPT-equivalent NLP)
+            flagged = np.broadcast_to(used[:, :, None], used.shape + (self.N + 1,)).copy()
+            flagged[:, :, :2] = False
+            return flagged
         c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
         flagged = (c < 1.0 + self.nmpc.check_margin) & used[:, :, None]
-        flagged[:, :, 0] = False  # x̂[0] is fixed: nothing to constrain
-        if self.nmpc.reciprocal_mode == "all":
+        # p̂[0] and p̂[1] = p[k] + h v[k] are fixed by the measured state: a constraint there cannot be
+        # acted on (the QP leaves those rows unbounded), so the first *flagged* stage is sought from l = 2.
+        flagged[:, :, :2] = False
+        if mode == "all":
             return flagged
         first = np.zeros_like(flagged)
         any_flag = flagged.any(axis=-1)
@@ -192,6 +201,7 @@ class RTIController:
         iters = np.zeros(B, dtype=np.int64)
         sqp_iters = np.zeros(B, dtype=np.int64)
         times = np.zeros(B)
+        fallback = np.zeros(B, dtype=bool)
         w_sol = lay.join(x_lin, u_lin)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
@@ -202,6 +212,7 @@ class RTIController:
                 iters[b] += sol.iterations
                 sqp_iters[b] += 1
                 times[b] += sol.solve_time_s
+                fallback[b] |= sol.fallback
                 status[b] = sol.status
                 if not sol.status.usable:
                     active[b] = False
@@ -234,5 +245,5 @@ class RTIController:
         u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)  # hard box, exactly
         stats = StepStats(status=status, iterations=iters, sqp_iterations=sqp_iters, solve_time_s=times,
                           max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed)
+                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
         return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)

@@ -38,7 +38,8 @@ class SimResult:
     ``u_f`` (K, n, 3), ``phase`` (K+1,) index of the active phase, and per step and UAV the solver
     statistics ``status`` (int codes of :class:`repro.solvers.QPStatus`), ``iterations``,
     ``sqp_iterations``, ``solve_time_s`` (OSQP), ``step_time_s`` (whole controller step divided
-    evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed``.
+    evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed`` and
+    ``fallback`` (solved by the interior-point fallback after OSQP's max_iter).
     """
 
     t: np.ndarray
@@ -57,6 +58,7 @@ class SimResult:
     slack_family: np.ndarray
     n_reciprocal: np.ndarray
     failed: np.ndarray
+    fallback: np.ndarray
     info: dict = field(default_factory=dict)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -177,14 +179,14 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
     stat = {name: np.zeros((K, n), dtype=dt) for name, dt in (
         ("status", np.int8), ("iterations", np.int64), ("sqp_iterations", np.int64), ("solve_time_s", float),
         ("step_time_s", float), ("max_slack", float), ("slack_family", np.int8), ("n_reciprocal", np.int64),
-        ("failed", bool))}
+        ("failed", bool), ("fallback", bool))}
     hist = [x[0]]
     for k in range(K):
         xm = _measure(hist, k, s, rng)
         u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k])
         stat["status"][k] = [STATUS_CODES[st] for sts in stats for st in sts.status]
         for name in ("iterations", "sqp_iterations", "solve_time_s", "max_slack", "slack_family", "n_reciprocal",
-                     "failed"):
+                     "failed", "fallback"):
             stat[name][k] = np.concatenate([getattr(sts, name) for sts in stats])
         stat["step_time_s"][k] = wall / n
         z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only

@@ -174,22 +174,26 @@ class Digraph:
                 if any(float(x) != int(x) for x in e):
                     raise ValueError
             except (TypeError, ValueError):
-                raise GraphError(f"graph: edge #{k + 1} {e!r} is not a (src, dst) pair of integer ids") from None
+                raise GraphError(
+                    f"graph: edge #{k + 1} {e!r} is not a (src, dst) pair of integer ids"
+                ) from None
             for role, uid in (("src", src), ("dst", dst)):
                 if not 1 <= uid <= n:
-                    raise GraphError(f"graph: edge ({src}, {dst}): {role} UAV {uid} does not exist; ids are 1..{n}")
+                    raise GraphError(
+                        f"graph: edge ({src}, {dst}): {role} UAV {uid} does not exist; ids are 1..{n}"
+                    )
             if src == dst:
                 raise GraphError(
-                    f"graph: edge ({src}, {dst}) is a self-loop; a_ii is forced to 0 (SPEC E4: L = D - A needs "
-                    f"a_ii = 0 for L1 = 0, and a self-loop carries no information); remove the self-loop"
+                    f"graph: edge ({src}, {dst}) is a self-loop; a_ii is forced to 0 (SPEC E4: L = D - A "
+                    f"needs a_ii = 0 for L1 = 0, and a self-loop carries no information); remove the self-loop"
                 )
             pairs.append((src, dst))
         seen: dict[tuple[int, int], int] = {}
         for k, e in enumerate(pairs):
             if e in seen:
                 raise GraphError(
-                    f"graph: edge {e} appears twice (edges #{seen[e] + 1} and #{k + 1}); give each (src, dst) once "
-                    f"and use a weight for a stronger link"
+                    f"graph: edge {e} appears twice (edges #{seen[e] + 1} and #{k + 1}); give each (src, dst) "
+                    f"once and use a weight for a stronger link"
                 )
             seen[e] = k
         if weights is None:
@@ -294,9 +298,9 @@ class Digraph:
         unreached = np.flatnonzero(~_reachable_from(a, best))
         comps = ", ".join(_fmt_ids(c) for c in self.sources)
         return (
-            f"{where}: the graph has no directed spanning tree: nodes {_fmt_ids(unreached)} cannot be reached from "
-            f"any single root (best candidate root set {_fmt_ids(best)}); strongly connected source components: "
-            f"{comps} (a spanning tree needs exactly one: add an edge from one of them into the others)"
+            f"{where}: the graph has no directed spanning tree: nodes {_fmt_ids(unreached)} cannot be reached "
+            f"from any single root (best candidate root set {_fmt_ids(best)}); strongly connected source "
+            f"components: {comps} (a spanning tree needs exactly one: add an edge from one of them into the others)"
         )
 
     def require_spanning_tree(self, where: str) -> None:
@@ -328,7 +332,7 @@ def as_adjacency(graph_or_adjacency, where: str = "adjacency") -> np.ndarray:
     if np.any(diag != 0):
         i = int(np.flatnonzero(diag)[0])
         raise GraphError(
-            f"{where}: a[{i}, {i}] = {diag[i]!r} is a self-loop on UAV {i + 1}; a_ii is forced to 0 (SPEC E4); "
-            f"remove the self-loop"
+            f"{where}: a[{i}, {i}] = {diag[i]!r} is a self-loop on UAV {i + 1}; a_ii is forced to 0 "
+            f"(SPEC E4); remove the self-loop"
         )
     return a

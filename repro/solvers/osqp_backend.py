@@ -1,7 +1,8 @@
 """OSQP backend: the only module that imports ``osqp``.
 
 One :class:`OSQPBackend` per UAV: set up once with the fixed pattern, then updated in place
-(``q``, ``l``, ``u``, ``Ax``) and warm-started every control step.
+(``q``, ``l``, ``u``, ``Ax``) and warm-started every control step. A QP that OSQP does not solve
+within ``max_iter`` goes to the interior-point fallback (``solver.fallback = "clarabel"``).
 """
 
 from __future__ import annotations
@@ -28,10 +29,11 @@ _SETTINGS = ("eps_abs", "eps_rel", "max_iter", "polishing", "warm_starting", "ch
 @dataclass
 class QPSolution:
     x: np.ndarray
-    y: np.ndarray
+    y: np.ndarray | None  # OSQP duals (None after a fallback solve: not usable as a warm start)
     status: QPStatus
-    iterations: int
+    iterations: int  # OSQP iterations (the fallback's are not added)
     solve_time_s: float
+    fallback: bool = False  # solved by the interior-point fallback
 
 
 def _status(info) -> QPStatus:
@@ -62,6 +64,7 @@ class OSQPBackend:
         kw["polishing"] = bool(kw["polishing"])
         self._setup_args = (sp.triu(P, format="csc"), A, kw)
         self._ready = False
+        self._fallback = getattr(settings, "fallback", "none") == "clarabel"
 
     def _setup(self, q, lo, hi, Ax):
         P, A, kw = self._setup_args
@@ -84,8 +87,18 @@ class OSQPBackend:
             self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
         res = self._prob.solve()
         status = _status(res.info)
+        seconds = float(res.info.solve_time) + float(res.info.update_time)
+        if status is not QPStatus.SOLVED and self._fallback:
+            from repro.solvers.clarabel_backend import solve_qp
+
+            P, A, _ = self._setup_args
+            A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=A.shape)
+            x, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi)
+            if fb_status.usable:
+                return QPSolution(x=x, y=None, status=fb_status, iterations=int(res.info.iter),
+                                  solve_time_s=seconds + fb_seconds, fallback=True)
         return QPSolution(x=np.array(res.x), y=np.array(res.y), status=status, iterations=int(res.info.iter),
-                          solve_time_s=float(res.info.solve_time) + float(res.info.update_time))
+                          solve_time_s=seconds)
 
 
 def make_backend(P, A, settings) -> OSQPBackend:

@@ -1,0 +1,160 @@
+"""Run directories: :class:`~repro.simulate.SimResult` <-> ``run.npz`` + ``meta.json`` (no pickle).
+
+A run directory holds
+
+- ``run.npz``: every array of the result (``np.load(..., allow_pickle=False)`` reads it back);
+- ``meta.json``: the resolved config, its digest, seed, package versions, git revision, wall time
+  and the per-run summary metrics;
+- ``config.toml``-equivalent data lives in ``meta.json["config"]`` (plain JSON, never executed).
+
+Files are written to a temporary name and renamed (atomic on POSIX), ``meta.json`` last: a
+directory without ``meta.json`` is an unfinished run, and :func:`is_complete` checks the digest so
+an unchanged config reuses its results.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from repro.errors import DataFormatError
+
+RUN_FILE = "run.npz"
+META_FILE = "meta.json"
+FORMAT_VERSION = 1
+
+
+def _atomic_write_bytes(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file + rename)."""
+    _atomic_write_bytes(Path(path), lambda fh: fh.write(text.encode()))
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def git_revision(root: str | Path | None = None) -> str:
+    """The git commit of the working tree (``+dirty`` if modified), or ``unknown``."""
+    root = Path(root or Path(__file__).resolve().parent.parent)
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return rev + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, the platform and the numerical dependencies."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in ("mracon-repro", "numpy", "scipy", "osqp", "pandas", "matplotlib", "control"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None, extra: dict | None = None) -> Path:
+    """Write ``result`` (a SimResult) and its provenance to ``run_dir``; returns the directory."""
+    run_dir = Path(run_dir)
+    arrays = result.arrays()
+    _atomic_write_bytes(run_dir / RUN_FILE, lambda fh: np.savez_compressed(fh, **arrays))
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "digest": scenario.digest(),
+        "seed": scenario.scenario.seed,
+        "config": scenario.to_dict(),
+        "versions": versions(),
+        "git_revision": git_revision(),
+        "info": result.info,
+        "summary": summary or {},
+        **(extra or {}),
+    }
+    atomic_write_json(run_dir / META_FILE, meta)
+    return run_dir
+
+
+def read_meta(run_dir: str | Path) -> dict:
+    path = Path(run_dir) / META_FILE
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise DataFormatError(f"{path}: no such file; is {run_dir} a finished run directory "
+                              "(written by `repro simulate`)?") from exc
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(f"{path}:{exc.lineno}: not valid JSON: {exc.msg}") from exc
+    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        raise DataFormatError(f"{path}: expected format_version {FORMAT_VERSION}, got "
+                              f"{meta.get('format_version') if isinstance(meta, dict) else meta!r}")
+    return meta
+
+
+def load_run(run_dir: str | Path):
+    """Read a run directory back: (SimResult, meta dict). Never unpickles."""
+    from repro.simulate import SimResult
+
+    run_dir = Path(run_dir)
+    meta = read_meta(run_dir)
+    path = run_dir / RUN_FILE
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError as exc:
+        raise DataFormatError(f"{path}: missing although {META_FILE} exists; delete {run_dir} and rerun") from exc
+    except ValueError as exc:
+        raise DataFormatError(f"{path}: not a valid run archive ({exc})") from exc
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(SimResult)} - {"info"}
+    if missing := sorted(names - set(arrays)):
+        raise DataFormatError(f"{path}: missing arrays {missing}; it was written by an older version, rerun it")
+    return SimResult(info=meta.get("info", {}), **{k: arrays[k] for k in names}), meta
+
+
+def is_complete(run_dir: str | Path, scenario) -> bool:
+    """Whether ``run_dir`` holds a finished run of exactly this resolved scenario."""
+    try:
+        meta = read_meta(run_dir)
+    except DataFormatError:
+        return False
+    return meta.get("digest") == scenario.digest() and (Path(run_dir) / RUN_FILE).exists()

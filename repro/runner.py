@@ -1,0 +1,49 @@
+"""Run a scenario into a run directory, reusing a finished run of the same resolved config.
+
+Edge module: it writes files (through :mod:`repro.results`) and may draw a progress bar.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from repro import analysis, results
+from repro.config import Scenario
+from repro.simulate import simulate
+
+
+def default_backend():
+    from repro.solvers.osqp_backend import make_backend
+
+    return make_backend
+
+
+def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progress: bool = True,
+                 steps: int | None = None, batched: bool | None = None) -> tuple[Path, bool]:
+    """Simulate ``s`` into ``run_dir`` unless a finished run of the same config is there.
+
+    Returns ``(run_dir, reused)``.
+    """
+    run_dir = Path(run_dir)
+    if not force and steps is None and results.is_complete(run_dir, s):
+        return run_dir, True
+    bar = None
+    callback = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps or int(round(s.sim.duration / s.nmpc.h)), desc=f"{s.name}", unit="step",
+                   leave=False, dynamic_ncols=True)
+        callback = lambda k, K: bar.update(1)  # noqa: E731
+    t0 = time.perf_counter()
+    try:
+        res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    summary = analysis.summarize(s, res)
+    summary["wall_time_s"] = wall
+    results.save_run(run_dir, res, s, summary=summary)
+    return run_dir, False
