@@ -102,6 +102,10 @@ class NMPCConfig:
     slack_l1: float = _f(1e5, gt=0, doc="exact-penalty weight on (scaled) slacks")
     slack_l2: float = _f(1e3, ge=0, doc="quadratic weight on (scaled) slacks")
     slack_scale: float = _f(0.1, gt=0, doc="slack variable = scale x violation")
+    slack_weights: tuple[float, ...] = _f(
+        (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0,
+        doc="relative slack penalty per family (area, speed, obstacle, reciprocal): a static cylinder "
+            "outranks a neighbour that avoids too")
 
 
 @dataclass(frozen=True)

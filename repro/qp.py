@@ -36,7 +36,7 @@ per-UAV path is the same code with ``B = 1``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -69,6 +69,7 @@ class QPWeights:
     slack_l1: float
     slack_l2: float
     slack_scale: float
+    slack_weights: np.ndarray = field(default_factory=lambda: np.ones(NS))  # (4,) per slack family
 
 
 class QPLayout:
@@ -194,7 +195,7 @@ class QPLayout:
         pdiag = np.concatenate([
             np.tile(2.0 * np.asarray(weights.q_diag, float), N + 1),
             np.tile(2.0 * np.asarray(weights.qu_diag, float), N),
-            np.full(NS * N, 2.0 * weights.slack_l2),
+            np.tile(2.0 * weights.slack_l2 * np.asarray(weights.slack_weights, float), N),
         ])
         self.P = sp.diags(pdiag).tocsc()
         self.pdiag = pdiag
@@ -325,5 +326,5 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
     q = np.empty((B, layout.n_var))
     q[:, : layout.n_x] = -2.0 * (data.x_ref * np.asarray(w.q_diag)).reshape(B, -1)
     q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
-    q[:, layout.s0 :] = w.slack_l1
+    q[:, layout.s0 :] = np.tile(w.slack_l1 * np.asarray(w.slack_weights, float), N)
     return vals[:, layout.csc_perm], q, lo, hi

@@ -103,7 +103,7 @@ class RTIController:
         self.p_max = np.asarray(p_max, float)
         self.v_limit = v_max - nmpc.speed_margin
         weights = QPWeights(np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float),
-                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale)
+                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale, np.asarray(nmpc.slack_weights, float))
         self.layout = QPLayout(self.N, n_obstacles, n_neighbours, weights)
         A = self.layout.pattern()
         self.backends = [backend_factory(self.layout.P, A, solver) for _ in range(batch)]
