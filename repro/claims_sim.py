@@ -42,7 +42,8 @@ def _missing(ctx: ClaimContext, claim_id: str, names) -> ClaimResult | None:
         return None
     spec = ctx.spec(claim_id)
     return ClaimResult(spec.id, spec.where, spec.statement, spec.statement,
-                       f"not evaluated: no saved run {absent} under {ctx.results_root} (run `make figures`)", None)
+                       f"not evaluated yet (needs the saved runs {absent} under {ctx.results_root}: "
+                       "run `make figures`)", None)
 
 
 def _phase_ends(s, t):
