@@ -59,6 +59,11 @@ def _c6(ctx):
     vals = {n: (float(m.min_dij.min()), float(m.t[np.argmin(m.min_dij)])) for n in PAPER_RUNS
             for _, _, m in [_load(ctx, n)]}
     text = "; ".join(f"{n}: min d_ij = {v:.3f} at t = {t:.2f} s" for n, (v, t) in vals.items())
+    ablation = _load(ctx, "letters_first")
+    if ablation is not None:  # the letters run flown with the paper's own first-collision check
+        m = ablation[2]
+        text += (f" (letters uses reciprocal_mode = \"all\"; with the paper's \"first\" mode: min d_ij = "
+                 f"{m.min_dij.min():.3f} at t = {m.t[np.argmin(m.min_dij)]:.2f} s)")
     return _result(ctx, "C6", "min_ij d_ij(t) > 1 for all t (fig:safe_distance upper)", text,
                    all(v > 1.0 for v, _ in vals.values()), **{n: v for n, (v, _) in vals.items()})
 

@@ -114,7 +114,8 @@ class SolverConfig:
 
     eps_abs: float = _f(1e-5, gt=0)
     eps_rel: float = _f(1e-5, gt=0)
-    max_iter: int = _f(1000, ge=1)
+    max_iter: int = _f(1000, ge=1, doc="OSQP iterations before the fallback takes over")
+    max_iter_after_fallback: int = _f(100, ge=1, doc="OSQP budget on the step after a fallback solve")
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)
     check_termination: int = _f(5, ge=1)

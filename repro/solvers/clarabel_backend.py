@@ -21,10 +21,11 @@ _FROM_CLARABEL = {"Solved": QPStatus.SOLVED, "AlmostSolved": QPStatus.INACCURATE
 
 
 def solve_qp(P_triu: sp.csc_matrix, q, A: sp.csc_matrix, lo, hi, tol: float = 1e-8):
-    """Solve min ½xᵀPx + qᵀx s.t. lo <= Ax <= hi. Returns (x, status, iterations, seconds).
+    """Solve min ½xᵀPx + qᵀx s.t. lo <= Ax <= hi. Returns (x, y, status, iterations, seconds).
 
     Equality rows go to a zero cone, finite one-sided bounds to the non-negative cone; rows with
-    both bounds infinite are dropped.
+    both bounds infinite are dropped. ``y`` is the multiplier of ``lo <= Ax <= hi`` in OSQP's
+    convention (Px + q + Aᵀy = 0; y > 0 at an active upper bound), so it can warm-start OSQP.
     """
     t0 = time.perf_counter()
     eq = np.isfinite(lo) & np.isfinite(hi) & (lo == hi)
@@ -39,4 +40,10 @@ def solve_qp(P_triu: sp.csc_matrix, q, A: sp.csc_matrix, lo, hi, tol: float = 1e
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
     sol = clarabel.DefaultSolver(P_triu, np.asarray(q, float), M, b, cones, settings).solve()
     status = _FROM_CLARABEL.get(str(sol.status), QPStatus.FAILED)
-    return np.array(sol.x), status, int(sol.iterations), time.perf_counter() - t0
+    z = np.array(sol.z)
+    n_eq, n_up = int(eq.sum()), int(up.sum())
+    y = np.zeros(A.shape[0])
+    y[eq] = z[:n_eq]
+    y[up] += z[n_eq : n_eq + n_up]
+    y[dn] -= z[n_eq + n_up :]
+    return np.array(sol.x), y, status, int(sol.iterations), time.perf_counter() - t0

@@ -29,7 +29,7 @@ _SETTINGS = ("eps_abs", "eps_rel", "max_iter", "polishing", "warm_starting", "ch
 @dataclass
 class QPSolution:
     x: np.ndarray
-    y: np.ndarray | None  # OSQP duals (None after a fallback solve: not usable as a warm start)
+    y: np.ndarray | None  # multipliers in OSQP's convention (also after a fallback: they warm-start OSQP)
     status: QPStatus
     iterations: int  # OSQP iterations (the fallback's are not added)
     solve_time_s: float
@@ -65,6 +65,10 @@ class OSQPBackend:
         self._setup_args = (sp.triu(P, format="csc"), A, kw)
         self._ready = False
         self._fallback = getattr(settings, "fallback", "none") == "clarabel"
+        self._max_iter = int(settings.max_iter)
+        self._short_budget = min(int(getattr(settings, "max_iter_after_fallback", settings.max_iter)), self._max_iter)
+        self._budget = self._max_iter
+        self._last_fallback = False
 
     def _setup(self, q, lo, hi, Ax):
         P, A, kw = self._setup_args
@@ -85,6 +89,12 @@ class OSQPBackend:
             self._prob.update(q=np.array(q), l=np.array(lo), u=np.array(hi), Ax=np.array(Ax))
         if warm_x is not None:
             self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
+        # Hard QPs come in runs (a UAV skirting a cylinder with saturated inputs): right after a
+        # fallback, give ADMM a short budget before handing over again.
+        budget = self._short_budget if self._last_fallback else self._max_iter
+        if budget != self._budget:
+            self._prob.update_settings(max_iter=budget)
+            self._budget = budget
         res = self._prob.solve()
         status = _status(res.info)
         seconds = float(res.info.solve_time) + float(res.info.update_time)
@@ -93,10 +103,12 @@ class OSQPBackend:
 
             P, A, _ = self._setup_args
             A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=A.shape)
-            x, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi)
+            x, y, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi)
             if fb_status.usable:
-                return QPSolution(x=x, y=None, status=fb_status, iterations=int(res.info.iter),
+                self._last_fallback = True
+                return QPSolution(x=x, y=y, status=fb_status, iterations=int(res.info.iter),
                                   solve_time_s=seconds + fb_seconds, fallback=True)
+        self._last_fallback = False
         return QPSolution(x=np.array(res.x), y=np.array(res.y), status=status, iterations=int(res.info.iter),
                           solve_time_s=seconds)
 
