@@ -242,9 +242,48 @@ class QPData:
     theta_tilde: np.ndarray  # (N+1, 3) outer-ellipsoid semi-axes per stage
 
 
+def _dynamics_constants(layout: QPLayout, params: QuadrotorParams, h: float):
+    """Constant part of the linearised Euler dynamics, cached per (params, h) on the layout.
+
+    Of ``A_d = I + h A_c`` and ``B_d = h B_c`` only the thrust-direction block ``h T d(R e3)/d(φ,θ,ψ)``
+    (rows v, cols angles) and ``h R e3`` (rows v, col T) depend on the linearisation point; every
+    other entry (1, h, 1 - h d, 1 - h/τ, h K/τ, h) is constant and is written once.
+    """
+    key = (params, h)
+    cache = layout.__dict__.setdefault("_dyn_cache", {})
+    if key not in cache:
+        a_c, b_c = dynamics.jacobians(np.zeros(NX), np.zeros(NU), params)  # T = 0: no thrust-direction terms
+        a_d = np.eye(NX) + h * a_c
+        b_d = h * b_c
+        a_const = -a_d[_AD_ROWS, _AD_COLS]
+        b_const = -b_d[_BD_ROWS, _BD_COLS]
+        a_var = np.nonzero((_AD_ROWS >= 3) & (_AD_ROWS < 6) & (_AD_COLS >= 6))[0]  # 9 per stage, row-major
+        b_var = np.nonzero(_BD_COLS == 0)[0]  # 3 per stage
+        nA, nB = _AD_ROWS.size, _BD_ROWS.size
+        t = layout.template.copy()
+        t[layout.blocks["dyn_A"]] = np.tile(a_const, layout.N)
+        t[layout.blocks["dyn_B"]] = np.tile(b_const, layout.N)
+        stages = np.arange(layout.N)[:, None]
+        idx_a = (layout.blocks["dyn_A"].start + nA * stages + a_var).ravel()
+        idx_b = (layout.blocks["dyn_B"].start + nB * stages + b_var).ravel()
+        # constant bounds: inputs, slacks >= 0; everything else is filled per step
+        lo = np.full(layout.n_con, -INF)
+        hi = np.full(layout.n_con, INF)
+        rb = layout.row_blocks
+        lo[rb["inputs"]] = np.tile(params.u_min, layout.N)
+        hi[rb["inputs"]] = np.tile(params.u_max, layout.N)
+        lo[rb["slack"]] = 0.0
+        w = layout.weights
+        q_s = np.tile(w.slack_l1 * np.asarray(w.slack_weights, float), layout.N)
+        cache[key] = (t, idx_a, idx_b, lo, hi, q_s)
+    return cache[key]
+
+
 def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarray, params: QuadrotorParams,
               h: float):
     """Fill the QP at the linearisation point (``x_lin`` (B, N+1, 9), ``u_lin`` (B, N, 4)).
+
+    On the NMPC hot path: every quantity is computed for all B agents and N stages at once.
 
     Returns
     -------
@@ -255,76 +294,87 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
     N, M, J = layout.N, layout.M, layout.J
     B = data.x0.shape[0]
     w = layout.weights
-    vals = np.broadcast_to(layout.template, (B, layout.nnz)).copy()
-    lo = np.full((B, layout.n_con), -INF)
-    hi = np.full((B, layout.n_con), INF)
+    template, idx_a, idx_b, lo0, hi0, q_slack = _dynamics_constants(layout, params, h)
+    vals = np.empty((B, layout.nnz))
+    vals[:] = template
+    lo = np.empty((B, layout.n_con))
+    lo[:] = lo0
+    hi = np.empty((B, layout.n_con))
+    hi[:] = hi0
     rb = layout.row_blocks
 
     # init
     lo[:, rb["init"]] = data.x0
     hi[:, rb["init"]] = data.x0
-    # dynamics: x_{l+1} - A x_l - B u_l = f(xb, ub) - A xb - B ub
-    xl, ul = x_lin[:, :N], u_lin
-    Ad, Bd = dynamics.euler_jacobians(xl, ul, h, params)  # (B, N, 9, 9), (B, N, 9, 4)
-    fx = dynamics.euler_step(xl, ul, h, params)
-    c = fx - np.einsum("bnij,bnj->bni", Ad, xl) - np.einsum("bnij,bnj->bni", Bd, ul)
-    vals[:, layout.blocks["dyn_A"]] = -Ad[:, :, _AD_ROWS, _AD_COLS].reshape(B, -1)
-    vals[:, layout.blocks["dyn_B"]] = -Bd[:, :, _BD_ROWS, _BD_COLS].reshape(B, -1)
+    # Euler dynamics linearised at (x̄_l, ū_l): x_{l+1} - A_l x_l - B_l u_l = c_l. Only the thrust
+    # direction varies: with d = R(φ,θ,ψ) e3 and J_d = dd/d(φ,θ,ψ),
+    # A_l[v, ang] = h T J_d, B_l[v, T] = h d, and c_l = h (-g e3 - T J_d ang̅) on the v rows, 0 elsewhere.
+    ang = x_lin[:, :N, 6:9]
+    thrust = u_lin[..., 0]
+    cf, sf = np.cos(ang[..., 0]), np.sin(ang[..., 0])
+    ct, st = np.cos(ang[..., 1]), np.sin(ang[..., 1])
+    cp, sp_ = np.cos(ang[..., 2]), np.sin(ang[..., 2])
+    jd = np.empty((B, N, 3, 3))  # d(R e3)/d(φ, θ, ψ), rows x, y, z
+    jd[..., 0, 0] = -cp * st * sf + sp_ * cf
+    jd[..., 1, 0] = -sp_ * st * sf - cp * cf
+    jd[..., 2, 0] = -ct * sf
+    jd[..., 0, 1] = cp * ct * cf
+    jd[..., 1, 1] = sp_ * ct * cf
+    jd[..., 2, 1] = -st * cf
+    jd[..., 0, 2] = -sp_ * st * cf + cp * sf
+    jd[..., 1, 2] = cp * st * cf + sp_ * sf
+    jd[..., 2, 2] = 0.0
+    d = np.stack([cp * st * cf + sp_ * sf, sp_ * st * cf - cp * sf, ct * cf], axis=-1)  # (B, N, 3)
+    hT = (h * thrust)[..., None, None]
+    vals[:, idx_a] = -(hT * jd).reshape(B, -1)
+    vals[:, idx_b] = -(h * d).reshape(B, -1)
+    c = np.zeros((B, N, NX))
+    c[..., 3:6] = -hT[..., 0] * np.einsum("bnij,bnj->bni", jd, ang)
+    c[..., 5] -= h * params.g
     lo[:, rb["dyn"]] = c.reshape(B, -1)
-    hi[:, rb["dyn"]] = c.reshape(B, -1)
-    # inputs (hard)
-    lo[:, rb["inputs"]] = np.tile(params.u_min, N)
-    hi[:, rb["inputs"]] = np.tile(params.u_max, N)
-    # slack >= 0
-    lo[:, rb["slack"]] = 0.0
-    # area: side 0 lower bound p_min, side 1 upper bound p_max
+    hi[:, rb["dyn"]] = lo[:, rb["dyn"]]
+    # area: side 0 lower bound p_min, side 1 upper bound p_max (stage 1 is fixed by x_0: left unbounded)
     area_lo = lo[:, rb["area"]].reshape(B, N, 3, 2)
     area_hi = hi[:, rb["area"]].reshape(B, N, 3, 2)
-    area_lo[..., 0] = data.p_min[:, None, :]
-    area_hi[..., 1] = data.p_max[:, None, :]
-    lo[:, rb["area"]] = area_lo.reshape(B, -1)
-    hi[:, rb["area"]] = area_hi.reshape(B, -1)
+    area_lo[:, 1:, :, 0] = data.p_min[:, None, :]
+    area_hi[:, 1:, :, 1] = data.p_max[:, None, :]
     # speed: tangent of the ball at the linearisation velocity (outer approximation, hence the margin)
     vbar = x_lin[:, 1:, 3:6]
-    vn = np.linalg.norm(vbar, axis=-1, keepdims=True)
-    nrm = np.where(vn > 1e-9, vbar / np.maximum(vn, 1e-9), np.array([1.0, 0.0, 0.0]))
+    vn = np.sqrt(np.einsum("bnk,bnk->bn", vbar, vbar))[..., None]
+    nrm = np.where(vn > 1e-9, vbar / np.maximum(vn, 1e-9), _EX)
     vals[:, layout.blocks["speed_v"]] = nrm.reshape(B, -1)
     hi[:, rb["speed"]] = data.v_limit
-    # obstacles: half-space tangent to the inflated disc at the point nearest the linearised position
-    if M:
-        d = x_lin[:, 1:, None, :2] - data.obstacles[:, None, :, :2]  # (B, N, M, 2)
-        dn = np.linalg.norm(d, axis=-1, keepdims=True)
-        n_obs = np.where(dn > 1e-9, d / np.maximum(dn, 1e-9), np.array([1.0, 0.0]))
+    # Stage 1 positions are p_0 + h v_0, fixed by the measured state whatever the inputs: a
+    # position constraint there cannot change the optimal (x, u) and would only force a slack
+    # (and hard, slow QPs) after plant-model mismatch. Its rows stay unbounded.
+    if M:  # obstacles: half-space tangent to the inflated disc at the point nearest the linearised position
+        dxy = x_lin[:, 1:, None, :2] - data.obstacles[:, None, :, :2]  # (B, N, M, 2)
+        dn = np.sqrt(np.einsum("bnmk,bnmk->bnm", dxy, dxy))[..., None]
+        n_obs = np.where(dn > 1e-9, dxy / np.maximum(dn, 1e-9), _EX[:2])
         vals[:, layout.blocks["obs_p"]] = n_obs.reshape(B, -1)
-        bound = data.obstacles[:, None, :, 2] + np.einsum("bnmk,bmk->bnm", n_obs, data.obstacles[..., :2])
-        used = np.broadcast_to(data.obstacle_used[:, None, :], bound.shape)
-        lo[:, rb["obstacle"]] = np.where(used, bound, -INF).reshape(B, -1)
-    # reciprocal: half-space tangent to the outer ellipsoid around the predicted neighbour
-    if J:
+        bound = data.obstacles[:, None, :, 2] + np.einsum("bnmk,bmk->bnm", n_obs[:, 1:], data.obstacles[..., :2])
+        obs_lo = lo[:, rb["obstacle"]].reshape(B, N, M)
+        obs_lo[:, 1:] = np.where(data.obstacle_used[:, None, :], bound, -INF)
+    if J:  # reciprocal: half-space tangent to the outer ellipsoid around the predicted neighbour
         th = data.theta_tilde[1:]  # (N, 3)
         pj = np.moveaxis(data.neighbours[:, :, 1:], 1, 2)  # (B, N, J, 3)
         y = (x_lin[:, 1:, None, :3] - pj) / th[None, :, None, :]
-        yn = np.linalg.norm(y, axis=-1, keepdims=True)
-        yhat = np.where(yn > 1e-9, y / np.maximum(yn, 1e-9), np.array([0.0, 0.0, 1.0]))
+        yn = np.sqrt(np.einsum("bnjk,bnjk->bnj", y, y))[..., None]
+        yhat = np.where(yn > 1e-9, y / np.maximum(yn, 1e-9), _EZ)
         a = yhat / th[None, :, None, :]  # gradient direction in p
         vals[:, layout.blocks["rec_p"]] = a.reshape(B, -1)
+        act = np.moveaxis(data.rec_active[:, :, 1:], 1, 2).copy()
+        act[:, 0] = False  # stage 1: fixed by x_0
         bound = 1.0 + np.einsum("bnjk,bnjk->bnj", a, pj)
-        act = np.moveaxis(data.rec_active[:, :, 1:], 1, 2)
         lo[:, rb["reciprocal"]] = np.where(act, bound, -INF).reshape(B, -1)
-
-    # Stage 1 positions are p_0 + h v_0, fixed by the measured state whatever the inputs: a
-    # position constraint there cannot change the optimal (x, u) and would only force a slack
-    # (and hard, slow QPs) after plant-model mismatch. Leave those rows unbounded.
-    lo[:, rb["area"]][:, :6] = -INF
-    hi[:, rb["area"]][:, :6] = INF
-    if M:
-        lo[:, rb["obstacle"].start : rb["obstacle"].start + M] = -INF
-    if J:
-        lo[:, rb["reciprocal"].start : rb["reciprocal"].start + J] = -INF
 
     # linear cost: -2 Q x_ref, -2 Qu u_ref, l1 on slacks
     q = np.empty((B, layout.n_var))
-    q[:, : layout.n_x] = -2.0 * (data.x_ref * np.asarray(w.q_diag)).reshape(B, -1)
+    q[:, : layout.n_x] = (-2.0 * np.asarray(w.q_diag) * data.x_ref).reshape(B, -1)
     q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
-    q[:, layout.s0 :] = np.tile(w.slack_l1 * np.asarray(w.slack_weights, float), N)
+    q[:, layout.s0 :] = q_slack
     return vals[:, layout.csc_perm], q, lo, hi
+
+
+_EX = np.array([1.0, 0.0, 0.0])
+_EZ = np.array([0.0, 0.0, 1.0])
