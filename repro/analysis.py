@@ -55,19 +55,25 @@ def run_metrics(s: Scenario, t, x, z, z_v, phase) -> RunMetrics:
         tp = tv = np.full(p.shape[:2], np.nan)
     else:
         tp, tv = metrics.tracking_errors(p, v, z, z_v)
+    single = s.n_agents == 1  # a lone UAV has no pairs and no formation edges
     return RunMetrics(
         t=np.asarray(t, float),
-        min_dij=metrics.min_pair_distance(p, theta) if s.n_agents > 1 else np.full(len(t), np.inf),
+        min_dij=np.full(len(t), np.inf) if single else metrics.min_pair_distance(p, theta),
         min_dim=metrics.min_obstacle_distance(p, obs, s.scenario.r_uav),
         min_clearance=metrics.min_obstacle_clearance(p, obs),
         eps_f=eps_f,
-        eps_f_per_edge=eps_f / n_edges,
+        eps_f_per_edge=eps_f / np.maximum(n_edges, 1.0),
         eps_v=metrics.velocity_error(v, np.asarray(s.scenario.v_star, float)),
         track_p=tp,
         track_v=tv,
-        max_pair_offset_error=metrics.max_pair_offset_error(p, offs),
+        max_pair_offset_error=np.zeros(len(t)) if single else metrics.max_pair_offset_error(p, offs),
         speed=np.linalg.norm(v, axis=-1),
     )
+
+
+def _finite(x) -> float | None:
+    """A JSON-safe number: None where the metric is undefined (no pairs, no obstacles)."""
+    return float(x) if np.isfinite(x) else None
 
 
 def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
@@ -81,11 +87,11 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
     return {
         "steps": int(u.shape[0]),
         "n_agents": int(s.n_agents),
-        "min_dij": float(np.min(m.min_dij)),
+        "min_dij": _finite(np.min(m.min_dij)),
         "t_min_dij": float(m.t[np.argmin(m.min_dij)]),
-        "min_dim": float(np.min(m.min_dim)) if np.isfinite(np.min(m.min_dim)) else None,
+        "min_dim": _finite(np.min(m.min_dim)),
         "t_min_dim": float(m.t[np.argmin(m.min_dim)]) if np.isfinite(np.min(m.min_dim)) else None,
-        "min_clearance": float(np.min(m.min_clearance)) if np.isfinite(np.min(m.min_clearance)) else None,
+        "min_clearance": _finite(np.min(m.min_clearance)),
         "collisions_uav": int(np.sum(m.min_dij <= 1.0)),
         "collisions_obstacle": int(np.sum(m.min_dim <= 0.0)),  # samples with d_im <= 0
         "final_eps_f": float(m.eps_f[-1]),

@@ -313,7 +313,7 @@ def _nested(value, tp, shape, where: str):
 def _bounds(value, meta, where: str):
     if not any(meta.get(k) is not None for k in ("gt", "ge", "lt", "le")):
         return
-    flat = np.array([x for x in _flatten(value)], dtype=float)
+    flat = list(_flatten(value))  # the values as written (ints stay ints in the message)
     for key, ok, text in (
         ("gt", lambda x, b: x > b, ">"),
         ("ge", lambda x, b: x >= b, ">="),
@@ -414,7 +414,10 @@ def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         return data
     if not isinstance(parent, str):
         raise ConfigError(f"{path}: extends: expected a file name (string), got {parent!r}")
-    return _merge(_resolve(path.parent / parent, seen + (path,)), data)
+    target = path.parent / parent
+    if not target.is_file():
+        raise ConfigError(f"{path}: extends = {parent!r}: {target} not found")
+    return _merge(_resolve(target, seen + (path,)), data)
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -544,7 +547,11 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
         Values replacing those of the file (``--set`` on the command line); VALUE is parsed as TOML.
     """
     path = Path(path)
-    data = apply_overrides(_resolve(path), overrides)
+    try:
+        data = apply_overrides(_resolve(path), overrides)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     return scenario_from_dict(data, source=str(path))
 
 

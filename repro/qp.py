@@ -19,16 +19,20 @@ init           9                 x_0 = measured state (local frame)
 dynamics       9 N               x_{l+1} - A_l x_l - B_l u_l = c_l (Euler, eq. 2, linearised)
 inputs         4 N               u_min <= u_l <= u_max (hard, eq. 17)
 slack          4 N               s >= 0
-area           6 N               p_min <= p_l +- s/scale <= p_max, l = 1..N (eq. 15)
+area           6 N               p_min <= p_l +- s/scale <= p_max, l = 2..N (eq. 15)
 speed          N                 n_l . v_l - s/scale <= v_max - margin (eq. 16, tangent)
-obstacle       M N               n . (L_o p_l - c_m) + s/scale >= r_o (eq. 12, tangent half-space)
-reciprocal     J N               a . (p_l - p_j[l]) + s/scale >= 1 (eq. 14, tangent half-space)
+obstacle       M N               n . (L_o p_l - c_m) + s/scale >= r_o, l = 2..N (eq. 12, tangent half-space)
+reciprocal     J N               a . (p_l - p_j[l]) + s/scale >= 1, flagged l >= 2 (eq. 14, tangent half-space)
 =============  ================  ======================================================
 
 Obstacle and reciprocal rows exist for ``M`` obstacle and ``J`` neighbour *slots* at every stage,
 whether used or not, so the pattern never changes (STYLE §5); unused rows get infinite bounds.
 In the paper's ``reciprocal_mode = "first"`` only the first flagged stage of each neighbour is
-given finite bounds. The Gauss-Newton Hessian ``P`` is constant.
+given finite bounds. Position rows of stage 1 stay unbounded: p_1 = p_0 + h v_0 is fixed by the
+measured state, so a constraint there could not change (x, u) and would only force a slack.
+Unbounded rows keep their (tangent) coefficients: zeroing them was measured to slow ADMM down,
+at the price that they enter OSQP's scaling (a ~1e-7 effect on the solution). The Gauss-Newton
+Hessian ``P`` is constant.
 
 Everything here is vectorised over a leading batch axis ``B`` (UAVs linearised together): the
 per-UAV path is the same code with ``B = 1``.

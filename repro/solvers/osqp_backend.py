@@ -95,7 +95,7 @@ class OSQPBackend:
         if budget != self._budget:
             self._prob.update_settings(max_iter=budget)
             self._budget = budget
-        res = self._prob.solve()
+        res = self._prob.solve(raise_error=False)  # a non-converged solve is data: the fallback takes it
         status = _status(res.info)
         seconds = float(res.info.solve_time) + float(res.info.update_time)
         if status is not QPStatus.SOLVED and self._fallback:

@@ -1,0 +1,199 @@
+"""Tests of repro.results: run directories (run.npz + meta.json), provenance, no pickle, atomic writes."""
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from repro import results
+from repro.analysis import summarize
+from repro.config import load_scenario
+from repro.errors import DataFormatError
+from repro.results import META_FILE, RUN_FILE, is_complete, load_run, read_meta, save_run
+from repro.simulate import SimResult, simulate
+from repro.solvers.osqp_backend import make_backend
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(ROOT / "configs" / "hexagon_short.toml")
+
+
+@pytest.fixture(scope="module")
+def result(scenario):
+    return simulate(scenario, make_backend, steps=40)  # 2 s of the hexagon
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory, scenario, result):
+    run_dir = tmp_path_factory.mktemp("runs") / "hexagon_short"
+    extra = {"wall_time_s": np.float64(1.5), "n_steps": np.int64(40), "flag": np.bool_(True),
+             "vec": np.arange(3)}  # numpy scalars and arrays must serialise to plain JSON
+    save_run(run_dir, result, scenario, summary=summarize(scenario, result), extra=extra)
+    return run_dir
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    dst.mkdir(parents=True)
+    for name in (RUN_FILE, META_FILE):
+        (dst / name).write_bytes((src / name).read_bytes())
+    return dst
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def test_round_trip_preserves_every_array(saved, result):
+    loaded, meta = load_run(saved)
+    assert isinstance(loaded, SimResult)
+    a, b = result.arrays(), loaded.arrays()
+    assert set(a) == set(b)
+    for name in a:
+        assert b[name].dtype == a[name].dtype, name
+        np.testing.assert_array_equal(b[name], a[name])  # lossless (npz stores the raw bytes)
+    assert loaded.info == result.info
+
+
+def test_meta_records_provenance(saved, scenario):
+    meta = read_meta(saved)
+    assert meta["format_version"] == results.FORMAT_VERSION
+    assert meta["config"] == scenario.to_dict()
+    assert meta["digest"] == scenario.digest()
+    assert meta["seed"] == scenario.scenario.seed
+    assert meta["scenario"] == scenario.name and meta["source"] == scenario.source
+    assert meta["versions"]["numpy"] == np.__version__ and "python" in meta["versions"]
+    assert isinstance(meta["git_revision"], str) and meta["git_revision"]
+    assert meta["summary"]["steps"] == 40 and meta["summary"]["n_agents"] == scenario.n_agents
+    assert meta["wall_time_s"] == 1.5 and meta["n_steps"] == 40
+    assert meta["flag"] is True and meta["vec"] == [0, 1, 2]
+    # the config in meta.json is plain data that rebuilds the same scenario
+    from repro.config import scenario_from_dict
+
+    assert scenario_from_dict(meta["config"]).digest() == scenario.digest()
+
+
+def test_is_complete_follows_the_digest(saved, scenario, tmp_path):
+    assert is_complete(saved, scenario)
+    changed = load_scenario(ROOT / "configs" / "hexagon_short.toml", overrides=["nmpc.horizon=11"])
+    assert not is_complete(saved, changed)
+    assert not is_complete(tmp_path / "nothing-here", scenario)
+    partial = _copy_run(saved, tmp_path / "partial")
+    (partial / RUN_FILE).unlink()
+    assert not is_complete(partial, scenario)
+
+
+def test_atomic_write_leaves_no_temporary_files(saved):
+    assert sorted(p.name for p in saved.iterdir()) == sorted([RUN_FILE, META_FILE])
+
+
+def test_failed_write_keeps_the_old_files_and_leaves_no_temporaries(saved, scenario, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "run")
+    before = {name: (run_dir / name).read_bytes() for name in (RUN_FILE, META_FILE)}
+
+    class Unwritable:
+        def __array__(self, *args, **kwargs):
+            raise RuntimeError("disk full (simulated)")
+
+    class BadResult:
+        info: dict = {}
+
+        def arrays(self):
+            return {"x": np.zeros(3), "y": Unwritable()}
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_run(run_dir, BadResult(), scenario)
+    assert sorted(p.name for p in run_dir.iterdir()) == sorted(before)  # no .tmp left behind
+    for name, data in before.items():
+        assert (run_dir / name).read_bytes() == data  # the previous run is intact
+
+
+def test_atomic_write_replaces_existing_file(tmp_path):
+    path = tmp_path / "a.json"
+    results.atomic_write_json(path, {"v": 1})
+    results.atomic_write_json(path, {"v": np.float32(2.5)})
+    assert json.loads(path.read_text()) == {"v": 2.5}
+    assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
+
+
+# --------------------------------------------------------------------------------------------------
+# Bad run directories give DataFormatError (never a traceback from json/numpy, never unpickling)
+
+
+def test_missing_meta_is_a_data_format_error(tmp_path):
+    with pytest.raises(DataFormatError, match="meta.json"):
+        load_run(tmp_path)
+
+
+def test_corrupted_meta_is_a_data_format_error(saved, scenario, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "run")
+    (run_dir / META_FILE).write_text('{"format_version": 1, "digest": ')  # truncated write
+    with pytest.raises(DataFormatError, match="not valid JSON"):
+        load_run(run_dir)
+    assert not is_complete(run_dir, scenario)
+    (run_dir / META_FILE).write_text("[1, 2, 3]")
+    with pytest.raises(DataFormatError, match="format_version"):
+        read_meta(run_dir)
+    (run_dir / META_FILE).write_text(json.dumps({"format_version": 999}))
+    with pytest.raises(DataFormatError, match="format_version 1"):
+        read_meta(run_dir)
+
+
+def test_missing_arrays_are_a_data_format_error(saved, result, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "run")
+    arrays = result.arrays()
+    arrays.pop("fallback")
+    np.savez(run_dir / RUN_FILE, **arrays)
+    with pytest.raises(DataFormatError, match="fallback"):
+        load_run(run_dir)
+
+
+class Canary:
+    """Unpickling this object creates a directory: proof that pickle data was executed."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (os.mkdir, (self.path,))
+
+
+def test_object_array_in_run_npz_is_refused_and_never_unpickled(saved, result, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "run")
+    canary = tmp_path / "unpickled"
+    arrays = result.arrays()
+    arrays["u"] = np.array([Canary(canary)], dtype=object)
+    np.savez(run_dir / RUN_FILE, **arrays)  # savez pickles object arrays
+    with pytest.raises(DataFormatError, match="run.npz"):
+        load_run(run_dir)
+    assert not canary.exists()
+    # positive control: the archive really does execute code when unpickled
+    with np.load(run_dir / RUN_FILE, allow_pickle=True) as z:
+        z["u"]
+    assert canary.exists()
+
+
+def test_pickle_instead_of_npz_is_refused(saved, tmp_path):
+    import pickle
+
+    run_dir = _copy_run(saved, tmp_path / "run")
+    canary = tmp_path / "unpickled"
+    (run_dir / RUN_FILE).write_bytes(pickle.dumps(Canary(canary)))
+    with pytest.raises(DataFormatError):
+        load_run(run_dir)
+    assert not canary.exists()
+
+
+def test_saved_npz_loads_without_pickle(saved):
+    with np.load(saved / RUN_FILE, allow_pickle=False) as z:
+        assert all(z[k].dtype != object for k in z.files)
+
+
+def test_result_dataclass_fields_are_all_saved(saved):
+    names = {f.name for f in dataclasses.fields(SimResult)} - {"info"}
+    with np.load(saved / RUN_FILE, allow_pickle=False) as z:
+        assert set(z.files) == names
