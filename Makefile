@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all figures test test-all check bench clean-results help
+.PHONY: all venv figures test test-all check bench clean-results
 
 all: figures
 
@@ -30,6 +30,15 @@ test-all: $(STAMP)
 ## check: Theorem 3.1 table for every topology of every config
 check: $(STAMP)
 	$(BIN)/repro check
+
+## bench: measured benchmarks -> BENCHMARKS.md, benchmarks.json, figures/bench_*.png (installs the [bench] extra)
+BENCH_STAMP := $(VENV)/.installed-bench
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(BIN)/repro bench all --json benchmarks.json --markdown BENCHMARKS.md --figures figures
 
 clean-results:
 	rm -rf results
