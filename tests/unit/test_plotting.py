@@ -1,0 +1,315 @@
+"""Structure tests of the figure functions and of ``repro figures`` (STYLE §8: artists, not pixels).
+
+One tiny closed loop (the short hexagon, 2 s) is simulated once for the module; the figures are
+checked against the arrays they were drawn from and against facts of SPEC §3.3 (roots, edge
+counts), never against stored images.
+"""
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from repro.analysis import RunMetrics, run_metrics  # noqa: E402
+from repro.cli import main  # noqa: E402
+from repro.commands import figures as cmd  # noqa: E402
+from repro.config import load_scenario  # noqa: E402
+from repro.errors import ConfigError  # noqa: E402
+from repro.plotting import figures as F  # noqa: E402
+from repro.plotting import style  # noqa: E402
+from repro.results import save_run  # noqa: E402
+from repro.simulate import simulate  # noqa: E402
+from repro.solvers.osqp_backend import make_backend  # noqa: E402
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+TINY = {"sim.duration": 2.0, "scenario.snapshot_times": [0.0, 1.0, 2.0]}
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    s = load_scenario(CONFIGS / "hexagon_short.toml", overrides=TINY)
+    res = simulate(s, make_backend)
+    return s, res, run_metrics(s, res.t, res.x, res.z, res.z_v, res.phase)
+
+
+@pytest.fixture(scope="module")
+def paper_scenarios():
+    return tuple(load_scenario(CONFIGS / f"scenarios/{name}.toml") for name in ("hexagon", "letters"))
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def _xy(line):
+    return np.column_stack([line.get_xdata(), line.get_ydata()])
+
+
+# --------------------------------------------------------------------------------------------------
+# style
+
+
+def test_save_writes_pdf_and_png_and_no_temporaries(tmp_path):
+    fig, ax = style.new_figure()
+    ax.plot([0, 1], [0, 1])
+    paths = style.save(fig, tmp_path / "out", "stem")
+    assert [p.name for p in paths] == ["stem.pdf", "stem.png"]
+    assert paths[0].read_bytes()[:5] == b"%PDF-"
+    assert paths[1].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(paths[1]) as im:  # 3.5 in wide at 200 dpi, minus the tight bounding box
+        assert 0.6 * 3.5 * style.PNG_DPI < im.size[0] <= 3.5 * style.PNG_DPI
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["stem.pdf", "stem.png"]
+
+
+def test_uav_colours_are_fixed_and_distinct():
+    assert style.uav_color(3) == style.uav_color(3) == style.uav_colors(9)[3]
+    assert len(set(style.uav_colors(10))) == 10
+    assert matplotlib.get_backend().lower() == "agg"
+
+
+# --------------------------------------------------------------------------------------------------
+# fig:Topology
+
+
+def test_topology_has_one_arrow_per_edge_and_the_spec_roots(paper_scenarios):
+    hexagon, letters = paper_scenarios
+    plot = F.topology([hexagon, letters])
+    assert [ax.get_title().split()[0] for ax in plot.axes] == ["hexagon", "M", "A", "S"]
+    phases = [hexagon.phases[0], *letters.phases]
+    for ax, ph in zip(plot.axes, phases, strict=True):
+        gids = sorted(p.get_gid() for p in ax.patches if (p.get_gid() or "").startswith("edge"))
+        assert gids == sorted(f"edge {s}->{d}" for s, d in ph.edges)
+    assert len(plot.artists["arrows"]) == 12 + 14 + 16 + 14  # SPEC §3.3 edge lists
+    # SPEC §3.3: the root is UAV 4 (hexagon centre) and UAV 5 in every letter, at offset (0, 0)
+    roots = plot.artists["roots"]
+    assert len(roots) == 4
+    assert all(np.allclose(_xy(r), 0.0) for r in roots)
+    assert [r.get_color() for r in roots] == [style.uav_color(3)] + [style.uav_color(4)] * 3
+    assert len(plot.artists["labels"]) == 7 + 3 * 9
+    assert "SPEC §3.3" in plot.artists["note"][0].get_text()
+
+
+# --------------------------------------------------------------------------------------------------
+# fig:UAV_Traj
+
+
+def test_trajectories_draw_each_path_obstacle_and_snapshot(tiny):
+    s, res, m = tiny
+    plot = F.trajectories(s, res, m)
+    ax = plot.axes[0]
+    assert len(plot.artists["paths"]) == s.n_agents
+    for i, line in enumerate(plot.artists["paths"]):
+        np.testing.assert_array_equal(_xy(line), res.x[:, i, :2])
+        assert line.get_color() == style.uav_color(i)
+    obs = s.obstacles_array()
+    assert [c.get_radius() for c in plot.artists["obstacles"]] == list(obs[:, 2])
+    inflated = [c.get_radius() for c in plot.artists["inflated"]]
+    np.testing.assert_allclose(inflated, obs[:, 2] + s.scenario.r_uav)
+    bodies = plot.artists["bodies"]
+    assert len(bodies) == 3 * s.n_agents  # snapshots at 0, 1 and 2 s
+    # Theta/2 bodies: two of them overlap exactly when d_ij < 1
+    assert (bodies[0].width, bodies[0].height) == pytest.approx(s.nmpc.theta[:2])
+    np.testing.assert_allclose([b.center for b in bodies[-s.n_agents:]], res.x[-1, :, :2])
+    assert len(plot.artists["shapes"]) == 3 * len(s.phases[0].polylines)
+    assert ax.get_aspect() == 1.0
+    assert ax.get_xlabel() == "$x$ [m]" and ax.get_ylabel() == "$y$ [m]"
+
+
+def test_paper_trajectories_wraps_a_long_run_into_rows(tiny):
+    s, res, m = tiny
+    stretched = dataclasses.replace(res, x=res.x * np.array([60.0, 1, 1, 1, 1, 1, 1, 1, 1]))  # > 100 m
+    wide = dataclasses.replace(s, scenario=dataclasses.replace(s.scenario, p_max=(200.0, 7.0, 3.5)))
+    plot = F.paper_trajectories([(s, res, m), (wide, stretched, m)])
+    x, obs = stretched.x[..., 0], s.obstacles_array()
+    right = max(x.max(), (obs[:, 0] + obs[:, 2]).max() + s.scenario.r_uav)
+    extent = right - min(x.min(), 0) + 2  # 1 m margins on both sides
+    rows = int(np.ceil(extent / 50.0))  # wrapped into rows of at most 50 m
+    assert rows >= 2 and len(plot.axes) == 1 + rows
+    assert f"part {rows}/{rows}" in plot.axes[-1].get_title(loc="left")
+    assert plot.axes[1].get_xlim()[0] == pytest.approx(min(x.min(), 0) - 1)
+
+
+# --------------------------------------------------------------------------------------------------
+# time series
+
+
+def test_safe_distance_thresholds_and_data(tiny):
+    s, res, m = tiny
+    plot = F.safe_distance(s, res, m)
+    (pair,), (obs,), (clear,) = plot.artists["pair"], plot.artists["obs"], plot.artists["clearance"]
+    np.testing.assert_array_equal(pair.get_ydata(), m.min_dij)
+    np.testing.assert_array_equal(obs.get_ydata(), m.min_dim)
+    np.testing.assert_array_equal(clear.get_ydata(), m.min_clearance)
+    assert list(plot.artists["pair_threshold"][0].get_ydata()) == [1.0, 1.0]
+    assert list(plot.artists["obs_threshold"][0].get_ydata()) == [0.0, 0.0]
+    assert plot.artists["pair_threshold"][0].get_linestyle() == "--"
+    assert plot.axes[1].get_xlabel() == "time $t$ [s]"
+    assert "[m]" in plot.axes[1].get_ylabel()
+
+
+def test_formation_error_is_eps_f_on_a_log_axis(tiny):
+    s, res, m = tiny
+    plot = F.formation_error(s, res, m)
+    np.testing.assert_array_equal(plot.artists["eps_f"][0].get_ydata(), m.eps_f)
+    assert plot.axes[0].get_yscale() == "log"
+    # C8 tolerance: 0.05 m per edge of the active graph (12 hexagon edges)
+    np.testing.assert_allclose(plot.artists["tolerance"][0].get_ydata(), 0.05 * 12)
+
+
+def test_velocity_error_has_one_line_per_uav(tiny):
+    s, res, m = tiny
+    plot = F.velocity_error(s, res, m)
+    lines = plot.artists["uav_lines"]
+    assert len(lines) == s.n_agents
+    for i, line in enumerate(lines):
+        eps_v = np.linalg.norm(res.x[:, i, 3:6] - s.scenario.v_star, axis=1)  # recomputed from the states
+        np.testing.assert_array_equal(line.get_ydata(), eps_v)
+        assert line.get_label() == f"UAV {i + 1}" and line.get_color() == style.uav_color(i)
+
+
+def _synthetic_metrics(s, t, min_dim):
+    n = s.n_agents
+    z1, zn = np.zeros_like(t), np.zeros((t.size, n))
+    return RunMetrics(t=t, min_dij=z1 + 2, min_dim=min_dim, min_clearance=min_dim + 0.3, eps_f=z1 + 1,
+                        eps_f_per_edge=z1 + 0.1, eps_v=zn + 0.1, track_p=zn, track_v=zn,
+                        max_pair_offset_error=z1, speed=zn)
+
+
+def test_contact_windows_and_phase_switches_are_marked(paper_scenarios):
+    _, letters = paper_scenarios
+    t = np.round(np.arange(0, 1801) * 0.05, 10)
+    # d_im below 1.5 m exactly on [10, 20] and [40, 45] s
+    min_dim = np.where(((t >= 10) & (t <= 20)) | ((t >= 40) & (t <= 45)), 0.2, 5.0)
+    m = _synthetic_metrics(letters, t, min_dim)
+    assert F.contact_windows(m) == [(10.0, 20.0), (40.0, 45.0)]
+    fig, ax = plt.subplots()
+    marks = F.mark_events(ax, letters, m)
+    assert len(marks["windows"]) == 2
+    vlines = [a for a in marks["switches"] if isinstance(a, matplotlib.lines.Line2D)]
+    assert [v.get_xdata()[0] for v in vlines] == [27.0, 54.0]  # SPEC §3.5 switch times M->A, A->S
+    no_obstacles = _synthetic_metrics(letters, t, np.full(t.size, np.inf))
+    assert F.contact_windows(no_obstacles) == []
+
+
+# --------------------------------------------------------------------------------------------------
+# crossing ablation, animation
+
+
+def test_crossing_ablation_title_states_the_finding(tiny):
+    s, res, m = tiny
+    colliding = dataclasses.replace(m, min_dij=np.minimum(m.min_dij, 0.5))
+    res_all = dataclasses.replace(res, n_reciprocal=res.n_reciprocal + 2)
+    plot = F.crossing_ablation({"first": (s, res, colliding), "all": (s, res_all, m)})
+    assert len(plot.artists["min_dij"]) == 2 and len(plot.artists["reciprocal"]) == 2
+    assert list(plot.artists["threshold"][0].get_ydata()) == [1.0, 1.0]
+    title = plot.artists["title"][0].get_text()
+    assert "but collides (min $d_{ij}$ 0.50)" in title
+    assert f'"all" stays safe ({m.min_dij.min():.2f})' in title
+    mean_first, mean_all = res.n_reciprocal.mean(), res.n_reciprocal.mean() + 2
+    assert (f"{mean_all / mean_first:.1f}× fewer" if mean_first > 0 else "uses no reciprocal") in title
+    np.testing.assert_allclose(plot.artists["reciprocal"][1].get_ydata(), res_all.n_reciprocal.mean(axis=1))
+
+
+def test_animate_writes_a_gif_with_the_requested_frames(tiny, tmp_path):
+    s, res, _ = tiny
+    paths = F.animate(s, res, tmp_path / "anim.gif", max_frames=5)
+    assert paths[0] == tmp_path / "anim.gif"
+    with Image.open(paths[0]) as im:
+        assert im.n_frames == 5
+    assert not list(tmp_path.glob(".*"))  # no temporary left behind
+
+
+# --------------------------------------------------------------------------------------------------
+# manifest and command
+
+
+def test_the_real_manifest_loads_and_resolves(tmp_path):
+    man = cmd.load_manifest(CONFIGS / "figures.toml")
+    assert set(man.runs) == {"hexagon", "letters", "letters_first", "hardware", "crossing_first",
+                             "crossing_all"}
+    stems = {f.stem for f in man.figures}
+    assert {"fig_Topology", "fig_UAV_Traj", "fig_safe_distance", "fig_formation_error",
+            "fig_velocity_tracking_error", "fig_crossing_ablation", "anim_hexagon", "anim_letters"} <= stems
+    spec = man.runs
+    modes = {name: load_scenario(spec[name].config, overrides=list(spec[name].overrides)).nmpc.reciprocal_mode
+             for name in ("crossing_first", "crossing_all", "letters_first")}
+    assert modes == {"crossing_first": "first", "crossing_all": "all", "letters_first": "first"}
+    figs, runs = cmd.select(man, ["fig_crossing_ablation"])
+    assert [f.stem for f in figs] == ["fig_crossing_ablation"] and runs == {"crossing_first", "crossing_all"}
+    figs, runs = cmd.select(man, ["hexagon"])
+    assert {f.stem for f in figs} == {"anim_hexagon"} and runs == {"hexagon"}
+    (replay,) = [f for f in man.figures if f.uses == "log"]  # the hardware figures come from the replayed log
+    assert replay.log.is_file() and replay.replay_config.is_file() and replay.runs == ()
+
+
+@pytest.mark.parametrize("figure, message", [
+    ('kind = "nope"\nruns = ["a"]', "unknown kind"),
+    ('kind = "trajectories"\nruns = ["b"]', r"\['b'\] not defined in \[\[runs\]\]"),
+    ('kind = "trajectories"\nruns = ["a"]\ncolour = "red"', r"unknown keys \['colour'\]"),
+])
+def test_manifest_errors_name_the_problem(tmp_path, figure, message):
+    text = f'[[runs]]\nname = "a"\nconfig = "x.toml"\n\n[[figures]]\nstem = "f"\n{figure}\n'
+    (tmp_path / "m.toml").write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        cmd.load_manifest(tmp_path / "m.toml")
+
+
+def test_cli_draws_the_per_run_figures_of_a_saved_run(tiny, tmp_path, capsys):
+    s, res, _ = tiny
+    run_dir = save_run(tmp_path / "tiny", res, s)
+    out = tmp_path / "figs"
+    assert main(["figures", str(run_dir), "--out", str(out), "--no-anim"]) == 0
+    written = sorted(p.name for p in out.iterdir())
+    expected = sorted(f"tiny_{suffix}.{ext}" for suffix, kind in cmd.PER_RUN if kind != "animation"
+                      for ext in ("pdf", "png"))
+    assert written == expected
+    text = capsys.readouterr().out
+    assert "tiny_traj" in text and "total wall time" in text
+
+
+def test_cli_all_reuses_a_finished_run_from_the_manifest(tiny, tmp_path, capsys):
+    s, res, _ = tiny
+    save_run(tmp_path / "results" / "tiny", res, s)  # the same resolved config: nothing is simulated
+    sets = ", ".join(f'"{k}={v}"' for k, v in TINY.items())
+    config = (CONFIGS / "hexagon_short.toml").as_posix()
+    (tmp_path / "m.toml").write_text(
+        f'[[runs]]\nname = "tiny"\nconfig = "{config}"\nset = [{sets}]\n\n'
+        '[[figures]]\nstem = "fig_safe_distance"\nkind = "safe_distance"\nruns = ["tiny"]\n')
+    code = main(["figures", "--all", "--manifest", str(tmp_path / "m.toml"), "--out", str(tmp_path / "figs"),
+                 "--results", str(tmp_path / "results"), "--no-progress"])
+    assert code == 0
+    assert "reused" in capsys.readouterr().out
+    written = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert written == {"fig_safe_distance.pdf", "fig_safe_distance.png"}
+
+
+def test_report_is_written_through_the_claims_module(tmp_path):
+    # no saved runs under results_root: the run-based claims are reported as not evaluated, the rest are
+    path = cmd.write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "no_runs",
+                            claims_path=CONFIGS.parent / "paper_check" / "claims.toml")
+    text = path.read_text()
+    assert "| C1 |" in text and "| C6 |" in text and "| C20 |" in text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["REPORT.md"]
+
+
+def test_cli_needs_either_a_run_dir_or_all(tmp_path, capsys):
+    assert main(["figures", "--out", str(tmp_path)]) == 2
+    assert "either a RUN_DIR" in capsys.readouterr().err
+
+
+def test_command_module_does_not_import_matplotlib():
+    # repro.cli imports every command to build its parser: `repro check` must not pay for matplotlib
+    code = "import sys, repro.commands.figures; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
