@@ -51,7 +51,7 @@ __all__ = [
     "SETTLE_TIME_S",
 ]
 
-EXTENSION_MODULES: tuple[str, ...] = ("repro.claims_sim",)
+EXTENSION_MODULES: tuple[str, ...] = ("repro.claims_sim", "repro.claims_replay")
 """Modules that register further evaluators with :func:`claim`; imported by :func:`evaluate`."""
 
 _SPEC_FIELDS = {"id", "where", "statement", "tolerance", "needs"}

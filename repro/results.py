@@ -15,15 +15,14 @@ an unchanged config reuses its results.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import subprocess
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from repro import atomic as _atomic
 from repro.errors import DataFormatError
 
 RUN_FILE = "run.npz"
@@ -31,23 +30,9 @@ META_FILE = "meta.json"
 FORMAT_VERSION = 1
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file + rename)."""
-    _atomic_write_bytes(Path(path), lambda fh: fh.write(text.encode()))
+    _atomic.atomic_write_text(path, text)
 
 
 def atomic_write_json(path: str | Path, data: Any) -> None:
@@ -96,7 +81,7 @@ def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None,
     """Write ``result`` (a SimResult) and its provenance to ``run_dir``; returns the directory."""
     run_dir = Path(run_dir)
     arrays = result.arrays()
-    _atomic_write_bytes(run_dir / RUN_FILE, lambda fh: np.savez_compressed(fh, **arrays))
+    _atomic.atomic_write(run_dir / RUN_FILE, lambda fh: np.savez_compressed(fh, **arrays))
     meta = {
         "format_version": FORMAT_VERSION,
         "scenario": scenario.name,

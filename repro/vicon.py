@@ -58,13 +58,10 @@ quaternions to 1e-8 per component (compared up to sign). Frame numbers and rates
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
-import os
 import re
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -72,6 +69,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from repro.atomic import atomic_write_text
 from repro.errors import ConfigError, DataFormatError, ShapeError
 
 __all__ = [
@@ -906,18 +904,7 @@ def interpolate_gaps(log: ViconLog, max_gap_s: float) -> ViconLog:
 
 def _write_atomic(path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, text)
 
 
 def _frames_for_writing(times_or_frames, rate_hz: float, start_frame: int) -> np.ndarray:

@@ -29,22 +29,20 @@ Edge module: imports matplotlib (through :mod:`repro.plotting.style`, which forc
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Patch
 from matplotlib.transforms import ScaledTranslation
 
 from repro.analysis import RunMetrics
+from repro.atomic import atomic_path
 from repro.config import Phase, Scenario
+from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.simulate import SimResult
 from repro.topology import Digraph
 
@@ -885,18 +883,10 @@ def _write_movie(fig, draw, frames, path: Path, writer, dpi: float) -> Path:
     One canvas draw per frame (``writer.grab_frame``); FuncAnimation would draw each frame two
     or three times.
     """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        with plt.rc_context({"savefig.bbox": None}), writer.saving(fig, tmp, dpi):  # fixed frame size
-            for k in frames:
-                draw(int(k))
-                writer.grab_frame()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, plt.rc_context({"savefig.bbox": None}), writer.saving(fig, str(tmp), dpi):
+        for k in frames:  # fixed frame size
+            draw(int(k))
+            writer.grab_frame()
     return path
 
 

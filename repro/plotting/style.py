@@ -10,11 +10,11 @@ so re-drawing unchanged data gives identical PDF bytes.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
+
+from repro.atomic import atomic_path
 
 matplotlib.use("Agg")  # before pyplot: no display, same output on every machine
 
@@ -120,14 +120,7 @@ def save(fig, out_dir: str | Path, stem: str, formats: tuple[str, ...] = ("pdf",
     paths = []
     for fmt in formats:
         path = out_dir / f"{stem}.{fmt}"
-        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fig.savefig(fh, format=fmt, **_FORMATS.get(fmt, {}))
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; figures are meant to be shared
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=fmt, **_FORMATS.get(fmt, {}))
         paths.append(path)
     return paths
