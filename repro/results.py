@@ -14,6 +14,7 @@ an unchanged config reuses its results.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import subprocess
@@ -77,6 +78,23 @@ def versions() -> dict[str, str]:
     return out
 
 
+#: modules whose code determines a run's numbers (edges such as plotting and the CLI do not)
+_CORE = ("agent", "analysis", "config", "dynamics", "ellipsoid", "flatness", "metrics", "qp", "reference", "rti",
+         "simulate", "theory", "topology", "faults", "solvers/osqp_backend", "solvers/clarabel_backend",
+         "solvers/status")
+
+
+def code_digest() -> str:
+    """Hash of the numerical core's source: a run is reused only if its config *and* this are unchanged."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in _CORE:
+        path = root / f"{name}.py"
+        if path.exists():
+            h.update(name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None, extra: dict | None = None) -> Path:
     """Write ``result`` (a SimResult) and its provenance to ``run_dir``; returns the directory."""
     run_dir = Path(run_dir)
@@ -87,6 +105,7 @@ def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None,
         "scenario": scenario.name,
         "source": scenario.source,
         "digest": scenario.digest(),
+        "code_digest": code_digest(),
         "seed": scenario.scenario.seed,
         "config": scenario.to_dict(),
         "versions": versions(),
@@ -142,4 +161,5 @@ def is_complete(run_dir: str | Path, scenario) -> bool:
         meta = read_meta(run_dir)
     except DataFormatError:
         return False
-    return meta.get("digest") == scenario.digest() and (Path(run_dir) / RUN_FILE).exists()
+    return (meta.get("digest") == scenario.digest() and meta.get("code_digest") == code_digest()
+            and (Path(run_dir) / RUN_FILE).exists())
