@@ -88,9 +88,12 @@ def render_markdown(result: dict) -> str:
         if "per_uav" in single and "full_sqp" in single:
             rti, sqp = single["per_uav"]["cost"], single["full_sqp"]["cost"]
             lines += ["", f"RTI closed-loop cost on *single* is {100 * (rti / sqp - 1):+.2f} % against our full "
-                      "SQP (iterated to convergence) in the same run. Reference numbers quoted by the issue "
-                      "(other software, not run here): acados SQP_RTI 8586, CasADi+IPOPT 8132.5."]
+                      "SQP (iterated to convergence) in the same run."]
         lines.append("")
+    if "suite" in result:
+        from repro import bench_suite
+
+        lines.append(bench_suite.render_markdown_sections(result["suite"]))
     if "scale" in result:
         lines += ["## Swarm scaling (`repro bench scale`)", ""]
         rows = result["scale"].get("rows", [])
@@ -117,6 +120,10 @@ def run(args) -> int:
             ns = (7, 25) if args.quick else (7, 25, 50, 100)
             result["scale"] = scale.scale_benchmark(ns=ns)
             scale.plot_scale(result["scale"], args.figures)
+    if args.which == "all":
+        from repro import bench_suite
+
+        result["suite"] = bench_suite.bench_all(quick=args.quick, figures_dir=args.figures)
     if args.json_path:
         atomic_write_json(args.json_path, result)
     md = render_markdown(result)

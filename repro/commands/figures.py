@@ -323,12 +323,20 @@ def run(args) -> int:
         raise ConfigError("repro figures: give either a RUN_DIR (one run's figures) or --all "
                           "(the whole manifest)")
     opts = {"no_anim": args.no_anim, "anim_frames": args.anim_frames, "debug": getattr(args, "debug", False)}
+    opts["_counts"] = {"simulated": 0, "reused": 0}
     if args.run_dir is not None:
         status, table = _draw_one_run(Path(args.run_dir), Path(args.out), opts)
     else:
         status, table = _draw_manifest(args, opts)
     _print_table(table)
-    print(f"total wall time {time.perf_counter() - t0:.1f} s")
+    wall = time.perf_counter() - t0
+    print(f"total wall time {wall:.1f} s")
+    if args.run_dir is None and not args.only:  # the whole pipeline: BENCHMARKS.md quotes it
+        from repro.results import atomic_write_json
+
+        atomic_write_json(Path(args.results) / "figures_wall_time.json",
+                          {"wall_time_s": wall, "runs_simulated": opts["_counts"]["simulated"],
+                           "runs_reused": opts["_counts"]["reused"], "command": "make figures"})
     return status
 
 
@@ -378,6 +386,7 @@ def _draw_manifest(args, opts: dict):
             run_dir, reused = run_scenario(s, results_root / name, force=True, progress=not args.no_progress)
             loaded[name] = load_case(run_dir, name)
         wall = time.perf_counter() - t1
+        opts["_counts"]["reused" if reused else "simulated"] += 1
         sim_s = loaded[name].meta.get("summary", {}).get("wall_time_s")
         if reused and sim_s:
             how = f"reused     {run_dir}  ({wall:.1f} s; simulated earlier in {sim_s:.1f} s)"

@@ -1,0 +1,149 @@
+"""Smoke and logic tests of repro.bench_suite on tiny inputs (no full benchmark run)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from repro import bench_suite
+
+
+def _row(median, p95, cost, **extra):
+    return {"median_ms": median, "p95_ms": p95, "max_ms": p95, "cost": cost, "failed_solves": 0,
+            "max_slack": 0.0, "min_clearance_m": 0.1, "min_dij": 1.2, "median_iterations": 10.0,
+            "time_ratio_to_ours": 1.0, "cost_ratio_to_converged": 1.0, **extra}
+
+
+def _comparison():
+    """Synthetic solver comparison with known ratios: batched RTI 30x faster than IPOPT on hexagon,
+    SQP +0.1 % (single) and +1 % (hexagon) in cost, one p95/median of 4."""
+    return {
+        "single": {"rti": _row(0.2, 0.5, 105.6), "full_sqp": _row(2.0, 4.0, 100.1),
+                   "ipopt": _row(3.0, 5.0, 100.0)},
+        "hexagon": {"rti_batched": _row(0.1, 0.4, 52.0), "full_sqp": _row(1.0, 2.0, 50.5),
+                    "ipopt": _row(3.0, 6.0, 50.0)},
+        "notes": ["acados: not installed here"],
+    }
+
+
+def test_median_run_keeps_the_median_repeat():
+    medians = iter([3.0, 1.0, 2.0])
+
+    def run():
+        m = next(medians)
+        return {"median_ms": m, "p95_ms": {3.0: 6.0, 1.0: 4.0, 2.0: 9.0}[m], "tag": m}
+
+    out = bench_suite.median_run(run, 3)
+    assert out["tag"] == 2.0
+    assert out["p95_ms"] == 6.0  # median of the repeats' p95, not the kept run's own
+    assert out["repeat_median_ms"] == [3.0, 1.0, 2.0]
+    assert out["repeat_p95_ms"] == [6.0, 4.0, 9.0]
+
+
+def test_interleaved_alternates_the_solvers():
+    calls = []
+
+    def make(key, medians):
+        it = iter(medians)
+
+        def run():
+            calls.append(key)
+            m = next(it)
+            return {"median_ms": m, "p95_ms": m}
+
+        return run
+
+    out = bench_suite.interleaved({"a": make("a", [5.0, 1.0, 3.0]), "b": make("b", [2.0, 2.5, 9.0])}, 3)
+    assert calls == ["a", "b"] * 3
+    assert out["a"]["median_ms"] == 3.0 and out["b"]["median_ms"] == 2.5
+
+
+def test_targets_report_met_and_missed_with_margins():
+    t = {r["id"]: r for r in bench_suite.evaluate_targets(_comparison())}
+    assert t["rti_speedup"]["met"] is True
+    assert t["rti_speedup"]["value"] == pytest.approx(30.0)  # 3.0 / 0.1
+    assert t["rti_speedup_single"]["met"] is False  # 3.0 / 0.2 = 15 < 20
+    assert t["sqp_cost_single"]["met"] is True and t["sqp_cost_single"]["value"] == pytest.approx(0.001)
+    assert t["sqp_cost_hexagon"]["met"] is False  # +1 % > 0.5 %
+    assert t["sqp_speed_single"]["met"] is True  # 2.0 < 3.0 ms
+    assert t["rti_cost_single"]["met"] is None and t["rti_cost_single"]["by"] == "+5.60 %"
+    assert t["p95_hexagon_rti_batched"]["met"] is False and "1.3x over" in t["p95_hexagon_rti_batched"]["by"]
+    assert t["p95_single_rti"]["met"] is True  # 2.5
+    assert not any(k.startswith("p95_") and "ipopt" in k for k in t)  # targets are about our paths
+
+
+def test_pipeline_wall_time_reads_the_file_or_says_not_measured(tmp_path):
+    missing = bench_suite.pipeline_wall_time(tmp_path / "none.json")
+    assert missing["measured"] is False and "not measured" in missing["note"]
+    f = tmp_path / "w.json"
+    f.write_text(json.dumps({"wall_time_s": 123.4, "command": "make figures"}))
+    got = bench_suite.pipeline_wall_time(f)
+    assert got["measured"] and got["wall_time_s"] == 123.4 and got["command"] == "make figures"
+    f.write_text(json.dumps({"wall_time_s": "soon"}))
+    assert bench_suite.pipeline_wall_time(f)["measured"] is False
+
+
+def _result():
+    return {
+        "ipopt_options": {"tol": 1e-8},
+        "solver_comparison": _comparison(),
+        "targets": bench_suite.evaluate_targets(_comparison()),
+        "horizon_scaling": {"rows": [
+            {"horizon": n, "solver": s, "median_ms": t * n, "p95_ms": 2 * t * n, "cost": c,
+             "failed_solves": 0}
+            for n in (5, 10) for s, t, c in (("rti", 0.02, 106.0), ("ipopt", 0.3, 100.0))]},
+        "reciprocal_modes": {"config": "crossing.toml", "rows": [
+            {"mode": m, "steps": 10, "n_agents": 6, "constraints_per_qp_mean": k,
+             "constraints_per_qp_max": 2 * int(k),
+             "median_ms": 0.3, "p95_ms": 0.6, "median_iterations": 20.0, "min_dij": d, "max_slack": 0.0,
+             "failed_solves": 0, "fallbacks": 0} for m, k, d in (("first", 1.0, 0.4), ("all", 3.0, 1.05))]},
+        "pipeline": {"measured": False, "note": "not measured (x)"},
+    }
+
+
+def test_markdown_sections_render_every_table():
+    md = bench_suite.render_markdown_sections(_result())
+    for heading in ("## Solver comparison", "### Targets", "## Horizon scaling", "## Constraint handling",
+                    "## Whole pipeline"):
+        assert heading in md
+    assert "30.0x measured" in md and "**no**" in md
+    assert "not measured (x)" in md
+    assert "| all | 10 x 6 | 3.00 / 6 |" in md
+
+
+def test_plots_are_written(tmp_path):
+    paths = bench_suite.plot_all(_result(), tmp_path)
+    names = sorted(p.rsplit("/", 1)[-1] for p in paths)
+    assert names == ["bench_horizon_scaling.png", "bench_reciprocal_modes.png", "bench_solver_comparison.png"]
+    assert all((tmp_path / n).stat().st_size > 0 for n in names)
+
+
+def test_profile_partitions_the_step_time():
+    prof = bench_suite.profile_single(quick=True)
+    assert prof["samples"] == 25
+    # controller_other is the step time minus the timed parts, so the shares add up to 1 unless a timed
+    # part exceeded the step (clipped at 0, impossible for nested timers): exact up to rounding
+    assert sum(prof["fractions"].values()) == pytest.approx(1.0, abs=1e-9)
+    assert prof["fractions"]["osqp_solve"] > 0.0 and prof["fractions"]["linearise"] > 0.0
+    assert prof["median_osqp_iterations"] >= 1
+
+
+def test_reciprocal_modes_rows_follow_the_modes():
+    out = bench_suite.reciprocal_modes(modes=("first", "all"), steps=3)
+    assert [r["mode"] for r in out["rows"]] == ["first", "all"]
+    for r in out["rows"]:
+        assert r["steps"] == 3 and r["n_agents"] == 6
+        assert 0 <= r["constraints_per_qp_mean"] <= r["constraints_per_qp_max"]
+        assert np.isfinite(r["min_dij"]) and r["failed_solves"] == 0
+
+
+def test_without_ipopt_the_converged_reference_is_our_full_sqp():
+    comp = _comparison()
+    for case in ("single", "hexagon"):
+        del comp[case]["ipopt"]
+    ids = {t["id"] for t in bench_suite.evaluate_targets(comp)}
+    assert not any(i.startswith(("rti_speedup", "sqp_")) for i in ids)  # nothing to compare against
+    md = bench_suite.render_markdown_sections({"solver_comparison": comp})
+    assert "our full SQP's (IPOPT not run here)" in md
