@@ -50,7 +50,7 @@ import numpy as np
 from repro import dynamics
 from repro.errors import ConfigError
 from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
-from repro.rti import ControllerInput, ControllerOutput, RTIController, StepStats
+from repro.rti import ControllerInput, ControllerOutput, RTIController
 from repro.solvers.status import QPStatus
 
 __all__ = [
@@ -331,30 +331,8 @@ class IpoptController(RTIController):
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
         """Solve every UAV's NLP to convergence; apply the first input (hold the shifted plan on failure)."""
-        self._check(inp)
         B, N, lay = self.B, self.N, self.layout
-        origin = inp.x[:, :3].copy()
-        x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
-        x_bar[:, 0] = inp.x
-        steps = np.arange(N + 1)[None, None, :, None] * self.h
-        pred = inp.others_p[:, :, None, :] + steps * inp.others_v[:, :, None, :]
-        rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
-
-        def local(p):
-            return p - origin.reshape((B,) + (1,) * (p.ndim - 2) + (3,))
-
-        x0 = inp.x.copy()
-        x0[:, :3] = 0.0
-        x_ref = inp.x_ref.copy()
-        x_ref[..., :3] = local(x_ref[..., :3])
-        obst = inp.obstacles.copy()
-        obst[..., :2] -= origin[:, None, :2]
-        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin,
-                      p_max=self.p_max - origin, v_limit=self.v_limit, obstacles=obst,
-                      obstacle_used=inp.obstacle_used, neighbours=local(pred), rec_active=rec_active,
-                      theta_tilde=self.theta_tilde)
-        x_lin = x_bar.copy()
-        x_lin[..., :3] = local(x_lin[..., :3])
+        origin, data, x_lin, u_bar, rec_active = self.prepare(inp)
         if self._s_plan is None:
             s_bar = np.zeros((B, N, NS))
         else:
@@ -376,18 +354,13 @@ class IpoptController(RTIController):
                 self._lam[b] = self.ocp.shift_multipliers(r["lam_g"], r["lam_x"])
             else:
                 self._lam[b] = None
-        x_sol, u_sol, s_sol = (a.copy() for a in lay.split(w_sol))
-        failed = np.array([not s.usable for s in status])
-        s_sol[failed] = 0.0  # failed members keep the shifted plan (w0), as RTIController's hold_last
-        x_sol[..., :3] += origin[:, None, :]
-        self._x_plan, self._u_plan, self._s_plan = x_sol, u_sol, s_sol
-        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
-        fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
-        stats = StepStats(status=status, iterations=iters, sqp_iterations=iters, solve_time_s=times,
-                          max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=np.zeros(B, bool))
-        u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)
-        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
+        out = self.finish(origin, w_sol, (x_lin, u_bar), status, rec_active, iterations=iters,
+                          sqp_iterations=iters, solve_time_s=times, fallback=np.zeros(B, bool))
+        failed = out.stats.failed
+        s_sol = lay.split(w_sol)[2].copy()
+        s_sol[failed] = 0.0  # failed members keep the shifted plan, as RTIController's hold_last
+        self._s_plan = s_sol
+        return out
 
 
 @contextlib.contextmanager

@@ -169,10 +169,18 @@ class RTIController:
         first[b, j, lc[b, j]] = True
         return first
 
-    def step(self, inp: ControllerInput) -> ControllerOutput:
-        """Solve one control step for the whole batch."""
+    def prepare(self, inp: ControllerInput):
+        """Shift the previous plan, run the collision check and build the step's QP data (local frame).
+
+        Returns
+        -------
+        origin : (B, 3)  the local frame's origin (each UAV's measured position)
+        data : QPData
+        x_lin, u_lin : (B, N+1, 9), (B, N, 4)  the shifted plan in the local frame
+        rec_active : (B, J, N+1) bool  the constrained (neighbour, stage) pairs
+        """
         self._check(inp)
-        B, N, lay = self.B, self.N, self.layout
+        B, N = self.B, self.N
         origin = inp.x[:, :3].copy()
         x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
         x_bar[:, 0] = inp.x
@@ -194,9 +202,41 @@ class RTIController:
                       neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde)
         x_lin = x_bar.copy()
         x_lin[..., :3] = local(x_lin[..., :3])
-        u_lin = u_bar.copy()
-        shift_x, shift_u = x_lin.copy(), u_lin.copy()
+        return origin, data, x_lin, u_bar, rec_active
 
+    def finish(self, origin, w_sol, shifted, status, rec_active, *, iterations, sqp_iterations, solve_time_s,
+               fallback) -> ControllerOutput:
+        """Apply the failure policy, store the plan (absolute frame) and assemble the step's output.
+
+        ``w_sol`` (B, n_var) holds each member's solution in its local frame; ``shifted`` the shifted
+        plan ``(x, u)`` that failed members fall back to.
+        """
+        B, lay = self.B, self.layout
+        x_sol, u_sol, s_sol = (a.copy() for a in lay.split(w_sol))
+        failed = np.array([not st.usable for st in status])
+        if failed.any():
+            if self.solver.on_failure == "raise":
+                b = int(np.argmax(failed))
+                raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
+                                    f"{iterations[b]} iterations; set solver.on_failure = \"hold_last\" to apply "
+                                    "the shifted previous plan instead, or raise solver.max_iter")
+            x_sol[failed], u_sol[failed], s_sol[failed] = shifted[0][failed], shifted[1][failed], 0.0
+            self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
+        x_sol[..., :3] += origin[:, None, :]
+        self._x_plan, self._u_plan = x_sol, u_sol
+        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
+        fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
+        u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)  # hard box, exactly
+        stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
+                          solve_time_s=solve_time_s, max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
+                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
+        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
+
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        """Solve one control step for the whole batch (RTI: one QP; ``mode = "sqp"``: to convergence)."""
+        B, lay = self.B, self.layout
+        origin, data, x_lin, u_lin, rec_active = self.prepare(inp)
+        shifted = (x_lin.copy(), u_lin.copy())
         status: list[QPStatus] = [QPStatus.SOLVED] * B
         iters = np.zeros(B, dtype=np.int64)
         sqp_iters = np.zeros(B, dtype=np.int64)
@@ -224,26 +264,6 @@ class RTIController:
                     active[b] = False
             if not active.any():
                 break
-            x_lin, u_lin, _ = lay.split(w_sol)
-            x_lin, u_lin = x_lin.copy(), u_lin.copy()
-
-        x_sol, u_sol, s_sol = lay.split(w_sol)
-        x_sol, u_sol, s_sol = x_sol.copy(), u_sol.copy(), s_sol.copy()
-        failed = np.array([not s.usable for s in status])
-        if failed.any():
-            if self.solver.on_failure == "raise":
-                b = int(np.argmax(failed))
-                raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
-                                    f"{iters[b]} OSQP iterations; set solver.on_failure = \"hold_last\" to apply "
-                                    "the shifted previous plan instead, or raise solver.max_iter")
-            x_sol[failed], u_sol[failed], s_sol[failed] = shift_x[failed], shift_u[failed], 0.0
-            self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
-        x_sol[..., :3] += origin[:, None, :]
-        self._x_plan, self._u_plan = x_sol, u_sol
-        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
-        fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
-        u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)  # hard box, exactly
-        stats = StepStats(status=status, iterations=iters, sqp_iterations=sqp_iters, solve_time_s=times,
-                          max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
-        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
+            x_lin, u_lin, _ = (a.copy() for a in lay.split(w_sol))
+        return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
+                           solve_time_s=times, fallback=fallback)
