@@ -148,10 +148,22 @@ class FaultConfig:
     position_noise_std: float = _f(0.0, ge=0, doc="measurement noise on p [m]")
     velocity_noise_std: float = _f(0.0, ge=0, doc="measurement noise on v [m/s]")
     delay_steps: int = _f(0, ge=0, doc="measurement delay [control steps]")
-    drop_probability: float = _f(0.0, ge=0, le=1, doc="probability a neighbour measurement is lost")
+    drop_probability: float = _f(0.0, ge=0, le=1, doc="probability a neighbour measurement is lost (the UAV "
+                                 "keeps its last estimate and ages it by constant-velocity prediction)")
+    delay_compensation: bool = _f(False, doc="predict delayed measurements forward: own state by the model with "
+                                  "the inputs applied since, others by constant velocity")
     mismatch_tau: float = _f(0.0, gt=-1, doc="plant tau = model tau x (1 + mismatch)")
     mismatch_k: float = _f(0.0, gt=-1, doc="plant K = model K x (1 + mismatch)")
     mismatch_drag: float = _f(0.0, gt=-1, doc="plant drag = model drag x (1 + mismatch)")
+    stop_uav: int = _f(0, ge=0, doc="UAV (1-based id) that fails at stop_time; 0 = none")
+    stop_time: float = _f(0.0, ge=0, doc="time the UAV fails [s]")
+    stop_mode: Literal["hover", "dropout"] = _f(
+        "hover", doc="hover: hover-hold where it failed, still heard by its graph neighbours; dropout: frozen in "
+                     "place and removed from the formation graph; both stay visible to the others' sensing")
+    gust_start: float = _f(0.0, ge=0, doc="start of the 1 - cos wind gust [s]")
+    gust_duration: float = _f(0.0, ge=0, doc="gust duration [s]; 0 = no gust")
+    gust_accel: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), doc="peak additive acceleration on every UAV "
+                                       "[m/s^2]")
 
 
 @dataclass(frozen=True)
@@ -531,6 +543,13 @@ def validate(s: Scenario) -> None:
     obs = s.obstacles_array()
     if obs.size and np.any(obs[:, 2] <= 0):
         raise ConfigError("scenario.obstacles: expected every cylinder radius > 0")
+    f = s.faults
+    if f.stop_uav and f.stop_time > s.sim.duration:
+        raise ConfigError(f"faults.stop_time: {f.stop_time} s is after the end of the run ({s.sim.duration} s)")
+    from repro import faults
+
+    faults.StopFault.from_scenario(s)  # bad id, or a dropout that leaves no spanning tree
+    faults.Gust.from_scenario(s)
     for t in info.snapshot_times:
         if t > s.sim.duration:
             raise ConfigError(f"scenario.snapshot_times: {t} s is after the end of the run ({s.sim.duration} s)")

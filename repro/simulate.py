@@ -6,6 +6,12 @@ solves its NMPC and applies the first input; then every reference model advances
 u_f[k] and the plant integrates the nonlinear model (RK4 + ZOH, or the paper's Euler model).
 Formation phases (offsets and graph together) switch on the configured schedule.
 
+Faults (:mod:`repro.faults`, all off by default): measurement noise and delay (:func:`_measure`,
+optionally compensated by each UAV's own prediction), plant/model mismatch (:func:`plant_params`),
+lost neighbour measurements (each UAV then acts on its own aged estimates), a UAV that stops (hover
+hold or dropout) and a wind gust on the plant. With every fault off the loop is exactly the
+fault-free one.
+
 No files, no prints: a progress callback may be passed in by the caller.
 """
 
@@ -18,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro import agent, dynamics, reference
+from repro import agent, dynamics, faults, reference
 from repro.config import Scenario
 from repro.dynamics import QuadrotorParams
 from repro.rti import RTIController
@@ -105,18 +111,32 @@ class Swarm:
         self.offsets = [ph.offsets_array() for ph in s.phases]
         self.v_star = np.asarray(info.v_star, float)
 
-    def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray):
-        """One control step from measured states (n, 9). Returns (u (n, 4), u_f (n, 3), stats list, wall time)."""
+    def remove_from_formation(self, idx: int) -> None:
+        """Nobody listens to UAV ``idx`` (0-based) any more, in every phase (the dropout fault)."""
+        self.graphs = [faults.without_uav(g, idx) for g in self.graphs]
+
+    def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray,
+             views: tuple[np.ndarray, np.ndarray] | None = None):
+        """One control step from measured states (n, 9): (u (n, 4), u_f (n, 3), stats list, wall time).
+
+        ``views = (p_view, v_view)``, each (n, n, 3), gives what every UAV believes about every other
+        one (row i is UAV i's knowledge, :class:`repro.faults.NeighbourEstimator`); None means every
+        UAV has this step's measurements of all others.
+        """
         s, n = self.s, self.s.n_agents
         g, offs = self.graphs[phase], self.offsets[phase]
         p, v = x_meas[:, :3], x_meas[:, 3:6]
-        sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J)
+        if views is None:
+            sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J)
+        else:
+            sensed = faults.view_sensing_sets(views[0], s.nmpc.sensing_radius, self.J)
         seen_obs = agent.perceived_obstacles(p, self.obstacles, s.nmpc.obstacle_sensing_radius, self.M)
         a = g.adjacency
         obs = []
         for i in range(n):
             nb = g.neighbours(i)
-            obs.append(agent.perceive(i, p, v, x_meas[i], nb, a[i, nb], offs, sensed[i], self.obstacles,
+            pi, vi = (p, v) if views is None else (views[0][i], views[1][i])
+            obs.append(agent.perceive(i, pi, vi, x_meas[i], nb, a[i, nb], offs, sensed[i], self.obstacles,
                                       seen_obs[i], z if s.law.source == "reference" else None))
         u_f = np.stack([agent.formation_input(o, z_v[i], s.law.gamma, self.v_star, s.law.law, s.law.source)
                         for i, o in enumerate(obs)])
@@ -180,21 +200,68 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
         ("status", np.int8), ("iterations", np.int64), ("sqp_iterations", np.int64), ("solve_time_s", float),
         ("step_time_s", float), ("max_slack", float), ("slack_family", np.int8), ("n_reciprocal", np.int64),
         ("failed", bool), ("fallback", bool))}
+    drops = None
+    if s.faults.drop_probability > 0 and n > 1:
+        drops = faults.NeighbourEstimator(n, h, s.faults.drop_probability,
+                                          np.random.default_rng([s.scenario.seed, faults.DROP_STREAM]))
+    stop = faults.StopFault.from_scenario(s)
+    gust = faults.Gust.from_scenario(s)
+    compensate = bool(faults.fault_setting(s.faults, "delay_compensation")) and s.faults.delay_steps > 0
+    hold = None  # (9,) state where the stopped UAV failed
     hist = [x[0]]
     for k in range(K):
         xm = _measure(hist, k, s, rng)
-        u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k])
+        views = None if drops is None else drops.update(xm[:, :3], xm[:, 3:6])
+        if compensate:  # each UAV predicts its own state and the others' forward over the delay
+            d = min(s.faults.delay_steps, k)
+            x_own = faults.predict_own_states(xm, u[k - d:k], h, swarm.params)
+            p_rx, v_rx = (xm[:, :3], xm[:, 3:6]) if views is None else views
+            views = faults.delay_views(p_rx, v_rx, x_own, d * h)
+            xm = x_own
+        if stop is not None and k == stop.step:
+            hold = x[k, stop.uav].copy()
+            if stop.mode == "dropout":
+                swarm.remove_from_formation(stop.uav)
+        u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k], views)
         stat["status"][k] = [STATUS_CODES[st] for sts in stats for st in sts.status]
         for name in ("iterations", "sqp_iterations", "solve_time_s", "max_slack", "slack_family", "n_reciprocal",
                      "failed", "fallback"):
             stat[name][k] = np.concatenate([getattr(sts, name) for sts in stats])
         stat["step_time_s"][k] = wall / n
         z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only
-        if s.sim.plant == "euler":
+        if hold is not None:
+            _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
+        if gust is not None and gust.active(t[k], t[k] + h):
+            x[k + 1] = faults.disturbed_step(x[k], u[k], h, plant, t[k], gust, s.sim.plant, s.sim.substeps)
+        elif s.sim.plant == "euler":
             x[k + 1] = dynamics.euler_step(x[k], u[k], h, plant)
         else:
             x[k + 1] = dynamics.rk4_step(x[k], u[k], h, plant, s.sim.substeps)
+        if hold is not None and stop.mode == "dropout":
+            x[k + 1, stop.uav] = hold  # frozen where it failed: a static obstacle
+            x[k + 1, stop.uav, 3:6] = 0.0
         hist.append(x[k + 1])
         if progress is not None:
             progress(k + 1, K)
-    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info={"batched": swarm.batched}, **stat)
+    info = {"batched": swarm.batched}
+    if drops is not None:
+        info.update(drops.info())
+    if stop is not None:
+        info.update(stopped_uav=stop.uav + 1, stop_step=stop.step, stop_mode=stop.mode)
+    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, **stat)
+
+
+def _stopped_uav(stop, hold: np.ndarray, k: int, xm: np.ndarray, u, z, z_v, stat: dict, model) -> None:
+    """Replace the failed UAV's step k: hover-hold input from its own measurement (with the prediction
+    ``model``), reference frozen at the hold point, and its discarded NMPC's statistics zeroed (they
+    describe no applied control)."""
+    i = stop.uav
+    if stop.mode == "hover":
+        u[k, i] = faults.hover_hold_input(xm[i], hold[:3], model)
+    else:
+        u[k, i] = np.array([model.g, 0.0, 0.0, 0.0])  # irrelevant: the state is frozen after the step
+    z[k + 1, i], z_v[k + 1, i] = hold[:3], 0.0
+    for name in ("status", "iterations", "sqp_iterations", "max_slack", "n_reciprocal"):
+        stat[name][k, i] = 0
+    stat["slack_family"][k, i] = -1
+    stat["failed"][k, i] = stat["fallback"][k, i] = False
