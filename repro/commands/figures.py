@@ -41,6 +41,8 @@ def add_parser(sub) -> None:
     p.add_argument("--only", nargs="+", metavar="NAME", default=None,
                    help="only these figure stems (or labels) and/or run names")
     p.add_argument("--force", action="store_true", help="re-simulate runs even when finished runs exist")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="simulate up to N runs at once (default: the number of cores)")
     p.add_argument("--no-anim", action="store_true", help="skip the animations")
     p.add_argument("--anim-frames", type=int, default=150, metavar="N",
                    help="frames per animation (default 150)")
@@ -340,6 +342,54 @@ def run(args) -> int:
     return status
 
 
+def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
+    """Worker: simulate one manifest run (a separate process; no progress bar)."""
+    from repro.config import load_scenario
+    from repro.runner import run_scenario
+
+    run_scenario(load_scenario(config, overrides=list(overrides)), run_dir, force=True, progress=False)
+    return run_dir
+
+
+def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
+    """Simulate the manifest runs that are not finished, on up to ``--jobs`` processes at once.
+
+    The runs are independent closed loops, so two cores halve the pipeline's simulation time. Returns
+    the names simulated now (the caller then loads them like reused runs).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from repro import results
+    from repro.config import load_scenario
+
+    todo = []
+    for name in sorted(names):
+        spec = manifest.runs[name]
+        s = load_scenario(spec.config, overrides=list(spec.overrides))
+        if args.force or not results.is_complete(results_root / name, s):
+            todo.append((name, spec))
+    jobs = min(len(todo), max(1, int(getattr(args, "jobs", None) or os.cpu_count() or 1)))
+    if jobs <= 1:
+        return set()  # the sequential loop simulates them, with a per-step progress bar
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"simulating {len(todo)} runs on {jobs} processes", unit="run")
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides), str(results_root / name)):
+                   name for name, spec in todo}
+        for fut in as_completed(futures):
+            fut.result()  # re-raise a worker's error here
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return {name for name, _ in todo}
+
+
 def _draw_one_run(run_dir: Path, out: Path, opts: dict):
     if not run_dir.is_dir():
         raise DataFormatError(f"{run_dir}: no such run directory "
@@ -365,6 +415,7 @@ def _draw_manifest(args, opts: dict):
     run_names |= need_results
     results_root, out = Path(args.results), Path(args.out)
     loaded: dict[str, LoadedRun] = {}
+    fresh = _simulate_missing(manifest, need_results & run_names, results_root, args)
     print(f"runs ({manifest.path}):")
     for name, spec in manifest.runs.items():
         if name not in run_names:
@@ -375,7 +426,7 @@ def _draw_manifest(args, opts: dict):
             print(f"  {name:<15} config only   {spec.config}")
             continue
         t1 = time.perf_counter()
-        run_dir, reused = run_scenario(s, results_root / name, force=args.force,
+        run_dir, reused = run_scenario(s, results_root / name, force=args.force and name not in fresh,
                                        progress=not args.no_progress)
         try:
             loaded[name] = load_case(run_dir, name)
@@ -386,9 +437,12 @@ def _draw_manifest(args, opts: dict):
             run_dir, reused = run_scenario(s, results_root / name, force=True, progress=not args.no_progress)
             loaded[name] = load_case(run_dir, name)
         wall = time.perf_counter() - t1
+        reused = reused and name not in fresh
         opts["_counts"]["reused" if reused else "simulated"] += 1
         sim_s = loaded[name].meta.get("summary", {}).get("wall_time_s")
-        if reused and sim_s:
+        if name in fresh:
+            how = f"simulated  {run_dir}  ({sim_s:.1f} s, in parallel)"
+        elif reused and sim_s:
             how = f"reused     {run_dir}  ({wall:.1f} s; simulated earlier in {sim_s:.1f} s)"
         else:
             how = f"{'reused' if reused else 'simulated':<10} {run_dir}  ({wall:.1f} s)"
