@@ -15,7 +15,8 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
-    p.add_argument("which", choices=["nmpc", "scale", "all"], help="which benchmark")
+    p.add_argument("which", choices=["nmpc", "scale", "all", "render"],
+                   help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
     p.add_argument("--figures", default="figures", help="directory for benchmark plots")
@@ -98,9 +99,18 @@ def render_markdown(result: dict) -> str:
         lines += ["## Swarm scaling (`repro bench scale`)", ""]
         rows = result["scale"].get("rows", [])
         if rows:
-            keys = list(rows[0])
+            order = ("n", "median_ms_per_step", "p95_ms_per_step", "max_ms_per_step", "median_ms_per_uav",
+                     "median_nmpc_ms_per_step", "realtime_factor")
+            keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order)
             lines += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
             lines += ["| " + " | ".join(_fmt(r[k]) for k in keys) + " |" for r in rows]
+            big = max(rows, key=lambda r: r["n"])
+            if "realtime_factor" in big:
+                met = "met" if big["realtime_factor"] >= 2.5 else f"missed by {2.5 / big['realtime_factor']:.2f}x"
+                lines += ["", f"Largest swarm: n = {big['n']} at {big['realtime_factor']:.2f}x real time "
+                          f"({_fmt(big['median_ms_per_step'])} ms per 50 ms control step on one core); target >= 2.5x "
+                          f"(<= 20 ms): {met}. Log-log slope of time against n: "
+                          f"{_fmt(result['scale'].get('loglog_slope'), 2)}. Plot: `figures/bench_scale.png`."]
         lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -108,6 +118,21 @@ def render_markdown(result: dict) -> str:
 def run(args) -> int:
     from repro.results import atomic_write_json, atomic_write_text
 
+    if args.which == "render":  # re-render the report from saved measurements (nothing is re-measured)
+        import json as _json
+
+        from repro.errors import DataFormatError
+        from repro.results import atomic_write_text
+
+        if not args.json_path or not args.markdown:
+            raise DataFormatError("bench render needs --json FILE (saved by a benchmark run) and --markdown FILE")
+        try:
+            saved = _json.loads(Path(args.json_path).read_text())
+        except (OSError, ValueError) as exc:
+            raise DataFormatError(f"{args.json_path}: cannot read saved benchmark numbers ({exc})") from exc
+        atomic_write_text(args.markdown, render_markdown(saved))
+        print(f"wrote {args.markdown} from {args.json_path}")
+        return 0
     result = {"machine": machine()}
     if args.which in ("nmpc", "all"):
         result["nmpc"] = nmpc_benchmark(quick=args.quick)
