@@ -416,9 +416,9 @@ def evaluate_targets(comparison: dict) -> list[dict]:
 
 def plot_all(result: dict, out_dir: str | Path) -> list[str]:
     """Solver comparison bars (log), horizon scaling lines, first vs all bars; PNG (and PDF) files."""
-    from repro.plotting import style
-
     import matplotlib.pyplot as plt  # noqa: I001  (after style: Agg backend)
+
+    from repro.plotting import style
 
     paths: list[Path] = []
     comp = result.get("solver_comparison")

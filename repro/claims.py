@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from repro import theory
+from repro.config import read_toml
 from repro.errors import ConfigError
 from repro.metrics import formation_error, max_pair_offset_error
 from repro.reference import formation_input, simulate_reference_model
@@ -240,13 +240,7 @@ def load_claims(path: Path | str = "paper_check/claims.toml") -> list[ClaimSpec]
         On a missing file, invalid TOML, unknown or missing keys, or duplicate ids.
     """
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: claims file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "claims file")
     if set(data) - {"claim"} or not isinstance(data.get("claim"), list):
         raise ConfigError(f"{path}: expected only [[claim]] tables, got top-level keys {sorted(data)}")
     specs, seen = [], set()

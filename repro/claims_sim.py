@@ -154,7 +154,8 @@ def _c12(ctx):
     for n in names:
         s, res, m = _load(ctx, n)
         rows[n] = dict(mean=float(res.n_reciprocal.mean()), max=int(res.n_reciprocal.max()),
-                       med_ms=float(1e3 * np.median(res.step_time_s)), p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
+                       med_ms=float(1e3 * np.median(res.step_time_s)),
+                       p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
                        min_dij=float(m.min_dij.min()), failed=int(res.failed.sum()))
     fi, al = rows["crossing_first"], rows["crossing_all"]
     fewer = fi["mean"] < al["mean"]

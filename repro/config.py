@@ -396,12 +396,14 @@ def _ragged(value, tp, depth: int, where: str):
 # Loading
 
 
-def _read_toml(path: Path) -> dict:
+def read_toml(path: str | Path, what: str = "config file") -> dict:
+    """Parse a TOML file (data only: never executed); ConfigError naming the file if missing or invalid."""
+    path = Path(path)
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: config file not found") from exc
+        raise ConfigError(f"{path}: {what} not found") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
 
@@ -420,7 +422,7 @@ def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     path = path.resolve()
     if path in seen:
         raise ConfigError(f"{path}: circular 'extends' chain: {' -> '.join(map(str, seen + (path,)))}")
-    data = _read_toml(path)
+    data = read_toml(path)
     parent = data.pop("extends", None)
     if parent is None:
         return data
@@ -499,7 +501,8 @@ def validate(s: Scenario) -> None:
             f"scenario.initial_positions: expected {n} positions (scenario.n_agents), got {len(info.initial_positions)}"
         )
     if not all(lo < hi for lo, hi in zip(info.p_min, info.p_max, strict=True)):
-        raise ConfigError(f"scenario.p_min/p_max: expected p_min < p_max on every axis, got {info.p_min} / {info.p_max}")
+        raise ConfigError(f"scenario.p_min/p_max: expected p_min < p_max on every axis, "
+                          f"got {info.p_min} / {info.p_max}")
     p0 = np.asarray(info.initial_positions)
     if np.any(p0 < np.asarray(info.p_min)) or np.any(p0 > np.asarray(info.p_max)):
         k = int(np.argmax(np.any((p0 < info.p_min) | (p0 > info.p_max), axis=1)))

@@ -79,7 +79,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,7 +90,7 @@ from scipy.signal import savgol_filter
 
 from repro import analysis, flatness, reference, results, vicon
 from repro.analysis import RunMetrics
-from repro.config import Scenario, load_scenario
+from repro.config import Scenario, load_scenario, read_toml
 from repro.errors import ConfigError, DataFormatError, ShapeError
 from repro.topology import Digraph
 
@@ -252,13 +251,7 @@ def load_replay_config(path: str | Path) -> ReplayConfig:
         invalid scenario file.
     """
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: replay config file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "replay config file")
     try:
         return _build_replay_config(path, data)
     except ConfigError as exc:

@@ -15,11 +15,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from repro.config import read_toml
 from repro.errors import ConfigError, DataFormatError
 
 DEFAULT_MANIFEST = "configs/figures.toml"
@@ -99,13 +99,7 @@ def _text(item: dict, key: str, where: str, required: bool = True, default: str 
 def load_manifest(path: str | Path) -> Manifest:
     """Read and validate the figures manifest (see the comments at the top of ``configs/figures.toml``)."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: figures manifest not found (pass --manifest)") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "figures manifest (pass --manifest)")
     if extra := sorted(set(data) - {"runs", "figures"}):
         raise ConfigError(f"{path}: unknown top-level keys {extra}; allowed: ['figures', 'runs']")
     runs: dict[str, RunSpec] = {}

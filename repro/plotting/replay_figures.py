@@ -25,16 +25,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Patch
 
 from repro.analysis import RunMetrics
 from repro.config import Scenario
-from repro.plotting import figures
+from repro.plotting import (
+    figures,
+    style,  # noqa: I001  (forces the Agg backend before pyplot)
+)
 from repro.plotting.figures import Plot
 
 __all__ = [
@@ -280,9 +281,9 @@ def fig_controller_disagreement(states, ctrl, fig=None) -> Plot:
 def draw_replay_figures(result, out_dir: str | Path) -> list[Path]:
     """Draw and save every figure a :class:`repro.replay.ReplayResult` supports; return the files.
 
-    Always ``replay_trajectories``; with a config also ``formation_error_real``,
-    ``formation_traj_real`` and ``formation_scenario`` (snapshot times of the replay config); with
-    a controller replay also ``controller_disagreement``; the paper's three figures are ``fig_<label>``. PDF and PNG each (:func:`style.save`).
+    Always ``replay_trajectories``; with a config also ``fig_formation_error_real``,
+    ``fig_formation_traj_real`` and ``fig_formation_scenario`` (snapshot times of the replay config);
+    with a controller replay also ``controller_disagreement``. PDF and PNG each (:func:`style.save`).
     """
     out_dir = Path(out_dir)
     paths: list[Path] = []
