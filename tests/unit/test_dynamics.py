@@ -44,7 +44,7 @@ def elementary_rotations(phi, theta, psi):
 
 def f_oracle(x, u, prm):
     """Eq. (1) written out for one sample, with the rotation from elementary matrices."""
-    p, v, (phi, theta, psi) = x[:3], x[3:6], x[6:9]
+    v, (phi, theta, psi) = x[3:6], x[6:9]
     e3 = np.array([0.0, 0.0, 1.0])
     vdot = elementary_rotations(phi, theta, psi) @ e3 * u[0] - prm.g * e3 - np.diag(prm.drag) @ v
     att = [(prm.k_phi * u[1] - phi) / prm.tau_phi, (prm.k_theta * u[2] - theta) / prm.tau_theta, u[3]]

@@ -13,8 +13,8 @@ import math
 import tomllib
 from pathlib import Path
 
-import networkx as nx
 import hypothesis
+import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import given, settings

@@ -306,7 +306,7 @@ def test_physical_statespace_reproduces_the_reference_model():
     f = g.laplacian @ offsets + 2 * gamma * v_star  # sum_j a_ij delta*_ij + 2 gamma v*
     u = np.concatenate([np.zeros((9, 6)), f], axis=1).reshape(-1)  # per UAV [e, e_v, f], e = 0
     x = np.concatenate([p0, np.zeros((9, 3))], axis=1).reshape(-1)
-    for k in range(40):
+    for _ in range(40):
         x = ss.A @ x + ss.B @ u
     np.testing.assert_allclose(x.reshape(9, 2, 3)[:, 0], z[-1], atol=1e-12)
     np.testing.assert_allclose(x.reshape(9, 2, 3)[:, 1], zv[-1], atol=1e-12)
