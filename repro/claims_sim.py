@@ -156,12 +156,17 @@ def _c12(ctx):
         rows[n] = dict(mean=float(res.n_reciprocal.mean()), max=int(res.n_reciprocal.max()),
                        med_ms=float(1e3 * np.median(res.step_time_s)),
                        p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
-                       min_dij=float(m.min_dij.min()), failed=int(res.failed.sum()))
+                       min_dij=float(m.min_dij.min()), failed=int(res.failed.sum()),
+                       iters=float(res.iterations.mean()), fallbacks=int(res.fallback.sum()))
     fi, al = rows["crossing_first"], rows["crossing_all"]
     fewer = fi["mean"] < al["mean"]
-    cheaper = fi["med_ms"] <= al["med_ms"]
+    # compute is judged by solver work (mean OSQP iterations per QP and fallback solves): deterministic,
+    # unlike wall time, which is reported but would let machine noise flip the verdict
+    cheaper = fi["iters"] <= al["iters"] and fi["fallbacks"] <= al["fallbacks"]
     text = ("crossing swap (SPEC §3.9), first vs all: reciprocal constraints per QP mean "
-            f"{fi['mean']:.3f} vs {al['mean']:.3f} (max {fi['max']} vs {al['max']}); median/p95 step "
+            f"{fi['mean']:.3f} vs {al['mean']:.3f} (max {fi['max']} vs {al['max']}); OSQP iterations per QP "
+            f"{fi['iters']:.1f} vs {al['iters']:.1f}, fallback solves {fi['fallbacks']} vs {al['fallbacks']}; "
+            "median/p95 step "
             f"{fi['med_ms']:.3f}/{fi['p95_ms']:.3f} vs {al['med_ms']:.3f}/{al['p95_ms']:.3f} ms per UAV; "
             f"min d_ij {fi['min_dij']:.3f} vs {al['min_dij']:.3f}"
             + (" — the paper's mode COLLIDES here" if fi["min_dij"] <= 1.0 else "")
