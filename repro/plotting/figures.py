@@ -633,16 +633,8 @@ def formation_error(s: Scenario, res: SimResult, m: RunMetrics, ax=None, *, log:
     n_edges = np.array([len(ph.edges) for ph in s.phases], float)[np.asarray(res.phase, int)]
     plot.add("tolerance", *ax.plot(m.t, FORMATION_TOL_PER_EDGE_M * n_edges, color=_THRESHOLD_COLOR, ls=":",
                                    lw=0.9, label=f"C8 end tolerance {FORMATION_TOL_PER_EDGE_M:g} m × |E|"))
-    ev = mark_events(ax, s, m, contact=contact)
-    plot.add("windows", *ev["windows"])
-    plot.add("switches", *ev["switches"])
-    if log:
-        _log_axis(ax, m.eps_f, floor=1e-4)
-    ax.set_ylabel("$\\varepsilon_f$ [m]")
-    _time_axis(ax, m)
-    if legend:
-        _legend_above(ax, ncol=4)
-    return plot
+    return _finish_time_plot(plot, ax, s, m, m.eps_f, "$\\varepsilon_f$ [m]", contact=contact, log=log,
+                             legend=(lambda a: _legend_above(a, ncol=4)) if legend else None)
 
 
 def velocity_error(s: Scenario, res: SimResult, m: RunMetrics, ax=None, *, log: bool = True,
@@ -661,15 +653,22 @@ def velocity_error(s: Scenario, res: SimResult, m: RunMetrics, ax=None, *, log: 
                                        label=f"UAV {i + 1}"))
     plot.add("tolerance", ax.axhline(VELOCITY_TOL_MPS, color=_THRESHOLD_COLOR, ls=":", lw=0.9,
                                      label=f"C9 tolerance {VELOCITY_TOL_MPS:g} m/s"))
+    return _finish_time_plot(plot, ax, s, m, m.eps_v, "$\\varepsilon_v^i$ [m/s]", contact=contact, log=log,
+                             legend=_legend_right if legend else None)
+
+
+def _finish_time_plot(plot: Plot, ax, s: Scenario, m: RunMetrics, values, ylabel: str, *, contact, log: bool,
+                      legend) -> Plot:
+    """Shared tail of the error-over-time figures: contact windows, switches, log axis, labels, legend."""
     ev = mark_events(ax, s, m, contact=contact)
     plot.add("windows", *ev["windows"])
     plot.add("switches", *ev["switches"])
     if log:
-        _log_axis(ax, m.eps_v, floor=1e-4)
-    ax.set_ylabel("$\\varepsilon_v^i$ [m/s]")
+        _log_axis(ax, values, floor=1e-4)
+    ax.set_ylabel(ylabel)
     _time_axis(ax, m)
-    if legend:
-        _legend_right(ax)
+    if legend is not None:
+        legend(ax)
     return plot
 
 
