@@ -65,6 +65,7 @@ class OSQPBackend:
         self._setup_args = (sp.triu(P, format="csc"), A, kw)
         self._ready = False
         self._fallback = getattr(settings, "fallback", "none") == "clarabel"
+        self._fallback_cache: dict = {}
         self._max_iter = int(settings.max_iter)
         self._short_budget = min(int(getattr(settings, "max_iter_after_fallback", settings.max_iter)), self._max_iter)
         self._budget = self._max_iter
@@ -103,7 +104,7 @@ class OSQPBackend:
 
             P, A, _ = self._setup_args
             A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=A.shape)
-            x, y, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi)
+            x, y, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi, cache=self._fallback_cache)
             if fb_status.usable:
                 self._last_fallback = True
                 return QPSolution(x=x, y=y, status=fb_status, iterations=int(res.info.iter),
