@@ -8,9 +8,11 @@ Array conventions (used everywhere, checked at the edges):
 - an edge ``(src, dst)`` means "dst receives from src", giving ``a[dst-1, src-1] = 1``;
 - everything is SI: metres, seconds, radians, mass-normalised thrust in m/s^2.
 
-The numerical core (dynamics, topology, reference, theory, ellipsoid, ocp, qp, rti, agent,
-simulate, metrics) never imports matplotlib, pandas or osqp; edges (config, results, plotting,
-cli, solvers) do.
+The numerical core (dynamics, flatness, ellipsoid, topology, reference, theory, qp, rti, agent,
+faults, simulate, metrics, analysis) does no file I/O and never imports matplotlib, pandas or a
+QP solver; the edges do: config (TOML), results and atomic (run directories), vicon and replay
+(motion-capture logs), sweep, plotting, solvers (the only modules that import osqp or clarabel),
+claims, bench, and cli with commands/.
 """
 
 __version__ = "0.1.0"
