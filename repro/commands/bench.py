@@ -7,7 +7,6 @@ never asserted. ``make bench`` runs ``repro bench all``.
 from __future__ import annotations
 
 import datetime
-import json
 import os
 import platform
 from pathlib import Path
@@ -160,4 +159,4 @@ def run(args) -> int:
     return 0
 
 
-__all__ = ["add_parser", "run", "machine", "nmpc_benchmark", "render_markdown", "json"]
+__all__ = ["add_parser", "run", "machine", "nmpc_benchmark", "render_markdown"]
