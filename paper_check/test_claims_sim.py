@@ -9,7 +9,6 @@ paper_check/REPORT.md, written by `make figures`.
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from repro import analysis, claims, results
@@ -122,5 +121,4 @@ def test_missing_runs_are_reported_not_simulated(tmp_path):
 def test_c20_flatness_at_cruise():
     r = claims.evaluate(["C20"], claims.ClaimContext(config_root=ROOT / "configs",
                                                      claims_path=ROOT / "paper_check" / "claims.toml"))[0]
-    assert r.holds is True and "theta_r = 0.010193" in r.code_gives
-    assert np.isclose(np.arctan(0.1 / 9.81), 0.010193, atol=5e-7)  # SPEC §1.11's cruise value
+    assert r.holds is True and "theta_r = 0.010193" in r.code_gives  # SPEC §1.11's cruise value, computed

@@ -56,10 +56,13 @@ def sensing_sets(p: np.ndarray, radius: float, max_count: int) -> np.ndarray:
         return out
     k = min(max_count + 1, n)
     dist, idx = cKDTree(p).query(p, k=k, distance_upper_bound=radius)
-    idx = np.where(np.isfinite(dist), idx, -1)
-    for i in range(n):  # drop self (ties at distance 0 need care, so remove by identity)
-        row = idx[i][(idx[i] != i) & (idx[i] >= 0)][:max_count]
-        out[i, : row.size] = row
+    idx = np.where(np.isfinite(dist), idx.reshape(n, k), -1)
+    # drop self by identity (ties at distance 0 need care), then move the valid entries to the front
+    # keeping their nearest-first order: a stable sort on "is invalid" does both for every row at once
+    idx[idx == np.arange(n)[:, None]] = -1
+    idx = np.take_along_axis(idx, np.argsort(idx < 0, axis=1, kind="stable"), axis=1)
+    m = min(max_count, k)
+    out[:, :m] = idx[:, :m]
     return out
 
 

@@ -33,6 +33,12 @@ SINGLE = {
 }
 
 
+def single_nmpc(**changes) -> NMPCConfig:
+    """The *single* case's NMPC settings: r̂ = 0 (M_r = 0), a reciprocal constraint at every stage, no
+    speed margin (the exact constraint of the comparison runs), plus ``changes``."""
+    return dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0, **changes)
+
+
 def _stage_cost(x, u, x_ref, u_ref, q, qu):
     dx, du = x - x_ref, u - u_ref
     return float(np.sum(dx * dx * q) + np.sum(du * du * qu))
@@ -45,7 +51,7 @@ def run_single(solver: SolverConfig | None = None, nmpc: NMPCConfig | None = Non
 
     c = SINGLE
     solver = solver or SolverConfig()
-    nmpc = nmpc or dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0)
+    nmpc = nmpc or single_nmpc()
     params = params or dynamics.QuadrotorParams()
     ctrl = RTIController(1, params, nmpc, solver, c["p_min"], c["p_max"], c["v_max"], len(c["cylinders"]),
                          len(c["others_p0"]), backend_factory or make_backend)

@@ -40,7 +40,6 @@ No file I/O and no printing here.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import importlib
 import time
 from unittest import mock
@@ -405,9 +404,9 @@ def run_single(nmpc=None, warm_duals: bool = True, ipopt_options: dict | None = 
     time the whole controller step; ``*_iterations`` are IPOPT iterations) plus IPOPT's own numbers.
     """
     from repro import bench
-    from repro.config import NMPCConfig, SolverConfig
+    from repro.config import SolverConfig
 
-    nmpc = nmpc or dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0)
+    nmpc = nmpc or bench.single_nmpc()
     created: list[IpoptController] = []
     with _ipopt_in(bench, created, warm_duals=warm_duals, ipopt_options=ipopt_options):
         out = bench.run_single(solver=SolverConfig(), nmpc=nmpc, backend_factory=lambda *a: None,

@@ -56,11 +56,7 @@ HEXAGON = "configs/scenarios/hexagon.toml"
 WALL_TIME_FILE = "results/figures_wall_time.json"
 
 
-def single_nmpc(**changes) -> NMPCConfig:
-    """The *single* case's NMPC settings (:func:`repro.commands.bench.nmpc_benchmark`), with changes."""
-    base = dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0)
-    return dataclasses.replace(base, **changes)
-
+single_nmpc = bench.single_nmpc  # the *single* case's NMPC settings, with changes
 
 @contextlib.contextmanager
 def _single_steps(quick: bool):

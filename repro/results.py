@@ -14,6 +14,7 @@ an unchanged config reuses its results.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import platform
@@ -84,8 +85,12 @@ _CORE = ("agent", "analysis", "config", "dynamics", "ellipsoid", "flatness", "me
          "solvers/status")
 
 
+@functools.cache
 def code_digest() -> str:
-    """Hash of the numerical core's source: a run is reused only if its config *and* this are unchanged."""
+    """Hash of the numerical core's source: a run is reused only if its config *and* this are unchanged.
+
+    Computed once per process (a sweep asks for every run; the source does not change under it).
+    """
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for name in _CORE:

@@ -107,13 +107,19 @@ class Swarm:
                                        info.v_max, self.M, self.J, backend_factory)
         self.controllers = [make(n)] if batched else [make(1) for _ in range(n)]
         self.batched = batched
-        self.graphs = [Digraph.from_edges(n, ph.edges) for ph in s.phases]
+        self._set_graphs([Digraph.from_edges(n, ph.edges) for ph in s.phases])
         self.offsets = [ph.offsets_array() for ph in s.phases]
         self.v_star = np.asarray(info.v_star, float)
 
+    def _set_graphs(self, graphs: list[Digraph]) -> None:
+        """The phases' graphs, and each UAV's N_i with its a_ij, found once (not per UAV and step)."""
+        self.graphs = graphs
+        self.neighbour_sets = [[(g.neighbours(i), g.adjacency[i, g.neighbours(i)]) for i in range(g.n)]
+                               for g in graphs]
+
     def remove_from_formation(self, idx: int) -> None:
         """Nobody listens to UAV ``idx`` (0-based) any more, in every phase (the dropout fault)."""
-        self.graphs = [faults.without_uav(g, idx) for g in self.graphs]
+        self._set_graphs([faults.without_uav(g, idx) for g in self.graphs])
 
     def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray,
              views: tuple[np.ndarray, np.ndarray] | None = None):
@@ -123,20 +129,18 @@ class Swarm:
         one (row i is UAV i's knowledge, :class:`repro.faults.NeighbourEstimator`); None means every
         UAV has this step's measurements of all others.
         """
-        s, n = self.s, self.s.n_agents
-        g, offs = self.graphs[phase], self.offsets[phase]
+        s = self.s
+        offs = self.offsets[phase]
         p, v = x_meas[:, :3], x_meas[:, 3:6]
         if views is None:
             sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J)
         else:
             sensed = faults.view_sensing_sets(views[0], s.nmpc.sensing_radius, self.J)
         seen_obs = agent.perceived_obstacles(p, self.obstacles, s.nmpc.obstacle_sensing_radius, self.M)
-        a = g.adjacency
         obs = []
-        for i in range(n):
-            nb = g.neighbours(i)
+        for i, (nb, w) in enumerate(self.neighbour_sets[phase]):
             pi, vi = (p, v) if views is None else (views[0][i], views[1][i])
-            obs.append(agent.perceive(i, pi, vi, x_meas[i], nb, a[i, nb], offs, sensed[i], self.obstacles,
+            obs.append(agent.perceive(i, pi, vi, x_meas[i], nb, w, offs, sensed[i], self.obstacles,
                                       seen_obs[i], z if s.law.source == "reference" else None))
         u_f = np.stack([agent.formation_input(o, z_v[i], s.law.gamma, self.v_star, s.law.law, s.law.source)
                         for i, o in enumerate(obs)])

@@ -40,9 +40,9 @@ def nmpc_benchmark(quick: bool = False) -> dict:
     import dataclasses
 
     from repro import bench
-    from repro.config import NMPCConfig, SolverConfig
+    from repro.config import SolverConfig
 
-    single_nmpc = dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0)
+    single_nmpc = bench.single_nmpc()
     out = {"single": {}, "hexagon": {}}
     out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
     out["single"]["full_sqp"] = bench.run_single(solver=dataclasses.replace(SolverConfig(), mode="sqp"),
