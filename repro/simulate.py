@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro import agent, dynamics, faults, reference
+from repro import agent, faults, reference
 from repro.config import Scenario
 from repro.dynamics import QuadrotorParams
+from repro.plant import ModelPlant, Plant
 from repro.rti import RTIController
 from repro.solvers.status import STATUS_CODES
 from repro.topology import Digraph
@@ -82,6 +83,12 @@ def plant_params(s: Scenario) -> QuadrotorParams:
         k_theta=m.k_theta * (1 + f.mismatch_k),
         drag=tuple(d * (1 + f.mismatch_drag) for d in m.drag),
     )
+
+
+def make_plant(s: Scenario) -> Plant:
+    """The plant of scenario ``s``: the toolkit's model with the configured mismatch and gust."""
+    return ModelPlant(plant_params(s), s.nmpc.h, s.n_agents, integrator=s.sim.plant, substeps=s.sim.substeps,
+                      gust=faults.Gust.from_scenario(s))
 
 
 class Swarm:
@@ -170,7 +177,7 @@ def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Gener
 
 
 def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched: bool | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimResult:
+             progress: Callable[[int, int], None] | None = None, plant: Plant | None = None) -> SimResult:
     """Run the closed loop of scenario ``s``.
 
     Parameters
@@ -184,11 +191,14 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
         Override ``sim.batched``.
     progress : callable ``(k, K)``, optional
         Called after every step (the CLI draws a progress bar with it).
+    plant : Plant, optional
+        The vehicles (:class:`repro.plant.Plant`); default :func:`make_plant` of ``s``. The loop
+        resets it to the scenario's initial state and closes it at the end.
     """
     h, n = s.nmpc.h, s.n_agents
     K = int(round(s.sim.duration / h)) if steps is None else int(steps)
     rng = np.random.default_rng(s.scenario.seed)
-    plant = plant_params(s)
+    plant = make_plant(s) if plant is None else plant
     swarm = Swarm(s, backend_factory, batched)
 
     x = np.zeros((K + 1, n, 9))
@@ -209,10 +219,26 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
         drops = faults.NeighbourEstimator(n, h, s.faults.drop_probability,
                                           np.random.default_rng([s.scenario.seed, faults.DROP_STREAM]))
     stop = faults.StopFault.from_scenario(s)
-    gust = faults.Gust.from_scenario(s)
+    x[0] = plant.reset(x[0])
+    hist = [x[0]]
+    try:
+        _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress)
+    finally:
+        plant.close()
+    info = {"batched": swarm.batched}
+    if drops is not None:
+        info.update(drops.info())
+    if stop is not None:
+        info.update(stopped_uav=stop.uav + 1, stop_step=stop.step, stop_mode=stop.mode)
+    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, **stat)
+
+
+def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress) -> None:
+    """The K control steps of :func:`simulate`, writing into its preallocated arrays."""
+    h = s.nmpc.h
+    n = s.n_agents
     compensate = bool(faults.fault_setting(s.faults, "delay_compensation")) and s.faults.delay_steps > 0
     hold = None  # (9,) state where the stopped UAV failed
-    hist = [x[0]]
     for k in range(K):
         xm = _measure(hist, k, s, rng)
         views = None if drops is None else drops.update(xm[:, :3], xm[:, 3:6])
@@ -226,6 +252,7 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
             hold = x[k, stop.uav].copy()
             if stop.mode == "dropout":
                 swarm.remove_from_formation(stop.uav)
+                plant.freeze(stop.uav, hold)  # frozen where it failed: a static obstacle
         u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k], views)
         stat["status"][k] = [STATUS_CODES[st] for sts in stats for st in sts.status]
         for name in ("iterations", "sqp_iterations", "solve_time_s", "max_slack", "slack_family", "n_reciprocal",
@@ -235,24 +262,10 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
         z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only
         if hold is not None:
             _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
-        if gust is not None and gust.active(t[k], t[k] + h):
-            x[k + 1] = faults.disturbed_step(x[k], u[k], h, plant, t[k], gust, s.sim.plant, s.sim.substeps)
-        elif s.sim.plant == "euler":
-            x[k + 1] = dynamics.euler_step(x[k], u[k], h, plant)
-        else:
-            x[k + 1] = dynamics.rk4_step(x[k], u[k], h, plant, s.sim.substeps)
-        if hold is not None and stop.mode == "dropout":
-            x[k + 1, stop.uav] = hold  # frozen where it failed: a static obstacle
-            x[k + 1, stop.uav, 3:6] = 0.0
+        x[k + 1] = plant.step(u[k], t[k])
         hist.append(x[k + 1])
         if progress is not None:
             progress(k + 1, K)
-    info = {"batched": swarm.batched}
-    if drops is not None:
-        info.update(drops.info())
-    if stop is not None:
-        info.update(stopped_uav=stop.uav + 1, stop_step=stop.step, stop_mode=stop.mode)
-    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, **stat)
 
 
 def _stopped_uav(stop, hold: np.ndarray, k: int, xm: np.ndarray, u, z, z_v, stat: dict, model) -> None:

@@ -1,0 +1,113 @@
+"""The vehicle in the closed loop: the :class:`Plant` protocol and the toolkit's own model behind it.
+
+A plant is whatever turns the NMPC's inputs into motion: the toolkit's RK4/Euler model
+(:class:`ModelPlant`), a third-party simulator, or real vehicles. The closed loop
+(:func:`repro.simulate.simulate`) talks to it only through this protocol:
+
+- ``reset(x0)`` places the n vehicles at the model states ``x0`` (n, 9) and returns the true state;
+- ``step(u, t)`` holds the inputs ``u`` (n, 4) = [T m/s^2, phi_ref rad, theta_ref rad, psi_dot_ref rad/s]
+  over [t, t + h) and returns the true state at t + h, (n, 9) = [p m, v m/s, phi, theta, psi rad] in the
+  model's convention (world z up, ZYX Euler angles of eq. (1));
+- ``freeze(i, x)`` pins vehicle i at state ``x`` from now on (the dropout fault: a failed UAV that
+  sits still and is an obstacle to the others);
+- ``close()`` releases whatever the plant holds (a simulator process, a radio link).
+
+The state a plant returns is the *true* state; measurement noise, delay and drops are applied by
+the loop on top of it, so every fault works with every plant. A plant whose own state is not
+[p, v, Euler] converts it in one explicit function (for a quaternion attitude,
+:func:`repro.dynamics.euler_zyx_from_quaternion` style conversions belong there, not in the loop).
+
+Numerical core: numpy only, no files, no prints.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from repro import dynamics, faults
+from repro.dynamics import QuadrotorParams
+
+__all__ = ["Plant", "ModelPlant"]
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """n vehicles stepped at the control period ``h`` [s]; states (n, 9) and inputs (n, 4) as above."""
+
+    n_agents: int
+    h: float
+
+    def reset(self, x0: np.ndarray) -> np.ndarray:
+        """Place the vehicles at model states ``x0`` (n, 9); return the true state (n, 9)."""
+        ...
+
+    def step(self, u: np.ndarray, t: float) -> np.ndarray:
+        """Hold inputs ``u`` (n, 4) over [t, t + h); return the true state (n, 9) at t + h."""
+        ...
+
+    def freeze(self, i: int, x: np.ndarray) -> None:
+        """Pin vehicle ``i`` (0-based) at state ``x`` (9,) for the rest of the run."""
+        ...
+
+    def close(self) -> None:
+        """Release resources (idempotent)."""
+        ...
+
+
+class ModelPlant:
+    """The toolkit's own model as the plant: eq. (1) integrated by RK4 with zero-order-hold input
+    (``integrator = "rk4"``, ``substeps`` sub-steps per control period) or by one forward-Euler step
+    (``"euler"``, the NMPC's own eq. (2)), with an optional additive gust acceleration
+    (:class:`repro.faults.Gust`) on every vehicle.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        The plant's parameters (with any configured model mismatch already applied).
+    h : float
+        Control period [s].
+    n_agents : int
+    integrator : {"rk4", "euler"}
+    substeps : int
+    gust : Gust or None
+    """
+
+    def __init__(self, params: QuadrotorParams, h: float, n_agents: int, *, integrator: str = "rk4",
+                 substeps: int = 5, gust: faults.Gust | None = None):
+        self.params = params
+        self.h = float(h)
+        self.n_agents = int(n_agents)
+        self.integrator = integrator
+        self.substeps = int(substeps)
+        self.gust = gust
+        self._x = np.zeros((self.n_agents, 9))
+        self._frozen: dict[int, np.ndarray] = {}
+
+    def reset(self, x0: np.ndarray) -> np.ndarray:
+        self._x = np.array(x0, dtype=float, copy=True)
+        self._frozen.clear()
+        return self._x.copy()
+
+    def step(self, u: np.ndarray, t: float) -> np.ndarray:
+        x, h = self._x, self.h
+        if self.gust is not None and self.gust.active(t, t + h):
+            x = faults.disturbed_step(x, u, h, self.params, t, self.gust, self.integrator, self.substeps)
+        elif self.integrator == "euler":
+            x = dynamics.euler_step(x, u, h, self.params)
+        else:
+            x = dynamics.rk4_step(x, u, h, self.params, self.substeps)
+        for i, xi in self._frozen.items():
+            x[i] = xi
+        self._x = x
+        return x.copy()
+
+    def freeze(self, i: int, x: np.ndarray) -> None:
+        xi = np.array(x, dtype=float, copy=True)
+        xi[3:6] = 0.0  # a static obstacle: at rest where it failed
+        self._frozen[int(i)] = xi
+        self._x[int(i)] = xi
+
+    def close(self) -> None:
+        pass
