@@ -77,7 +77,23 @@ def _finite(x) -> float | None:
 
 
 def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
-    """Summary numbers of a finished simulation (what the sweep table and the claims read)."""
+    """Summary numbers of a finished simulation (what the sweep table and the claims read).
+
+    Parameters
+    ----------
+    s : Scenario
+        The scenario that was simulated.
+    result : SimResult
+        Its run (:func:`repro.simulate.simulate` or :func:`repro.results.load_run`).
+    m : RunMetrics, optional
+        Precomputed metrics of the run; computed from ``result`` when omitted.
+
+    Returns
+    -------
+    dict
+        JSON-safe numbers: ``min_dij`` (scaled pair distance, safe above 1), ``min_dim`` [m] (to the
+        inflated cylinders, safe above 0), final formation and velocity errors, solver counts and timings.
+    """
     m = m or run_metrics(s, result.t, result.x, result.z, result.z_v, result.phase)
     info = s.scenario
     u = result.u

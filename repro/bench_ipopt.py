@@ -417,7 +417,9 @@ def run_single(nmpc=None, warm_duals: bool = True, ipopt_options: dict | None = 
 def run_hexagon(config: str = "configs/scenarios/hexagon.toml", steps: int = 200, overrides=None,
                 warm_duals: bool = True) -> dict:
     """:func:`repro.bench.run_hexagon` with IPOPT per UAV (same perception, same ControllerInput)."""
-    from repro import bench, simulate
+    from repro import bench
+
+    simulate = importlib.import_module("repro.simulate")  # the module (repro.simulate is the function)
 
     created: list[IpoptController] = []
     with _ipopt_in(simulate, created, warm_duals=warm_duals):

@@ -14,6 +14,13 @@ import sys
 
 from repro.errors import ReproError
 
+#: what ``repro --help`` tells a user (the module docstring above is for developers)
+DESCRIPTION = ("Reproduce, check and extend 'NMPC for leaderless UAV formation flying with collision avoidance "
+               "under directed graphs': simulate scenarios, draw the paper's figures, check graphs against "
+               "Theorem 3.1, replay motion-capture logs, run sweeps and benchmarks.")
+EPILOG = ("'repro COMMAND --help' documents each command. Bad input ends in one line naming the file, line or "
+          "key, with exit status 2 (--debug shows the traceback).")
+
 #: subcommand name -> module under repro.commands
 COMMANDS = {
     "check": "check",
@@ -36,7 +43,7 @@ def _available_commands():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="repro", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="repro", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for _name, module in _available_commands():

@@ -567,6 +567,16 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
         The scenario file.
     overrides : list of ``"a.b=VALUE"`` strings or dict of dotted keys, optional
         Values replacing those of the file (``--set`` on the command line); VALUE is parsed as TOML.
+
+    Returns
+    -------
+    Scenario
+        The frozen, validated scenario.
+
+    Raises
+    ------
+    ConfigError
+        A missing file, bad TOML, an unknown key or an invalid value, in one line naming the file and key.
     """
     path = Path(path)
     try:

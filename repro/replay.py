@@ -1004,6 +1004,12 @@ def replay(log_path: str | Path, config: str | Path | ReplayConfig | None = None
         QP backend factory (default: OSQP).
     progress : callable ``(k, K)``, optional
         Progress of the controller replay.
+
+    Returns
+    -------
+    ReplayResult
+        The parsed log and, with a config, the states on the control grid, metrics, C19 numbers and
+        the controller replay.
     """
     cfg = load_replay_config(config) if isinstance(config, str | Path) else config
     rotation = cfg.options.rotation if cfg is not None else "helical"

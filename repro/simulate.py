@@ -86,7 +86,18 @@ def plant_params(s: Scenario) -> QuadrotorParams:
 
 
 def make_plant(s: Scenario) -> Plant:
-    """The plant of scenario ``s``: the toolkit's model with the configured mismatch and gust."""
+    """The plant of scenario ``s``: the toolkit's model with the configured mismatch and gust.
+
+    Parameters
+    ----------
+    s : Scenario
+        The scenario (its ``model``, ``faults``, ``sim`` and ``nmpc.h`` are read).
+
+    Returns
+    -------
+    Plant
+        A :class:`repro.plant.ModelPlant` for ``s.n_agents`` UAVs at the control period ``s.nmpc.h``.
+    """
     return ModelPlant(plant_params(s), s.nmpc.h, s.n_agents, integrator=s.sim.plant, substeps=s.sim.substeps,
                       gust=faults.Gust.from_scenario(s))
 
@@ -176,15 +187,18 @@ def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Gener
     return x
 
 
-def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched: bool | None = None,
-             progress: Callable[[int, int], None] | None = None, plant: Plant | None = None) -> SimResult:
+def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int | None = None,
+             batched: bool | None = None, progress: Callable[[int, int], None] | None = None,
+             plant: Plant | None = None) -> SimResult:
     """Run the closed loop of scenario ``s``.
 
     Parameters
     ----------
     s : Scenario
-    backend_factory : callable
-        QP backend factory, e.g. :func:`repro.solvers.osqp_backend.make_backend`.
+        A validated scenario (:func:`repro.config.load_scenario`).
+    backend_factory : callable, optional
+        QP backend factory; default OSQP (:func:`repro.solvers.osqp_backend.make_backend`, imported
+        only when this default is used, so the loop itself never imports a solver).
     steps : int, optional
         Number of control steps (default: ``sim.duration / nmpc.h``).
     batched : bool, optional
@@ -194,7 +208,14 @@ def simulate(s: Scenario, backend_factory, *, steps: int | None = None, batched:
     plant : Plant, optional
         The vehicles (:class:`repro.plant.Plant`); default :func:`make_plant` of ``s``. The loop
         resets it to the scenario's initial state and closes it at the end.
+
+    Returns
+    -------
+    SimResult
+        ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units.
     """
+    if backend_factory is None:
+        from repro.solvers.osqp_backend import make_backend as backend_factory
     h, n = s.nmpc.h, s.n_agents
     K = int(round(s.sim.duration / h)) if steps is None else int(steps)
     rng = np.random.default_rng(s.scenario.seed)

@@ -8,6 +8,7 @@ metrics, claim C19's numbers, the open-loop controller replay and the paper's ha
 
 from __future__ import annotations
 
+import importlib
 import json
 
 
@@ -27,7 +28,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from repro import replay as rp
+    rp = importlib.import_module("repro.replay")  # the module (repro.replay is the function)
 
     bar = None
     progress = None

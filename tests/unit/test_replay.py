@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib
 import json
 import math
 from pathlib import Path
@@ -15,7 +16,6 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from repro import replay as rp
 from repro import results, vicon
 from repro.cli import main
 from repro.config import load_scenario
@@ -23,6 +23,8 @@ from repro.dynamics import rotation_zyx
 from repro.errors import ConfigError
 from repro.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import make_backend
+
+rp = importlib.import_module("repro.replay")  # the module (repro.replay is the public function)
 
 ROOT = Path(__file__).resolve().parents[2]
 HARDWARE = ROOT / "configs" / "scenarios" / "hardware.toml"
