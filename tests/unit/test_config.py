@@ -15,6 +15,8 @@ import pytest
 from repro.config import Scenario, load_scenario, scenario_from_dict, scenario_paths
 from repro.errors import ConfigError
 
+from oracles import dump_toml
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 BASE = CONFIGS / "base.toml"
@@ -22,33 +24,6 @@ SHIPPED = [*scenario_paths(CONFIGS), CONFIGS / "hexagon_short.toml"]
 
 
 # --------------------------------------------------------------------------------------------------
-# A minimal TOML writer for the test's own data (tables of scalars and lists, arrays of tables).
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
-
-
-def dump_toml(data: dict) -> str:
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict | list)
-             or (isinstance(v, list) and not (v and isinstance(v[0], dict)))]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"\n[{k}]")
-            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines.append(f"\n[[{k}]]")
-                lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    return "\n".join(lines) + "\n"
 
 
 def nine_uav_scenario() -> dict:

@@ -8,6 +8,8 @@ from repro import dynamics
 from repro.dynamics import QuadrotorParams
 from repro.errors import ConfigError, ShapeError
 
+from oracles import f_eq1, rot_zyx
+
 PARAMS = QuadrotorParams()
 
 
@@ -31,24 +33,6 @@ def random_states(rng, n):
         ]
     )
     return x, u
-
-
-def elementary_rotations(phi, theta, psi):
-    """Independent oracle: Rz(psi) @ Ry(theta) @ Rx(phi) from the three elementary matrices."""
-    c, s = np.cos, np.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def f_oracle(x, u, prm):
-    """Eq. (1) written out for one sample, with the rotation from elementary matrices."""
-    v, (phi, theta, psi) = x[3:6], x[6:9]
-    e3 = np.array([0.0, 0.0, 1.0])
-    vdot = elementary_rotations(phi, theta, psi) @ e3 * u[0] - prm.g * e3 - np.diag(prm.drag) @ v
-    att = [(prm.k_phi * u[1] - phi) / prm.tau_phi, (prm.k_theta * u[2] - theta) / prm.tau_theta, u[3]]
-    return np.concatenate([v, vdot, att])
 
 
 def central_differences(fun, z, step):
@@ -87,7 +71,7 @@ def test_rotation_matches_elementary_product_and_is_orthonormal():
     rng = np.random.default_rng(0)
     ang = rng.uniform(-np.pi, np.pi, (50, 3))
     r = dynamics.rotation_zyx(ang[:, 0], ang[:, 1], ang[:, 2])
-    expected = np.stack([elementary_rotations(*a) for a in ang])
+    expected = np.stack([rot_zyx(*a) for a in ang])
     # Same products in a different order of operations: agreement to a few ulps of O(1) entries.
     np.testing.assert_allclose(r, expected, atol=1e-14)
     np.testing.assert_allclose(r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(3), r.shape), atol=1e-14)
@@ -100,7 +84,7 @@ def test_f_matches_independent_implementation():
     x, u = random_states(rng, 40)
     prm = QuadrotorParams(k_phi=0.9, k_theta=1.1, tau_theta=0.2)  # distinct values catch swapped constants
     got = dynamics.f(x, u, prm)
-    expected = np.stack([f_oracle(xi, ui, prm) for xi, ui in zip(x, u, strict=True)])
+    expected = np.stack([f_eq1(xi, ui, prm) for xi, ui in zip(x, u, strict=True)])
     # Same formula, different floating-point evaluation order: |f| <= ~100, so 1e-12 is ~50 ulps.
     np.testing.assert_allclose(got, expected, atol=1e-12)
 
@@ -169,7 +153,7 @@ def test_euler_step_is_eq_2():
     rng = np.random.default_rng(6)
     x, u = random_states(rng, 10)
     h = 0.05
-    expected = x + h * np.stack([f_oracle(xi, ui, PARAMS) for xi, ui in zip(x, u, strict=True)])
+    expected = x + h * np.stack([f_eq1(xi, ui, PARAMS) for xi, ui in zip(x, u, strict=True)])
     # Oracle f agrees to 1e-12 (see above), times h = 0.05.
     np.testing.assert_allclose(dynamics.euler_step(x, u, h, PARAMS), expected, atol=1e-13)
     np.testing.assert_array_equal(dynamics.euler_step(x, u, h, PARAMS), x + h * dynamics.f(x, u, PARAMS))

@@ -9,17 +9,10 @@ from repro import dynamics, flatness
 from repro.dynamics import QuadrotorParams
 from repro.errors import ConfigError, ShapeError
 
+from oracles import acceleration_eq1b
+
 PARAMS = QuadrotorParams()
 E3 = np.array([0.0, 0.0, 1.0])
-
-
-def forward_acceleration(phi, theta, psi, thrust, v, prm):
-    """(1b) evaluated independently: elementary-rotation thrust direction, gravity and drag."""
-    c, s = np.cos, np.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx @ E3 * thrust - prm.g * E3 - np.asarray(prm.drag) * v
 
 
 angle = st.floats(-0.39, 0.39)
@@ -38,9 +31,9 @@ vel = st.floats(-3.0, 3.0)
 )
 def test_flat_round_trip_reproduces_acceleration(phi, theta, psi, thrust, v):
     v = np.array(v)
-    a = forward_acceleration(phi, theta, psi, thrust, v, PARAMS)
+    a = acceleration_eq1b(phi, theta, psi, thrust, v, PARAMS)
     x_att, u_ref = flatness.reference_attitude(a, v, psi, PARAMS, thrust_ref="flat")
-    a_back = forward_acceleration(x_att[0], x_att[1], x_att[2], u_ref[0], v, PARAMS)
+    a_back = acceleration_eq1b(x_att[0], x_att[1], x_att[2], u_ref[0], v, PARAMS)
     # |a| <= ~25 m/s^2; two passes of trig and a norm cost a few ulps each: 1e-12 is ~20 ulps.
     np.testing.assert_allclose(a_back, a, atol=1e-12)
     # The map is invertible inside the cone, so the generating attitude comes back too.
@@ -55,7 +48,7 @@ def test_round_trip_through_dynamics_gives_zero_attitude_rate():
     psi = rng.uniform(-np.pi, np.pi, n)
     thrust = rng.uniform(5.0, 15.0, n)
     v = rng.normal(size=(n, 3))
-    a = np.stack([forward_acceleration(*args, prm) for args in zip(phi, theta, psi, thrust, v, strict=True)])
+    a = np.stack([acceleration_eq1b(*args, prm) for args in zip(phi, theta, psi, thrust, v, strict=True)])
     x_att, u_ref = flatness.reference_attitude(a, v, psi, prm, thrust_ref="flat")
     x = np.concatenate([np.zeros((n, 3)), v, x_att], axis=1)
     xdot = dynamics.f(x, u_ref, prm)

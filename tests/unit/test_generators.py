@@ -25,6 +25,8 @@ from repro.cli import main as cli_main
 from repro.config import load_scenario, scenario_from_dict
 from repro.errors import ConfigError, GraphError
 
+from oracles import dump_toml
+
 ROOT = Path(__file__).resolve().parents[2]
 HEXAGON = ROOT / "configs" / "scenarios" / "hexagon.toml"
 LETTERS = ROOT / "configs" / "scenarios" / "letters.toml"
@@ -267,30 +269,10 @@ def test_random_scenario_refuses_colliding_or_impossible_requests():
         gen.random_scenario(base(), np.random.default_rng(0), formation={"kind": "ring", "topology": "chain"})
 
 
-def _toml(data: dict) -> str:
-    """A minimal TOML writer for scenario data (tables of scalars and lists, and [[phases]])."""
-
-    def val(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    out = []
-    for name, table in data.items():
-        for t in (table if name == "phases" else [table]):
-            out.append(f"[[{name}]]" if name == "phases" else f"[{name}]")
-            out += [f"{k} = {val(v)}" for k, v in t.items()]
-    return "\n".join(out) + "\n"
-
-
 def test_a_generated_scenario_passes_repro_check(tmp_path):
     data = gen.random_scenario(base(), np.random.default_rng(2), n=25, formation="grid")
     path = tmp_path / "generated.toml"
-    path.write_text(_toml(data))
+    path.write_text(dump_toml(data))
     assert scenario_from_dict(tomllib.loads(path.read_text())).digest() == scenario_from_dict(data).digest()
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):

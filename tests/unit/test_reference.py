@@ -17,11 +17,8 @@ from repro.reference import (
 )
 from repro.topology import Digraph
 
-HEXAGON_EDGES = [(4, 1), (4, 2), (4, 3), (4, 5), (4, 6), (4, 7),
-                 (2, 1), (1, 3), (3, 6), (6, 7), (7, 5), (5, 2)]
-S3 = 1.2990381
-HEXAGON_OFFSETS = np.array([[0, 1.5, 0], [S3, 0.75, 0], [-S3, 0.75, 0], [0, 0, 0],
-                            [S3, -0.75, 0], [-S3, -0.75, 0], [0, -1.5, 0]])
+from oracles import HEXAGON_EDGES, HEXAGON_OFFSETS
+
 LINE7 = np.column_stack([np.zeros(7), [4.5, 3.0, 1.5, 0.0, -1.5, -3.0, -4.5], np.full(7, 1.5)])
 V_STAR = np.array([1.0, 0.0, 0.0])
 

@@ -24,6 +24,8 @@ from repro.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import QPSolution, make_backend
 from repro.solvers.status import STATUS_CODES, QPStatus
 
+from oracles import f_eq1
+
 ROOT = Path(__file__).resolve().parents[2]
 with (ROOT / "configs" / "base.toml").open("rb") as _fh:
     BASE = tomllib.load(_fh)
@@ -240,26 +242,10 @@ def controller(solver: SolverConfig, horizon=N_SQP, backend_factory=make_backend
     return RTIController(1, PARAMS, nm, solver, BOX[0], BOX[1], V_MAX, 1, 1, backend_factory)
 
 
-def _rot(phi, theta, psi):
-    c, s = np.cos, np.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def f_eq1(x, u, prm=PARAMS):
-    """Eq. (1) for one sample, written out independently of repro.dynamics."""
-    e3 = np.array([0.0, 0.0, 1.0])
-    vdot = _rot(*x[6:9]) @ e3 * u[0] - prm.g * e3 - np.asarray(prm.drag) * x[3:6]
-    att = [(prm.k_phi * u[1] - x[6]) / prm.tau_phi, (prm.k_theta * u[2] - x[7]) / prm.tau_theta, u[3]]
-    return np.concatenate([x[3:6], vdot, att])
-
-
 def rollout(U):
     X = [X0]
     for u in np.reshape(U, (N_SQP, 4)):
-        X.append(X[-1] + H * f_eq1(X[-1], u))  # forward Euler, eq. (2)
+        X.append(X[-1] + H * f_eq1(X[-1], u, PARAMS))  # forward Euler, eq. (2)
     return np.array(X)
 
 
@@ -383,7 +369,7 @@ def test_hold_last_applies_the_shifted_previous_plan():
     inp = sqp_input()
     first = c.step(inp)
     assert not first.stats.failed[0]
-    x1 = X0 + H * f_eq1(X0, first.u[0])
+    x1 = X0 + H * f_eq1(X0, first.u[0], PARAMS)
     inp2 = dataclasses.replace(inp, x=x1[None])
     made[0].fail = True
     second = c.step(inp2)
@@ -397,7 +383,7 @@ def test_hold_last_applies_the_shifted_previous_plan():
     np.testing.assert_allclose(second.x_plan[0, 0], x1, rtol=0, atol=1e-14)
     # and the controller recovers when the solver does
     made[0].fail = False
-    third = c.step(dataclasses.replace(inp, x=(x1 + H * f_eq1(x1, second.u[0]))[None]))
+    third = c.step(dataclasses.replace(inp, x=(x1 + H * f_eq1(x1, second.u[0], PARAMS))[None]))
     assert not third.stats.failed[0] and np.all(np.isfinite(third.u))
 
 

@@ -14,6 +14,8 @@ from repro.config import load_scenario, scenario_from_dict
 from repro.simulate import SimResult, plant_params, simulate
 from repro.solvers.osqp_backend import make_backend
 
+from oracles import f_eq1
+
 ROOT = Path(__file__).resolve().parents[2]
 STEPS = 50
 
@@ -44,21 +46,6 @@ def formation_law(p, v, offsets, a, gamma, v_star):
     q = p - offsets
     pair = q[..., None, :, :] - q[..., :, None, :]  # [i, j] = q_j - q_i
     return np.einsum("ij,...ijk->...ik", a, pair) - 2 * gamma * (v - v_star)
-
-
-def rot_zyx(phi, theta, psi):
-    c, s = np.cos, np.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def f_eq1(x, u, prm):
-    e3 = np.array([0.0, 0.0, 1.0])
-    vdot = rot_zyx(*x[6:9]) @ e3 * u[0] - prm.g * e3 - np.asarray(prm.drag) * x[3:6]
-    att = [(prm.k_phi * u[1] - x[6]) / prm.tau_phi, (prm.k_theta * u[2] - x[7]) / prm.tau_theta, u[3]]
-    return np.concatenate([x[3:6], vdot, att])
 
 
 # --------------------------------------------------------------------------------------------------

@@ -17,6 +17,8 @@ from repro.errors import ConfigError, GraphError
 from repro.reference import formation_input, reference_step, simulate_reference_model
 from repro.topology import Digraph
 
+from oracles import paper_digraph
+
 H = 0.05
 
 
@@ -38,14 +40,7 @@ def dag_delta3():
     return Digraph.from_edges(4, [(i, j) for i in range(1, 5) for j in range(i + 1, 5)])
 
 
-HEXAGON = Digraph.from_edges(7, [(4, 1), (4, 2), (4, 3), (4, 5), (4, 6), (4, 7),
-                                 (2, 1), (1, 3), (3, 6), (6, 7), (7, 5), (5, 2)])
-M = Digraph.from_edges(9, [(5, 3), (3, 1), (1, 7), (7, 8), (5, 4), (4, 2), (2, 6), (6, 9),
-                           (5, 1), (5, 2), (5, 6), (5, 7), (5, 8), (5, 9)])
-A = Digraph.from_edges(9, [(5, 7), (7, 3), (3, 1), (7, 8), (5, 6), (6, 4), (4, 2), (6, 9), (1, 2), (2, 1),
-                           (5, 1), (5, 2), (5, 3), (5, 4), (5, 8), (5, 9)])
-S = Digraph.from_edges(9, [(5, 3), (3, 1), (1, 2), (2, 4), (5, 6), (6, 9), (9, 8), (8, 7),
-                           (5, 1), (5, 2), (5, 4), (5, 7), (5, 8), (5, 9)])
+HEXAGON, M, A, S = (paper_digraph(name) for name in ("hexagon", "M", "A", "S"))
 
 
 def xi_from_blocks(adj, gamma, h):

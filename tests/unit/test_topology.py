@@ -16,9 +16,7 @@ from repro.topology import (
     strongly_connected_components,
 )
 
-# SPEC §3.3 hexagon: spokes from the root 4, then a ring
-HEXAGON_EDGES = [(4, 1), (4, 2), (4, 3), (4, 5), (4, 6), (4, 7),
-                 (2, 1), (1, 3), (3, 6), (6, 7), (7, 5), (5, 2)]
+from oracles import HEXAGON_EDGES
 
 
 def _nx_graph(g: Digraph) -> nx.DiGraph:
