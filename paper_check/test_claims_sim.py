@@ -9,7 +9,9 @@ paper_check/REPORT.md, written by `make figures`.
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.spatial.distance import pdist
 
 from repro import analysis, claims, results
 from repro.config import load_scenario
@@ -47,18 +49,18 @@ def _one(ctx, cid):
     return r
 
 
-def _metrics(ctx, name):
-    res, meta = results.load_run(Path(ctx.results_root) / name)
-    s = _short(*SHORT[name])
-    return s, res, analysis.run_metrics(s, res.t, res.x, res.z, res.z_v, res.phase)
+def _min_scaled_pair_distance(x, theta) -> float:
+    """min over samples and pairs i < j of ||Theta^-1 (p_i - p_j)||, by scipy's pdist (not repro.metrics)."""
+    p = np.asarray(x)[..., :3] / np.asarray(theta, float)
+    return min(pdist(pk).min() for pk in p)
 
 
-@pytest.mark.claim("C6", where="fig:safe_distance (upper)")
 def test_c6_quotes_the_minimum_pair_distance_of_the_saved_runs(ctx):
     r = _one(ctx, "C6")
     for name in ("hexagon", "letters"):
-        _, _, m = _metrics(ctx, name)
-        assert f"{name}: min d_ij = {m.min_dij.min():.3f}" in r.code_gives
+        res, _ = results.load_run(Path(ctx.results_root) / name)
+        s = _short(*SHORT[name])
+        assert f"{name}: min d_ij = {_min_scaled_pair_distance(res.x, s.nmpc.theta):.3f}" in r.code_gives
     assert r.holds is True  # the start-up transient keeps d_ij >= 1.246 (SPEC §3.6)
 
 

@@ -11,15 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 
+import casadi as ca  # in the [test] extra: these tests must run, not skip, wherever `make test` runs
 import numpy as np
 import pytest
 
-ca = pytest.importorskip("casadi")
-
-from repro import bench_ipopt, dynamics  # noqa: E402
-from repro.config import NMPCConfig, SolverConfig  # noqa: E402
-from repro.qp import NS, NX, QPData, QPLayout, QPWeights, linearise  # noqa: E402
-from repro.rti import ControllerInput, RTIController  # noqa: E402
+from repro import bench_ipopt, dynamics
+from repro.config import NMPCConfig, SolverConfig
+from repro.qp import NS, NX, QPData, QPLayout, QPWeights, linearise
+from repro.rti import ControllerInput, RTIController
 
 PARAMS = dynamics.QuadrotorParams()
 H = 0.05

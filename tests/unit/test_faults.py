@@ -1,7 +1,7 @@
 """Tests of repro.faults and their hooks in repro.simulate: each fault has the effect it names on a tiny case,
 and with every fault off the loop is, bit for bit, the fault-free loop as it was before the hooks.
 
-Oracles: a copy of the pre-hook closed loop; the broadcast of fresh measurements as "views"; sample
+Oracles: the plant step, reference model and formation law written from the paper's equations; the broadcast of fresh measurements as "views"; sample
 statistics of the noise; constant-velocity prediction by hand; the formation law evaluated by hand
 from the logged states; scipy's solve_ivp for the gust-driven plant; the 1 - cos gust's closed-form
 integral.
@@ -21,6 +21,8 @@ from repro.errors import ConfigError
 from repro.simulate import Swarm, _measure, plant_params, simulate
 from repro.solvers.osqp_backend import make_backend
 from repro.topology import Digraph
+
+from oracles import HEXAGON_OFFSETS, PAPER_GRAPHS, f_eq1
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "configs" / "hexagon_short.toml"
@@ -55,39 +57,71 @@ def tiny(positions, offsets, edges, *, v_star=(0.0, 0.0, 0.0), duration=2.0, obs
 # ---------------------------------------------------------------------------------- faults off
 
 
-def pre_hook_loop(s, steps):
-    """The closed loop of repro.simulate before the fault hooks (noise, delay and mismatch only), verbatim."""
-    h, n = s.nmpc.h, s.n_agents
-    rng = np.random.default_rng(s.scenario.seed)
-    plant = plant_params(s)
-    swarm = Swarm(s, make_backend)
-    x = np.zeros((steps + 1, n, 9))
-    x[0, :, :3] = np.asarray(s.scenario.initial_positions, float)
-    z, z_v = np.zeros((steps + 1, n, 3)), np.zeros((steps + 1, n, 3))
-    z[0] = x[0, :, :3]
-    u, u_f = np.zeros((steps, n, 4)), np.zeros((steps, n, 3))
-    phase = np.array([s.phase_at(tk) for tk in np.arange(steps + 1) * h])
-    hist = [x[0]]
-    for k in range(steps):
-        xm = _measure(hist, k, s, rng)
-        u[k], u_f[k], _, _ = swarm.step(k, phase[k], xm, z[k], z_v[k])
-        z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)
-        x[k + 1] = dynamics.rk4_step(x[k], u[k], h, plant, s.sim.substeps)
-        hist.append(x[k + 1])
-    return x, u, z, u_f
+def rk4_oracle(x, u, h, prm, substeps):
+    """Classical RK4 of the eq. (1) oracle over ``h`` in ``substeps`` steps, input held (zero-order hold)."""
+    dt = h / substeps
+    for _ in range(substeps):
+        k1 = f_eq1(x, u, prm)
+        k2 = f_eq1(x + dt / 2 * k1, u, prm)
+        k3 = f_eq1(x + dt / 2 * k2, u, prm)
+        k4 = f_eq1(x + dt * k3, u, prm)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
-@pytest.mark.parametrize("overrides", [
-    [],
-    ["faults.position_noise_std=0.01", "faults.velocity_noise_std=0.02", "faults.delay_steps=1",
-     "faults.mismatch_tau=0.05", "faults.mismatch_drag=-0.1"],
+def law_by_hand(x_meas, offsets, edges, gamma, v_star):
+    """Corrected eq. (4) for every UAV, summed edge by edge from the typed-in graph (dst listens to src)."""
+    p, v = x_meas[:, :3], x_meas[:, 3:6]
+    u_f = -2.0 * gamma * (v - v_star)
+    for src, dst in edges:
+        i, j = dst - 1, src - 1
+        u_f[i] += (p[j] - offsets[j]) - (p[i] - offsets[i])
+    return u_f
+
+
+@pytest.mark.parametrize("overrides,delay", [
+    ([], 0),
+    (["faults.delay_steps=1", "faults.mismatch_tau=0.05", "faults.mismatch_k=0.1", "faults.mismatch_drag=-0.1"], 1),
 ])
-def test_with_the_new_faults_off_the_loop_is_bit_identical_to_the_pre_hook_loop(overrides):
+def test_the_loop_obeys_the_plant_reference_model_and_law_written_independently(overrides, delay):
+    # Every logged step is checked against the paper's equations written here from scratch: the plant step
+    # (RK4 of eq. (1) with the configured mismatch), the reference model (eq. (3)) and the corrected law
+    # (eq. (4)) on the delayed measurement. Tolerance: each step starts from the logged state, so the two
+    # sides differ only by rounding in a different operation order (~1e-15 relative); 1e-10 leaves wide
+    # headroom, while a wrong sign, a missing drag term or a one-step-off delay changes a step by > 1e-4.
     s = load_scenario(SHORT, overrides)
-    res = simulate(s, make_backend, steps=30)
-    x, u, z, u_f = pre_hook_loop(s, 30)
-    for name, ref in (("x", x), ("u", u), ("z", z), ("u_f", u_f)):
-        np.testing.assert_array_equal(getattr(res, name), ref, err_msg=name)  # exact: the same operations
+    res = simulate(s, steps=30)
+    m, f = s.model, s.faults
+    prm = dataclasses.replace(m.params(), tau_phi=m.tau_phi * (1 + f.mismatch_tau),
+                              tau_theta=m.tau_theta * (1 + f.mismatch_tau), k_phi=m.k_phi * (1 + f.mismatch_k),
+                              k_theta=m.k_theta * (1 + f.mismatch_k),
+                              drag=tuple(d * (1 + f.mismatch_drag) for d in m.drag))
+    h = s.nmpc.h
+    n, edges = PAPER_GRAPHS["hexagon"]
+    assert s.n_agents == n and sorted(map(tuple, s.phases[0].edges)) == sorted(edges)
+    np.testing.assert_allclose(s.phases[0].offsets_array(), HEXAGON_OFFSETS, atol=1e-7)  # printed to 7 decimals
+    for k in range(30):
+        for i in range(n):
+            np.testing.assert_allclose(res.x[k + 1, i], rk4_oracle(res.x[k, i], res.u[k, i], h, prm, s.sim.substeps),
+                                       rtol=0, atol=1e-10, err_msg=f"plant, step {k}, UAV {i + 1}")
+        np.testing.assert_allclose(res.z[k + 1], res.z[k] + h * res.z_v[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.z_v[k + 1], res.z_v[k] + h * res.u_f[k], rtol=0, atol=1e-12)
+        x_meas = res.x[max(k - delay, 0)]
+        np.testing.assert_allclose(res.u_f[k], law_by_hand(x_meas, HEXAGON_OFFSETS, edges, s.law.gamma,
+                                                           np.asarray(s.scenario.v_star)),
+                                   rtol=0, atol=1e-6, err_msg=f"law, step {k}")  # offsets typed to 1e-7 m
+    np.testing.assert_array_equal(res.z[0], res.x[0, :, :3])  # z[0] = p[0], z_v[0] = 0
+    np.testing.assert_array_equal(res.z_v[0], 0.0)
+
+
+def test_the_independent_loop_check_fails_on_a_one_step_delay_it_was_not_told_about():
+    # the oracle above can fail: a 1-step delayed run does not match the law on the undelayed states
+    s = load_scenario(SHORT, ["faults.delay_steps=1"])
+    res = simulate(s, steps=6)
+    n, edges = PAPER_GRAPHS["hexagon"]
+    k = 5
+    undelayed = law_by_hand(res.x[k], HEXAGON_OFFSETS, edges, s.law.gamma, np.asarray(s.scenario.v_star))
+    assert np.abs(res.u_f[k] - undelayed).max() > 1e-3
 
 
 def test_views_of_fresh_measurements_give_the_same_controls_as_no_views():

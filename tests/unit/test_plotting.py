@@ -73,7 +73,9 @@ def test_save_writes_pdf_and_png_and_no_temporaries(tmp_path):
 
 
 def test_uav_colours_are_fixed_and_distinct():
-    assert style.uav_color(3) == style.uav_color(3) == style.uav_colors(9)[3]
+    # "fixed": UAV index 3 is tab10's fourth colour (#d62728) in every figure, and the cycle wraps after 10
+    np.testing.assert_allclose(style.uav_color(3)[:3], matplotlib.colors.to_rgb("#d62728"), atol=1e-12)
+    assert style.uav_color(13) == style.uav_color(3) and style.uav_colors(9)[3] == style.uav_color(3)
     assert len(set(style.uav_colors(10))) == 10
     assert matplotlib.get_backend().lower() == "agg"
 

@@ -6,7 +6,6 @@ disk (one run directory per key, untouched when reused), and a second execution 
 same runs.
 """
 
-import dataclasses
 import json
 import os
 import signal
@@ -20,7 +19,6 @@ import pandas as pd
 import pytest
 
 from repro import results, sweep
-from repro.config import FaultConfig
 from repro.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -119,11 +117,6 @@ def test_random_mode_is_deterministic_and_stays_in_its_ranges(tmp_path):
     assert len(starts) == len(fields) == 12  # every seed its own start line and cylinder field
 
 
-NEEDS_NEW_FAULT_FIELDS = pytest.mark.skipif(
-    "delay_compensation" not in {f.name for f in dataclasses.fields(FaultConfig)},
-    reason="monte_carlo.toml sets faults.delay_compensation, which FaultConfig does not declare yet")
-
-
 def test_the_committed_smoke_and_fault_sweeps_resolve():
     runs, dup = sweep.expand(sweep.load_sweep(SMOKE))
     assert len(runs) == 4 and dup == 0
@@ -132,7 +125,6 @@ def test_the_committed_smoke_and_fault_sweeps_resolve():
     assert spec.mode == "oat" and dup == 0 and len(runs) == (1 + 2 * len(spec.axes)) * spec.samples
 
 
-@NEEDS_NEW_FAULT_FIELDS
 def test_the_committed_monte_carlo_resolves():
     spec = sweep.load_sweep(MONTE_CARLO)
     assert spec.mode == "random" and spec.samples >= 200
