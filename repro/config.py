@@ -396,16 +396,56 @@ def _ragged(value, tp, depth: int, where: str):
 # Loading
 
 
+#: a scenario file is a few kB; this refuses a wrong file (a log, an image) before reading it
+MAX_CONFIG_BYTES = 10_000_000
+#: tables and arrays nest a few levels in any real config; deeper is corrupt or hostile input
+MAX_CONFIG_DEPTH = 32
+#: longest ``extends`` chain followed (a real one is 2-3 files long)
+MAX_EXTENDS = 32
+
+
+def _depth_exceeds(value, limit: int) -> bool:
+    """Whether tables/arrays nest deeper than ``limit`` (iterative: no recursion on hostile input)."""
+    stack = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        if d > limit:
+            return True
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+    return False
+
+
 def read_toml(path: str | Path, what: str = "config file") -> dict:
-    """Parse a TOML file (data only: never executed); ConfigError naming the file if missing or invalid."""
-    path = Path(path)
+    """Parse a TOML file (data only: never executed); ConfigError naming the file if missing or invalid.
+
+    One line for every way a file can be wrong: missing, a directory or device, too large, not
+    UTF-8, not TOML, or nested deeper than :data:`MAX_CONFIG_DEPTH` levels.
+    """
+    from repro.paths import input_file
+
+    path = input_file(path, what, max_bytes=MAX_CONFIG_BYTES)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: {what} not found") from exc
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: expected UTF-8 text, got the byte {raw[exc.start]:#04x}") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        data = None
+    if data is None or _depth_exceeds(data, MAX_CONFIG_DEPTH):
+        raise ConfigError(f"{path}: expected tables and arrays nested at most {MAX_CONFIG_DEPTH} levels deep, "
+                          "got deeper nesting")
+    return data
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -418,20 +458,33 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+def _resolve(path: Path) -> dict:
+    """Read ``path`` and the files its ``extends`` chain names (iteratively), merged base first."""
+    chain: list[tuple[Path, dict]] = []
+    seen: list[Path] = []
     path = path.resolve()
-    if path in seen:
-        raise ConfigError(f"{path}: circular 'extends' chain: {' -> '.join(map(str, seen + (path,)))}")
-    data = read_toml(path)
-    parent = data.pop("extends", None)
-    if parent is None:
-        return data
-    if not isinstance(parent, str):
-        raise ConfigError(f"{path}: extends: expected a file name (string), got {parent!r}")
-    target = path.parent / parent
-    if not target.is_file():
-        raise ConfigError(f"{path}: extends = {parent!r}: {target} not found")
-    return _merge(_resolve(target, seen + (path,)), data)
+    while True:
+        if path in seen:
+            raise ConfigError(f"{path}: circular 'extends' chain: {' -> '.join(map(str, seen + [path]))}")
+        if len(seen) >= MAX_EXTENDS:
+            raise ConfigError(f"{seen[0]}: expected an 'extends' chain of at most {MAX_EXTENDS} files, got a "
+                              f"longer one (file {len(seen) + 1} is {path})")
+        seen.append(path)
+        data = read_toml(path)
+        parent = data.pop("extends", None)
+        chain.append((path, data))
+        if parent is None:
+            break
+        if not isinstance(parent, str):
+            raise ConfigError(f"{path}: extends: expected a file name (string), got {parent!r}")
+        target = path.parent / parent
+        if not target.is_file():
+            raise ConfigError(f"{path}: extends = {parent!r}: {target} not found")
+        path = target.resolve()
+    merged: dict = {}
+    for _, data in reversed(chain):
+        merged = _merge(merged, data)
+    return merged
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -573,7 +626,8 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
         data = apply_overrides(_resolve(path), overrides)
     except ConfigError as exc:
         msg = str(exc)
-        raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+        named = msg.startswith((str(path), str(path.resolve()), str(path.absolute())))
+        raise ConfigError(msg if named else f"{path}: {msg}") from None
     return scenario_from_dict(data, source=str(path))
 
 

@@ -7,15 +7,18 @@ A run directory holds
   and the per-run summary metrics;
 - ``config.toml``-equivalent data lives in ``meta.json["config"]`` (plain JSON, never executed).
 
-Files are written to a temporary name and renamed (atomic on POSIX), ``meta.json`` last: a
-directory without ``meta.json`` is an unfinished run, and :func:`is_complete` checks the digest so
-an unchanged config reuses its results.
+Files are written to a temporary name and renamed (atomic on POSIX), ``meta.json`` last, and
+``meta.json`` records the SHA-256 of the ``run.npz`` bytes it describes (``run_sha256``). A run is
+reused (:func:`is_complete`) or read back (:func:`load_run`) only when ``run.npz`` hashes to that
+value, so an interrupted rewrite (new ``run.npz``, old ``meta.json``) is never taken for a finished
+run: it is simulated again.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import io
 import json
 import platform
 import subprocess
@@ -100,13 +103,26 @@ def code_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
 def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None, extra: dict | None = None) -> Path:
-    """Write ``result`` (a SimResult) and its provenance to ``run_dir``; returns the directory."""
+    """Write ``result`` (a SimResult) and its provenance to ``run_dir``; returns the directory.
+
+    ``run.npz`` is built in memory, hashed, written atomically, then ``meta.json`` (with the hash)
+    is written atomically: between the two renames the directory holds a ``run.npz`` that its
+    ``meta.json`` does not describe, which :func:`is_complete` detects.
+    """
     run_dir = Path(run_dir)
     arrays = result.arrays()
-    _atomic.atomic_write(run_dir / RUN_FILE, lambda fh: np.savez_compressed(fh, **arrays))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    data = buf.getvalue()
+    _atomic.atomic_write(run_dir / RUN_FILE, lambda fh: fh.write(data))
     meta = {
         "format_version": FORMAT_VERSION,
+        "run_sha256": _sha256(data),
         "scenario": scenario.name,
         "source": scenario.source,
         "digest": scenario.digest(),
@@ -126,31 +142,56 @@ def save_run(run_dir: str | Path, result, scenario, summary: dict | None = None,
 def read_meta(run_dir: str | Path) -> dict:
     path = Path(run_dir) / META_FILE
     try:
-        meta = json.loads(path.read_text())
+        meta = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise DataFormatError(f"{path}: no such file; is {run_dir} a finished run directory "
                               "(written by `repro simulate`)?") from exc
     except json.JSONDecodeError as exc:
         raise DataFormatError(f"{path}:{exc.lineno}: not valid JSON: {exc.msg}") from exc
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(f"{path}: expected UTF-8 JSON, got the byte {exc.object[exc.start]:#04x}") from exc
+    except RecursionError:
+        raise DataFormatError(f"{path}: expected JSON nested a few levels deep, got deeper nesting") from None
+    except OSError as exc:
+        raise DataFormatError(f"{path}: cannot read it ({exc.strerror or exc}); is {run_dir} a run directory?") from exc
     if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
         raise DataFormatError(f"{path}: expected format_version {FORMAT_VERSION}, got "
                               f"{meta.get('format_version') if isinstance(meta, dict) else meta!r}")
     return meta
 
 
+def _run_bytes(run_dir: Path, meta: dict) -> bytes:
+    """``run.npz`` of ``run_dir`` as bytes, checked against the hash its ``meta.json`` records."""
+    path = run_dir / RUN_FILE
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise DataFormatError(f"{path}: missing although {META_FILE} exists; delete {run_dir} and rerun") from exc
+    except OSError as exc:
+        raise DataFormatError(f"{path}: cannot read the run archive ({exc.strerror or exc})") from exc
+    expected = meta.get("run_sha256")
+    if expected != _sha256(data):
+        why = "records no digest of it (written by an older version)" if expected is None else \
+            "describes other arrays (an interrupted rewrite?)"
+        raise DataFormatError(f"{path}: {META_FILE} {why}; rerun `repro simulate --force` into {run_dir}")
+    return data
+
+
 def load_run(run_dir: str | Path):
-    """Read a run directory back: (SimResult, meta dict). Never unpickles."""
+    """Read a run directory back: (SimResult, meta dict). Never unpickles.
+
+    Raises DataFormatError unless ``run.npz`` is the archive ``meta.json`` describes (its SHA-256).
+    """
     from repro.simulate import SimResult
 
     run_dir = Path(run_dir)
     meta = read_meta(run_dir)
     path = run_dir / RUN_FILE
+    data = _run_bytes(run_dir, meta)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except FileNotFoundError as exc:
-        raise DataFormatError(f"{path}: missing although {META_FILE} exists; delete {run_dir} and rerun") from exc
-    except ValueError as exc:
+    except (ValueError, OSError, EOFError) as exc:
         raise DataFormatError(f"{path}: not a valid run archive ({exc})") from exc
     import dataclasses
 
@@ -161,10 +202,20 @@ def load_run(run_dir: str | Path):
 
 
 def is_complete(run_dir: str | Path, scenario) -> bool:
-    """Whether ``run_dir`` holds a finished run of exactly this resolved scenario."""
+    """Whether ``run_dir`` holds a finished run of exactly this resolved scenario.
+
+    True only if ``meta.json`` matches the scenario's digest and the code's digest *and*
+    ``run.npz`` hashes to the ``run_sha256`` that ``meta.json`` records.
+    """
+    run_dir = Path(run_dir)
     try:
         meta = read_meta(run_dir)
     except DataFormatError:
         return False
-    return (meta.get("digest") == scenario.digest() and meta.get("code_digest") == code_digest()
-            and (Path(run_dir) / RUN_FILE).exists())
+    if meta.get("digest") != scenario.digest() or meta.get("code_digest") != code_digest():
+        return False
+    try:
+        _run_bytes(run_dir, meta)
+    except DataFormatError:
+        return False
+    return True

@@ -45,6 +45,22 @@ def _copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _replace_npz(run_dir: Path, raw: bytes | None = None, **arrays) -> None:
+    """Write ``arrays`` (or ``raw`` bytes) as run.npz and record its digest in meta.json.
+
+    A consistent but bad archive: the checks behind the digest check must catch it.
+    """
+    import hashlib
+
+    if raw is None:
+        np.savez(run_dir / RUN_FILE, **arrays)
+    else:
+        (run_dir / RUN_FILE).write_bytes(raw)
+    meta = json.loads((run_dir / META_FILE).read_text())
+    meta["run_sha256"] = hashlib.sha256((run_dir / RUN_FILE).read_bytes()).hexdigest()
+    (run_dir / META_FILE).write_text(json.dumps(meta))
+
+
 # --------------------------------------------------------------------------------------------------
 
 
@@ -147,7 +163,7 @@ def test_missing_arrays_are_a_data_format_error(saved, result, tmp_path):
     run_dir = _copy_run(saved, tmp_path / "run")
     arrays = result.arrays()
     arrays.pop("fallback")
-    np.savez(run_dir / RUN_FILE, **arrays)
+    _replace_npz(run_dir, **arrays)
     with pytest.raises(DataFormatError, match="fallback"):
         load_run(run_dir)
 
@@ -167,7 +183,7 @@ def test_object_array_in_run_npz_is_refused_and_never_unpickled(saved, result, t
     canary = tmp_path / "unpickled"
     arrays = result.arrays()
     arrays["u"] = np.array([Canary(canary)], dtype=object)
-    np.savez(run_dir / RUN_FILE, **arrays)  # savez pickles object arrays
+    _replace_npz(run_dir, **arrays)  # savez pickles object arrays
     with pytest.raises(DataFormatError, match="run.npz"):
         load_run(run_dir)
     assert not canary.exists()
@@ -182,7 +198,7 @@ def test_pickle_instead_of_npz_is_refused(saved, tmp_path):
 
     run_dir = _copy_run(saved, tmp_path / "run")
     canary = tmp_path / "unpickled"
-    (run_dir / RUN_FILE).write_bytes(pickle.dumps(Canary(canary)))
+    _replace_npz(run_dir, pickle.dumps(Canary(canary)))
     with pytest.raises(DataFormatError):
         load_run(run_dir)
     assert not canary.exists()
@@ -197,3 +213,48 @@ def test_result_dataclass_fields_are_all_saved(saved):
     names = {f.name for f in dataclasses.fields(SimResult)} - {"info"}
     with np.load(saved / RUN_FILE, allow_pickle=False) as z:
         assert set(z.files) == names
+
+
+# --------------------------------------------------------------------------------------------------
+# A half-written run is never reused
+
+
+def test_interrupted_force_rewrite_is_not_reused(saved, scenario, result, tmp_path, monkeypatch):
+    """Finished run A in D; a rewrite of B into D dies after run.npz is replaced: A must not reuse D."""
+    run_dir = _copy_run(saved, tmp_path / "D")
+    assert is_complete(run_dir, scenario)  # positive control: the finished run A is reusable
+    other = dataclasses.replace(result, x=result.x[:10], u=result.u[:10])  # "B": other arrays
+    real = results.atomic_write_json
+
+    def die_before_meta(path, data):  # the process is killed between the two renames
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(results, "atomic_write_json", die_before_meta)
+    with pytest.raises(KeyboardInterrupt):
+        save_run(run_dir, other, scenario)
+    monkeypatch.setattr(results, "atomic_write_json", real)
+    with np.load(run_dir / RUN_FILE) as z:
+        assert z["x"].shape[0] == 10  # run.npz now holds B's arrays, meta.json still A's
+    assert read_meta(run_dir)["digest"] == scenario.digest()
+    assert not is_complete(run_dir, scenario)
+    with pytest.raises(DataFormatError, match="describes other arrays"):
+        load_run(run_dir)
+
+
+def test_run_without_recorded_digest_is_not_reused(saved, scenario, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "old")
+    meta = json.loads((run_dir / META_FILE).read_text())
+    del meta["run_sha256"]  # a run written before digests were recorded
+    (run_dir / META_FILE).write_text(json.dumps(meta))
+    assert not is_complete(run_dir, scenario)
+
+
+def test_meta_that_is_a_directory_or_not_utf8_is_one_error(saved, tmp_path):
+    run_dir = _copy_run(saved, tmp_path / "bad")
+    (run_dir / META_FILE).write_bytes(b'{"format_version": 1, "x": "\xff"}')
+    with pytest.raises(DataFormatError, match="UTF-8"):
+        read_meta(run_dir)
+    (run_dir / META_FILE).unlink()
+    (run_dir / META_FILE).mkdir()
+    with pytest.raises(DataFormatError, match="cannot read"):
+        read_meta(run_dir)
