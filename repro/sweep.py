@@ -40,12 +40,10 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import time
-import tomllib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,8 +51,10 @@ from pathlib import Path
 import numpy as np
 
 from repro import generators, results
-from repro.config import Scenario, apply_overrides, load_scenario, scenario_from_dict
+from repro.config import Scenario, apply_overrides, load_scenario, read_toml, scenario_from_dict
 from repro.errors import ConfigError, ReproError
+from repro.paths import contained
+from repro.workers import guarded_pool
 
 __all__ = [
     "GENERATOR_STREAM",
@@ -243,12 +243,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         On unknown keys, a missing base, a bad mode or axis, naming the file and the key.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: sweep file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    raw = read_toml(path, "sweep file")  # one line for missing, directory, not UTF-8, nesting
     where = str(path)
     if extra := sorted(set(raw) - _TOP_KEYS):
         raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_TOP_KEYS)}")
@@ -374,11 +369,12 @@ def execute_run(task: dict) -> str:
         raise SweepError(f"run {key}: the worker resolved a different config (digest {s.digest()}); are the "
                          "worker's repro and the submitting one the same version?")
     out = Path(task["out"])
+    run_dir = contained(out / RUNS_DIR, key, "sweep run key")  # a task may come over the network
     marker = out / RUNNING_DIR / f"{key}.pid"
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(f"{os.getpid()}\n")  # a marker only: never read for results, so no atomic write
     try:
-        run_scenario(s, out / RUNS_DIR / key, progress=False)
+        run_scenario(s, run_dir, progress=False)
     finally:
         marker.unlink(missing_ok=True)
     return key
@@ -401,9 +397,8 @@ class SweepOutcome:
 def _pool_map(tasks: list[dict], workers: int, done: Callable[[str], None]) -> list[tuple[str, Exception]]:
     errors = []
     finished = 0
-    ctx = multiprocessing.get_context("spawn")  # clean interpreters, as Dask's workers
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    try:
+    # workers that die with this process (repro.workers): killing the sweep leaves no orphan behind
+    with guarded_pool(workers) as pool:
         futures = {pool.submit(execute_run, t): t["key"] for t in tasks}
         for fut in as_completed(futures):
             try:
@@ -417,8 +412,6 @@ def _pool_map(tasks: list[dict], workers: int, done: Callable[[str], None]) -> l
                 ) from exc
             except Exception as exc:  # noqa: BLE001  a failing run must not stop the others
                 errors.append((futures[fut], exc))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
     return errors
 
 

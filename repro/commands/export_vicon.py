@@ -33,8 +33,10 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from repro.paths import output_file
     from repro.replay import export_run_to_vicon
 
+    output_file(args.out, "--out")
     info = export_run_to_vicon(args.run_dir, args.out, format=args.format, noise_mm=args.noise_mm,
                                n_gaps=args.gaps, seed=args.seed, rate_hz=args.rate,
                                resolution_mm=args.resolution_mm, lead_in_s=args.lead_in)

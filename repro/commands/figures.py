@@ -21,6 +21,7 @@ from pathlib import Path
 
 from repro.config import read_toml
 from repro.errors import ConfigError, DataFormatError
+from repro.paths import contained, output_dir, output_file
 
 DEFAULT_MANIFEST = "configs/figures.toml"
 
@@ -108,6 +109,7 @@ def load_manifest(path: str | Path) -> Manifest:
         if extra := sorted(set(item) - _RUN_KEYS):
             raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_RUN_KEYS)}")
         name = _text(item, "name", where)
+        contained(".", name, f"{where}.name")  # it becomes <results>/<name>: never a path out of it
         if name in runs:
             raise ConfigError(f"{where}.name: duplicate run name {name!r}")
         overrides = item.get("set", [])
@@ -120,6 +122,7 @@ def load_manifest(path: str | Path) -> Manifest:
         if extra := sorted(set(item) - _FIGURE_KEYS):
             raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_FIGURE_KEYS)}")
         stem, kind = _text(item, "stem", where), _text(item, "kind", where)
+        contained(".", stem, f"{where}.stem")  # it becomes <out>/<stem>.<ext>
         if stem in stems:
             raise ConfigError(f"{where}.stem: duplicate figure stem {stem!r}")
         stems.add(stem)
@@ -320,6 +323,11 @@ def run(args) -> int:
                           "(the whole manifest)")
     opts = {"no_anim": args.no_anim, "anim_frames": args.anim_frames, "debug": getattr(args, "debug", False)}
     opts["_counts"] = {"simulated": 0, "reused": 0}
+    output_dir(args.out, "--out")
+    if args.all:
+        output_dir(args.results, "--results")
+        if args.report:
+            output_file(args.report, "--report")
     if args.run_dir is not None:
         status, table = _draw_one_run(Path(args.run_dir), Path(args.out), opts)
     else:
@@ -351,7 +359,7 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
     The runs are independent closed loops, so two cores halve the pipeline's simulation time. Returns
     the names simulated now (the caller then loads them like reused runs).
     """
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     from repro import results
     from repro.config import load_scenario
@@ -360,7 +368,7 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
     for name in sorted(names):
         spec = manifest.runs[name]
         s = load_scenario(spec.config, overrides=list(spec.overrides))
-        if args.force or not results.is_complete(results_root / name, s):
+        if args.force or not results.is_complete(contained(results_root, name, f"run {name!r}"), s):
             todo.append((name, spec))
     jobs = min(len(todo), max(1, int(getattr(args, "jobs", None) or os.cpu_count() or 1)))
     if jobs <= 1:
@@ -370,10 +378,10 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), desc=f"simulating {len(todo)} runs on {jobs} processes", unit="run")
-    import multiprocessing as mp
+    from repro.workers import guarded_pool
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides), str(results_root / name)):
+    with guarded_pool(jobs) as pool:  # its workers die with this process
+        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides), str(contained(results_root, name, f"run {name!r}"))):
                    name for name, spec in todo}
         for fut in as_completed(futures):
             fut.result()  # re-raise a worker's error here
@@ -420,7 +428,8 @@ def _draw_manifest(args, opts: dict):
             print(f"  {name:<15} config only   {spec.config}")
             continue
         t1 = time.perf_counter()
-        run_dir, reused = run_scenario(s, results_root / name, force=args.force and name not in fresh,
+        run_dir = contained(results_root, name, f"{manifest.path}: run {name!r}")
+        run_dir, reused = run_scenario(s, run_dir, force=args.force and name not in fresh,
                                        progress=not args.no_progress)
         try:
             loaded[name] = load_case(run_dir, name)
@@ -428,7 +437,7 @@ def _draw_manifest(args, opts: dict):
             if not reused:
                 raise
             print(f"  {name:<15} stale run ({exc}); simulating again")
-            run_dir, reused = run_scenario(s, results_root / name, force=True, progress=not args.no_progress)
+            run_dir, reused = run_scenario(s, run_dir, force=True, progress=not args.no_progress)
             loaded[name] = load_case(run_dir, name)
         wall = time.perf_counter() - t1
         reused = reused and name not in fresh
@@ -462,6 +471,7 @@ def _draw_manifest(args, opts: dict):
 
 def _draw(rows: list, stem: str, kind: str, runs: list[LoadedRun], out: Path, opts: dict,
           runs_text: str) -> int:
+    contained(out, stem, f"figure {stem!r}")  # outside the try: an unsafe stem stops the command
     t1 = time.perf_counter()
     try:
         paths = KINDS[kind](runs, out, stem, opts)

@@ -28,7 +28,11 @@ def add_parser(sub):
 
 def run(args) -> int:
     from repro import replay as rp
+    from repro.paths import output_dir
 
+    output_dir(args.out, "--out")
+    if args.figures_out and not args.no_figures:
+        output_dir(args.figures_out, "--figures-out")
     bar = None
     progress = None
     if args.config and not args.no_controller and not args.no_progress:

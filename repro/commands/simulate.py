@@ -21,7 +21,10 @@ def run(args) -> int:
     from repro.config import load_scenario
     from repro.runner import run_scenario
 
+    from repro.paths import output_dir
+
     s = load_scenario(args.config, overrides=args.set)
+    output_dir(args.out, "--out")
     run_dir, reused = run_scenario(s, args.out, force=args.force, progress=not args.no_progress,
                                    batched=False if args.per_uav else None)
     from repro.results import read_meta

@@ -32,8 +32,12 @@ def run(args) -> int:
 
     from repro import results, sweep
 
+    from repro.paths import output_dir
+
     spec = sweep.load_sweep(args.sweep)
     out = Path(args.out)
+    if not args.dry_run:
+        output_dir(out, "--out")
     if args.dry_run:
         runs, dup = sweep.expand(spec)
         done = sum(results.is_complete(out / sweep.RUNS_DIR / r.key, r.scenario) for r in runs)
