@@ -3,7 +3,8 @@
 Each subcommand lives in ``repro.commands.<name>`` and exposes ``add_parser(subparsers)`` and
 ``run(args) -> int``. Commands are imported only when listed, so ``repro check`` does not pay for
 matplotlib. Any :class:`~repro.errors.ReproError` becomes a one-line message and exit status 2
-(``--debug`` shows the traceback).
+(``--debug`` shows the traceback); so do, as a last resort, an ``OSError``, ``RecursionError`` or
+``MemoryError`` that a command did not turn into a ReproError itself.
 """
 
 from __future__ import annotations
@@ -54,9 +55,26 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"repro {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (OSError, RecursionError, MemoryError) as exc:
+        # a last resort: the commands check their files first, so reaching here is a gap in those
+        # checks; the user still gets one line and exit 2, never a traceback
+        if args.debug:
+            raise
+        print(f"repro {args.command}: error: {_last_resort(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"repro {args.command}: interrupted; finished results are kept", file=sys.stderr)
         return 130
+
+
+def _last_resort(exc: BaseException) -> str:
+    """One line for an error class no command turned into a ReproError (run with --debug to see where)."""
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc} (an operating-system error; rerun with --debug for details)"
+    if isinstance(exc, RecursionError):
+        return "input nested too deeply to process (RecursionError); rerun with --debug for details"
+    return "out of memory; reduce the input size (MemoryError); rerun with --debug for details"
 
 
 if __name__ == "__main__":

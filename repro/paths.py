@@ -71,7 +71,7 @@ def output_dir(path: str | Path, what: str = "--out") -> Path:
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
-        kind = "a file" if path.is_file() else "not a regular directory (a device, socket or pipe)"
+        kind = "a file" if path.is_file() else "a device, socket or pipe"
         raise ConfigError(f"{what} {path}: expected a directory to write into, got {kind}")
     blocker = _is_dir_or_creatable(path)
     if blocker is not None:

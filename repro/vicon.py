@@ -71,6 +71,7 @@ import pandas as pd
 
 from repro.atomic import atomic_write_text
 from repro.errors import ConfigError, DataFormatError, ShapeError
+from repro.paths import input_file
 
 __all__ = [
     "SECTION_NAMES",
@@ -107,6 +108,11 @@ _QUATERNION = ("RX", "RY", "RZ", "RW", "TX", "TY", "TZ")
 _MARKER = ("X", "Y", "Z")
 _ROTATIONS = ("helical", "euler_xyz")
 _MAX_FRAMES = 10_000_000  # 27 h at 100 Hz: beyond this a frame number is corrupt, not a long flight
+_MAX_FRAME_NUMBER = 2**53  # floats hold integers exactly up to here; beyond, a frame number is corrupt
+_RATE_RANGE_HZ = (1e-3, 1e6)  # Vicon cameras run at 1 Hz-2 kHz, analog devices below 1 MHz
+_MAX_POSITION_M = 1e4  # a capture volume spans metres; a coordinate 10 km out is corrupt data
+_MAX_ANGLE_RAD = 100.0  # a helical or Euler angle is within a few pi; 16 turns is corrupt data
+_MAX_QUATERNION = 1e3  # quaternion components are near unit size (the norm is divided out)
 _DIGITS = 10  # significant digits write_vicon writes (see the module docstring for what it buys)
 _DECIMAL_COMMA = re.compile(r"\d,\d")
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE)
@@ -304,7 +310,11 @@ class _Text:
 
 
 def _tokenize(path: Path) -> _Text:
-    raw = path.read_bytes()
+    input_file(path, "Vicon log")  # a directory, /dev/zero or a pipe: one line, nothing read
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise _error(path, 1, "expected a readable file", exc.strerror or str(exc)) from None
     try:
         text = raw.decode("utf-8-sig")  # -sig drops the BOM Windows tools put first
     except UnicodeDecodeError as exc:
@@ -399,8 +409,9 @@ def _parse_section(text: _Text, i: int) -> tuple[_Section, int]:
             raise _error(src, i + k + 1, f"expected the {row} of section {name!r}", "a blank line")
     rate_fields = text.fields(i + 1)
     rate = _float_or_none(rate_fields[0], text.decimal) if len(rate_fields) == 1 else None
-    if rate is None or not math.isfinite(rate) or rate <= 0:
-        raise _error(src, i + 2, f"expected the rate of section {name!r} in Hz (a positive number)",
+    lo, hi = _RATE_RANGE_HZ
+    if rate is None or not math.isfinite(rate) or not lo <= rate <= hi:
+        raise _error(src, i + 2, f"expected the rate of section {name!r} in Hz (a number in [{lo:g}, {hi:g}])",
                      _show(text.lines[i + 1]))
 
     components = text.fields(i + 3)
@@ -482,13 +493,14 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
         raise _error(src, row_lines[r], f"expected a finite number in column {c + 1} "
                      f"({_column_label(names, components, c)})", f"{values[r, c]}")
     frame = values[:, 0]
-    bad = ~(np.isfinite(frame) & (frame == np.round(frame)))
+    bad = ~(np.isfinite(frame) & (frame == np.round(frame)) & (np.abs(frame) <= _MAX_FRAME_NUMBER))
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
         got = text.lines[row_lines[r] - 1].split(d)[0].strip()
-        raise _error(src, row_lines[r], "expected an integer frame number in column 1 (Frame)", repr(got))
+        raise _error(src, row_lines[r], "expected an integer frame number in column 1 (Frame), at most 2**53",
+                     repr(got))
     sub = np.nan_to_num(values[:, 1], nan=0.0)  # frame-number-only rows leave Sub Frame empty
-    bad = (sub != np.round(sub)) | (sub < 0)
+    bad = (sub != np.round(sub)) | (sub < 0) | (sub > _MAX_FRAME_NUMBER)
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
         raise _error(src, row_lines[r], "expected a non-negative integer in column 2 (Sub Frame)",
@@ -563,10 +575,35 @@ def _groups(text: _Text, sec: _Section) -> list[_Group]:
     return groups
 
 
+def _limits(layout: tuple[str, ...]) -> np.ndarray:
+    """Largest plausible magnitude per component of a group, in m, rad or 1 (see the constants)."""
+    if layout == _QUATERNION:
+        return np.array([_MAX_QUATERNION] * 4 + [_MAX_POSITION_M] * 3)
+    if layout == _HELICAL:
+        return np.array([_MAX_ANGLE_RAD] * 3 + [_MAX_POSITION_M] * 3)
+    return np.full(len(layout), _MAX_POSITION_M)
+
+
+def _scaled_cells(text: _Text, sec: _Section, g: _Group, grid: np.ndarray, line_of: np.ndarray) -> np.ndarray:
+    """The group's cells in m and rad, refusing magnitudes no capture can produce (e.g. 1e308 mm)."""
+    cells = grid[:, g.start:g.stop] * g.scale
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(cells) > _limits(g.layout)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        unit = "m" if g.layout[c] in ("TX", "TY", "TZ", "X", "Y", "Z") else \
+            ("" if g.layout == _QUATERNION else "rad")
+        raise _error(text.source, line_of[r], f"expected |{sec.label(g.start + c)}| <= "
+                     f"{_limits(g.layout)[c]:g} {unit}".rstrip(), f"{cells[r, c]:g} {unit}".rstrip())
+    return cells
+
+
 def _subject_key(name: str) -> tuple[str, str]:
     """'Global Angle cf1:cf1' -> ('cf1', 'cf1'); 'Subject:Marker' -> ('Subject', 'Marker')."""
     if name.startswith("Global Angle"):
         name = name[len("Global Angle"):].strip()
+        if name.startswith("("):  # 'Global Angle (Quaternion) cf1:cf1': a qualifier, not the subject
+            name = name.partition(")")[2].strip()
     subject, _, part = name.partition(":")
     return subject.strip(), (part or subject).strip()
 
@@ -598,7 +635,7 @@ def _extract_poses(text: _Text, sec: _Section, rotation: str):
         for g in groups:
             if g.name.startswith("*"):  # Nexus names unlabelled trajectories '*<n>'
                 continue
-            markers.setdefault(_subject_key(g.name)[0], []).append(grid[:, g.start:g.stop] * g.scale)
+            markers.setdefault(_subject_key(g.name)[0], []).append(_scaled_cells(text, sec, g, grid, line_of))
         for subject, stack in markers.items():
             xyz = np.stack(stack)  # (markers, T, 3)
             complete = ~np.isnan(xyz).any(axis=(0, 2))
@@ -615,7 +652,7 @@ def _extract_poses(text: _Text, sec: _Section, rotation: str):
             key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
             if key in poses:
                 raise _error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
-            cells = grid[:, g.start:g.stop] * g.scale  # to m and rad
+            cells = _scaled_cells(text, sec, g, grid, line_of)  # to m and rad
             present = ~np.isnan(cells).any(axis=1)
             if g.layout == _QUATERNION:
                 raw = cells[:, :4]
