@@ -153,6 +153,8 @@ GAPS_FILE = "gaps.csv"
 METRICS_FILE = "metrics.csv"
 CONTROLLER_FILE = "controller_replay.csv"
 SUMMARY_FILE = "summary.json"
+MARKERS_FILE = "markers.csv"
+RIGID_BODIES_FILE = "rigid_bodies.csv"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1014,7 +1016,7 @@ def replay(log_path: str | Path, config: str | Path | ReplayConfig | None = None
                 "pose_section": log.pose_section, "rotation": log.rotation, "subjects": list(log.subjects),
                 "n_frames": log.n_frames, "first_frame": log.start_frame,
                 "duration_s": (log.n_frames - 1) / log.rate_hz,
-                "gaps": log.gaps.to_dict(orient="records")},
+                "gaps": log.gaps.to_dict(orient="records"), **_marker_summary(log)},
         "git_revision": results.git_revision(),
     }
     if cfg is None:
@@ -1156,11 +1158,36 @@ def controller_table(states: ReplayStates, c: ControllerReplay) -> pd.DataFrame:
     return frame
 
 
+def _marker_summary(log) -> dict:
+    """Markers of the log and, per fitted subject, how well the rigid-body fit holds (summary.json)."""
+    out: dict = {}
+    if log.markers is not None:
+        m = log.markers
+        present = m[["x_m", "y_m", "z_m"]].notna().all(axis=1)
+        out["markers"] = [{"subject": str(subj), "marker": str(mk), "missing_fraction": float(1 - p.mean())}
+                          for (subj, mk), p in present.groupby([m["subject"], m["marker"]], sort=False)]
+    if log.rigid_bodies is not None:
+        fits = {}
+        for subject, g in log.rigid_bodies.groupby("subject", sort=False):
+            r = g["rms_residual_m"].to_numpy(dtype=float)
+            done = np.isfinite(r)
+            fits[str(subject)] = {
+                "reference_frame": int(g["reference_frame"].iloc[0]),
+                "frames_fitted": int(done.sum()), "frames": int(r.size),
+                "median_rms_residual_m": float(np.median(r[done])) if done.any() else None,
+                "max_rms_residual_m": float(r[done].max()) if done.any() else None,
+            }
+        out["rigid_bodies"] = fits
+    return out
+
+
 def write_replay(result: ReplayResult, out_dir: str | Path) -> list[Path]:
     """Write the replay's files into ``out_dir`` (created), each atomically; returns their paths.
 
     Always ``trajectories.csv`` (the raw parsed log: ``time_s`` = frame / rate, missing samples
-    empty) and ``gaps.csv``; with a config also ``metrics.csv`` and ``summary.json``, and
+    empty) and ``gaps.csv``; ``markers.csv`` (every marker) when the log has a ``Trajectories``
+    section and ``rigid_bodies.csv`` (orientation and fit residual per frame) when subjects were
+    fitted from their markers; with a config also ``metrics.csv`` and ``summary.json``, and
     ``controller_replay.csv`` when the controller replay ran. ``summary.json`` is written last.
     """
     out = Path(out_dir)
@@ -1168,6 +1195,10 @@ def write_replay(result: ReplayResult, out_dir: str | Path) -> list[Path]:
     paths = [out / TRAJECTORIES_FILE, out / GAPS_FILE]
     vicon.to_trajectories_csv(result.log, paths[0])
     vicon.gaps_to_csv(result.log, paths[1])
+    for table, name in ((result.log.markers, MARKERS_FILE), (result.log.rigid_bodies, RIGID_BODIES_FILE)):
+        if table is not None:  # every marker kept, and the fit residual per frame
+            paths.append(out / name)
+            results.atomic_write_text(paths[-1], _csv(table))
     if result.states is not None:
         paths.append(out / METRICS_FILE)
         results.atomic_write_text(paths[-1], _csv(metrics_table(result.states, result.metrics)))

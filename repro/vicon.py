@@ -18,8 +18,12 @@ What the reader accepts (the layouts Vicon software writes):
   Section names: ``Objects`` (Tracker), ``Trajectories``, ``Segments``, ``Devices``, ``Joints``,
   ``Model Outputs`` (Nexus). A Tracker file has one ``Objects`` section.
 - **Pose section.** Tracker: ``Objects``. Nexus: ``Segments`` if present (rotation + translation
-  per ``Subject:Segment``), else ``Trajectories`` (``X,Y,Z`` per ``Subject:Marker``; the subject
-  position is the mean of its markers at samples where all of them are present, orientation NaN).
+  per ``Subject:Segment``), else ``Trajectories`` (``X,Y,Z`` per ``Subject:Marker``). Every marker
+  of a ``Trajectories`` section is kept in :attr:`ViconLog.markers`, keyed by (subject, marker).
+  A subject with >= 3 markers is fitted as a rigid body in every frame with >= 3 of them present
+  (:func:`rigid_body_fit`; position = centroid of its marker layout, orientation relative to the
+  reference frame and RMS residual in :attr:`ViconLog.rigid_bodies`); a subject with 1 or 2
+  markers gets their mean where all are present; ``frames`` orientation stays NaN.
   ``Devices``, ``Joints`` and ``Model Outputs`` are checked for structure and skipped; ``Devices``
   run at an integer multiple of the frame rate, ``Sub Frame`` counting the samples in a frame.
 - **Rotations.** ``RX,RY,RZ`` is a helical vector (rotation vector: axis times angle, Vicon's
@@ -82,6 +86,9 @@ __all__ = [
     "read_vicon",
     "interpolate_gaps",
     "write_vicon",
+    "MARKER_COLUMNS",
+    "RIGID_BODY_COLUMNS",
+    "rigid_body_fit",
     "to_trajectories_csv",
     "gaps_to_csv",
     "helical_to_quaternion",
@@ -97,6 +104,11 @@ SECTION_NAMES = ("Trajectories", "Model Outputs", "Segments", "Devices", "Joints
 FRAME_COLUMNS = ("frame", "time_s", "subject", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")
 #: columns of :attr:`ViconLog.gaps`
 GAP_COLUMNS = ("subject", "n_gaps", "longest_gap_s", "missing_s", "missing_fraction")
+#: columns of :attr:`ViconLog.markers` (one row per marker and frame of a ``Trajectories`` section)
+MARKER_COLUMNS = ("frame", "time_s", "subject", "marker", "x_m", "y_m", "z_m")
+#: columns of :attr:`ViconLog.rigid_bodies` (one row per fitted subject and frame)
+RIGID_BODY_COLUMNS = ("frame", "time_s", "subject", "n_markers", "qw", "qx", "qy", "qz", "rms_residual_m",
+                      "reference_frame")
 #: columns written by :func:`to_trajectories_csv`
 TRAJECTORY_CSV_COLUMNS = ("time_s", "subject", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")
 
@@ -107,6 +119,7 @@ _HELICAL = ("RX", "RY", "RZ", "TX", "TY", "TZ")
 _QUATERNION = ("RX", "RY", "RZ", "RW", "TX", "TY", "TZ")
 _MARKER = ("X", "Y", "Z")
 _ROTATIONS = ("helical", "euler_xyz")
+_MARKER_POSES = ("rigid", "mean")
 _MAX_FRAMES = 10_000_000  # 27 h at 100 Hz: beyond this a frame number is corrupt, not a long flight
 _MAX_FRAME_NUMBER = 2**53  # floats hold integers exactly up to here; beyond, a frame number is corrupt
 _RATE_RANGE_HZ = (1e-3, 1e6)  # Vicon cameras run at 1 Hz-2 kHz, analog devices below 1 MHz
@@ -608,8 +621,8 @@ def _subject_key(name: str) -> tuple[str, str]:
     return subject.strip(), (part or subject).strip()
 
 
-def _extract_poses(text: _Text, sec: _Section, rotation: str):
-    """Pose section -> (frames (T,), {subject: (positions (T,3) m, quaternions (T,4))}, representation)."""
+def _frame_grid(text: _Text, sec: _Section):
+    """Rows of a frame-rate section on the full frame range: (first frame, grid (T, n_cols), line of each)."""
     src = text.source
     f0 = int(sec.frame[0])
     n_frames = int(sec.frame[-1]) - f0 + 1
@@ -626,58 +639,170 @@ def _extract_poses(text: _Text, sec: _Section, rotation: str):
     grid[idx] = sec.values
     line_of = np.zeros(n_frames, dtype=np.int64)
     line_of[idx] = sec.row_lines
+    return f0, grid, line_of
 
+
+def _extract_markers(text: _Text, sec: _Section):
+    """Trajectories section -> (frames (T,), [(subject, marker)], positions (M, T, 3) [m], NaN occluded).
+
+    Unlabelled trajectories (Nexus names them ``*<n>``) are kept with subject ``""``.
+    """
+    f0, grid, line_of = _frame_grid(text, sec)
+    keys, xyz = [], []
+    for g in _groups(text, sec):
+        key = ("", g.name) if g.name.startswith("*") else _subject_key(g.name)
+        if key in keys:
+            raise _error(text.source, sec.name_line, "expected unique Subject:Marker names", f"{g.name!r} twice")
+        keys.append(key)
+        xyz.append(_scaled_cells(text, sec, g, grid, line_of))
+    return np.arange(f0, f0 + grid.shape[0], dtype=np.int64), keys, np.stack(xyz)
+
+
+def rigid_body_fit(markers) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Pose of a rigid marker set in every frame, by least squares (Kabsch), and its fit residual.
+
+    The body frame is the marker layout at the *reference frame*: the first frame with the most
+    markers present, axes parallel to the world axes there, origin at the centroid of those
+    markers. In frame t the pose (R_t, p_t) minimises sum_k |y_k(t) - (p_t + R_t m_k)|^2 over the
+    markers k present in t (m_k: layout coordinates, y_k(t): measured positions); with the
+    weighted centroids y_bar, m_bar and H = sum_k (m_k - m_bar)(y_k - y_bar)^T = U S V^T,
+    R = V diag(1, 1, det(V U^T)) U^T and p = y_bar - R m_bar. Markers absent at the reference
+    frame are not part of the layout.
+
+    Parameters
+    ----------
+    markers : array_like, shape (M, T, 3)
+        Marker positions [m]; NaN where occluded.
+
+    Returns
+    -------
+    positions : ndarray, shape (T, 3)
+        p_t [m]: the layout centroid, also when some markers are occluded; NaN with fewer than 3
+        present (or collinear) markers, unless all layout markers are present (then their mean).
+    quaternions : ndarray, shape (T, 4)
+        R_t as ``(w, x, y, z)``, w >= 0: orientation *relative to the reference frame*; NaN where
+        it is not determined (fewer than 3 or collinear markers).
+    rms_residual : ndarray, shape (T,)
+        sqrt(mean_k |y_k - (p + R m_k)|^2) over the present markers [m]; NaN where no fit.
+    n_used : ndarray, shape (T,)
+        Layout markers present in each frame.
+    reference : int
+        Index of the reference frame.
+    """
+    from scipy.spatial.transform import Rotation
+
+    y_all = np.asarray(markers, dtype=float)
+    present_all = np.isfinite(y_all).all(axis=-1)  # (M, T)
+    reference = int(np.argmax(present_all.sum(axis=0)))
+    use = present_all[:, reference]
+    y, present = y_all[use], present_all[use]  # (K, T, 3), (K, T)
+    layout = y[:, reference] - y[:, reference].mean(axis=0)  # (K, 3) body coordinates
+    w = present.astype(float)
+    n = w.sum(axis=0)  # (T,)
+    y0 = np.where(present[..., None], y, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y_bar = np.einsum("kt,kti->ti", w, y0) / n[:, None]
+        m_bar = np.einsum("kt,ki->ti", w, layout) / n[:, None]
+    mc = layout[:, None, :] - m_bar[None]  # (K, T, 3)
+    yc = np.where(present[..., None], y0 - y_bar[None], 0.0)
+    h = np.einsum("kt,kti,ktj->tij", w, mc, yc)  # (T, 3, 3)
+    ok = n >= 3
+    h[~ok] = np.eye(3)  # placeholders; masked below
+    u, sv, vt = np.linalg.svd(h)
+    rot = np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)
+    d = np.sign(np.linalg.det(rot))
+    fix = np.ones((len(n), 3))
+    fix[:, 2] = d
+    rot = np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
+    ok &= sv[:, 1] > 1e-9 * np.maximum(sv[:, 0], 1e-300)  # collinear markers leave a free rotation
+    p = y_bar - np.einsum("tij,tj->ti", rot, m_bar)
+    fitted = p[None] + np.einsum("tij,kj->kti", rot, layout)
+    sq = np.where(present, ((y0 - fitted) ** 2).sum(axis=-1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sq.sum(axis=0) / n)
+    complete = present.all(axis=0)
+    pos = np.where(ok[:, None], p, np.where(complete[:, None], y_bar, np.nan))
+    quat = np.full((len(n), 4), np.nan)
+    if ok.any():
+        quat[ok] = xyzw_to_wxyz(Rotation.from_matrix(rot[ok]).as_quat())
+    return pos, quat, np.where(ok, rms, np.nan), present.sum(axis=0), reference
+
+
+def _marker_poses(frames, keys, xyz, rate: float, marker_pose: str):
+    """Subject positions from their markers, and the per-frame rigid-body table (see read_vicon)."""
+    by_subject: dict[str, list[int]] = {}
+    for k, (subject, _) in enumerate(keys):
+        if subject:
+            by_subject.setdefault(subject, []).append(k)
+    poses, rows = {}, []
+    nan_q = np.full((len(frames), 4), np.nan)
+    for subject, idx in by_subject.items():
+        stack = xyz[idx]
+        if marker_pose == "rigid" and len(idx) >= 3:
+            pos, quat, rms, n_used, ref = rigid_body_fit(stack)
+            rows.append(pd.DataFrame({"frame": frames, "time_s": frames / rate, "subject": subject,
+                                      "n_markers": n_used, "qw": quat[:, 0], "qx": quat[:, 1],
+                                      "qy": quat[:, 2], "qz": quat[:, 3], "rms_residual_m": rms,
+                                      "reference_frame": frames[ref]}))
+        else:  # the mean where every marker is present (one or two markers fix no orientation)
+            complete = ~np.isnan(stack).any(axis=(0, 2))
+            pos = np.where(complete[:, None], stack.mean(axis=0), np.nan)
+        poses[subject] = (pos, nan_q.copy())
+    rigid = pd.concat(rows, ignore_index=True) if rows else None
+    return poses, rigid
+
+
+def _markers_table(frames, keys, xyz, rate: float) -> pd.DataFrame:
+    """Tidy per-marker table (:data:`MARKER_COLUMNS`), marker-major."""
+    m, t = len(keys), len(frames)
+    return pd.DataFrame({
+        "frame": np.tile(frames, m), "time_s": np.tile(frames, m) / rate,
+        "subject": np.repeat(np.array([k[0] for k in keys], dtype=object), t),
+        "marker": np.repeat(np.array([k[1] for k in keys], dtype=object), t),
+        "x_m": xyz[:, :, 0].reshape(-1), "y_m": xyz[:, :, 1].reshape(-1), "z_m": xyz[:, :, 2].reshape(-1),
+    })
+
+
+def _extract_poses(text: _Text, sec: _Section, rotation: str):
+    """Segments / Objects section -> (frames (T,), {subject: (positions (T,3) m, quaternions (T,4))},
+    representation)."""
+    src = text.source
+    f0, grid, line_of = _frame_grid(text, sec)
+    n_frames = grid.shape[0]
     groups = _groups(text, sec)
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    nan_q = np.full((n_frames, 4), np.nan)
-    if sec.name == "Trajectories":
-        markers: dict[str, list[np.ndarray]] = {}
-        for g in groups:
-            if g.name.startswith("*"):  # Nexus names unlabelled trajectories '*<n>'
-                continue
-            markers.setdefault(_subject_key(g.name)[0], []).append(_scaled_cells(text, sec, g, grid, line_of))
-        for subject, stack in markers.items():
-            xyz = np.stack(stack)  # (markers, T, 3)
-            complete = ~np.isnan(xyz).any(axis=(0, 2))
-            pos = np.where(complete[:, None], xyz.mean(axis=0), np.nan)
-            poses[subject] = (pos, nan_q.copy())
-        representation = "none"
-    else:
-        keys = [_subject_key(g.name) for g in groups]
-        per_subject: dict[str, int] = {}
-        for subject, _ in keys:
-            per_subject[subject] = per_subject.get(subject, 0) + 1
-        kinds = set()
-        for g, (subject, part) in zip(groups, keys, strict=True):
-            key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
-            if key in poses:
-                raise _error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
-            cells = _scaled_cells(text, sec, g, grid, line_of)  # to m and rad
-            present = ~np.isnan(cells).any(axis=1)
-            if g.layout == _QUATERNION:
-                raw = cells[:, :4]
-                norm = np.linalg.norm(raw, axis=1)
-                zero = present & (norm < 1e-9)
-                if zero.any():
-                    r = int(np.flatnonzero(zero)[0])
-                    raise _error(src, line_of[r], f"expected a non-zero quaternion in columns "
-                                 f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
-                quat = xyzw_to_wxyz(np.where(present[:, None], raw, np.nan))
-                kinds.add("quaternion")
-            elif rotation == "euler_xyz":
-                quat = euler_xyz_to_quaternion(cells[:, :3])
-                kinds.add("euler_xyz")
-            else:
-                quat = helical_to_quaternion(cells[:, :3])
-                kinds.add("helical")
-            pos = cells[:, -3:].copy()
-            pos[~present] = np.nan
-            quat[~present] = np.nan
-            poses[key] = (pos, quat)
-        representation = kinds.pop() if len(kinds) == 1 else "mixed"
-    if not poses:
-        raise _error(src, sec.name_line, f"expected at least one labelled subject in section "
-                     f"{sec.name!r}", "only unlabelled trajectories")
+    keys = [_subject_key(g.name) for g in groups]
+    per_subject: dict[str, int] = {}
+    for subject, _ in keys:
+        per_subject[subject] = per_subject.get(subject, 0) + 1
+    kinds = set()
+    for g, (subject, part) in zip(groups, keys, strict=True):
+        key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
+        if key in poses:
+            raise _error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
+        cells = _scaled_cells(text, sec, g, grid, line_of)  # to m and rad
+        present = ~np.isnan(cells).any(axis=1)
+        if g.layout == _QUATERNION:
+            raw = cells[:, :4]
+            norm = np.linalg.norm(raw, axis=1)
+            zero = present & (norm < 1e-9)
+            if zero.any():
+                r = int(np.flatnonzero(zero)[0])
+                raise _error(src, line_of[r], f"expected a non-zero quaternion in columns "
+                             f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
+            quat = xyzw_to_wxyz(np.where(present[:, None], raw, np.nan))
+            kinds.add("quaternion")
+        elif rotation == "euler_xyz":
+            quat = euler_xyz_to_quaternion(cells[:, :3])
+            kinds.add("euler_xyz")
+        else:
+            quat = helical_to_quaternion(cells[:, :3])
+            kinds.add("helical")
+        pos = cells[:, -3:].copy()
+        pos[~present] = np.nan
+        quat[~present] = np.nan
+        poses[key] = (pos, quat)
+    representation = kinds.pop() if len(kinds) == 1 else "mixed"
     frames = np.arange(f0, f0 + n_frames, dtype=np.int64)
     return frames, poses, representation
 
@@ -713,6 +838,14 @@ class ViconLog:
     rotation : str
         How orientations were stored: ``"helical"``, ``"quaternion"``, ``"euler_xyz"`` or
         ``"none"`` (markers only).
+    markers : DataFrame or None
+        Every marker of the ``Trajectories`` section (:data:`MARKER_COLUMNS`), positions [m], NaN
+        where occluded; unlabelled trajectories (``*<n>``) with subject ``""``. None without one.
+    rigid_bodies : DataFrame or None
+        Per frame, for each subject whose position came from a rigid-body fit of >= 3 markers
+        (:data:`RIGID_BODY_COLUMNS`): markers used, orientation ``(w, x, y, z)`` relative to the
+        subject's pose at ``reference_frame`` (the file cannot say how the body axes sit, so this
+        is not put into :attr:`frames`), and the RMS fit residual [m]. None if no subject was fitted.
     """
 
     source: Path
@@ -723,6 +856,8 @@ class ViconLog:
     section_names: tuple[str, ...]
     pose_section: str
     rotation: str
+    markers: pd.DataFrame | None = None
+    rigid_bodies: pd.DataFrame | None = None
 
     @property
     def subjects(self) -> tuple[str, ...]:
@@ -806,7 +941,8 @@ def _gap_table(subjects: list[str], missing: np.ndarray, rate: float) -> pd.Data
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS)).astype({"n_gaps": np.int64})
 
 
-def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "helical") -> ViconLog:
+def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "helical",
+               marker_pose: str = "rigid") -> ViconLog:
     """Read a Vicon Nexus or Tracker CSV export into a tidy pose table with a gap report.
 
     Parameters
@@ -818,6 +954,13 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     rotation : {"helical", "euler_xyz"}
         Meaning of ``RX, RY, RZ`` columns (the file does not say; Vicon's default is helical).
         Quaternion exports (``RX, RY, RZ, RW``) are recognised by their columns.
+    marker_pose : {"rigid", "mean"}
+        Subject positions from a ``Trajectories`` section (used when there is no ``Segments``).
+        ``"rigid"``: a subject with >= 3 markers is fitted as a rigid body in every frame
+        (:func:`rigid_body_fit`), so its position survives the occlusion of some markers, and
+        :attr:`ViconLog.rigid_bodies` reports the orientation relative to the reference frame and
+        the fit residual; a subject with 1 or 2 markers gets their mean where all are present.
+        ``"mean"``: the mean of a subject's markers where all of them are present.
 
     Returns
     -------
@@ -843,8 +986,22 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     else:
         raise _error(text.source, sections[0].line, "expected an 'Objects', 'Segments' or "
                      "'Trajectories' section", f"only {[s.name for s in sections]}")
+    if marker_pose not in _MARKER_POSES:
+        raise ConfigError(f"read_vicon(marker_pose=...): expected one of {_MARKER_POSES}, got {marker_pose!r}")
     _check_devices(text, sections, pose.rate_hz)
-    frames, poses, representation = _extract_poses(text, pose, rotation)
+    markers = rigid = None
+    if "Trajectories" in by_name:
+        traj = by_name["Trajectories"]
+        m_frames, keys, xyz = _extract_markers(text, traj)
+        markers = _markers_table(m_frames, keys, xyz, traj.rate_hz)
+    if pose.name == "Trajectories":
+        frames, representation = m_frames, "none"
+        poses, rigid = _marker_poses(m_frames, keys, xyz, traj.rate_hz, marker_pose)
+    else:
+        frames, poses, representation = _extract_poses(text, pose, rotation)
+    if not poses:
+        raise _error(text.source, pose.name_line, f"expected at least one labelled subject in section "
+                     f"{pose.name!r}", "only unlabelled trajectories")
     if subjects is not None:
         wanted = list(subjects)
         unknown = [s for s in wanted if s not in poses]
@@ -860,8 +1017,10 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     quat = np.stack([poses[k][1] for k in names])
     table = _frames_table(frames, pose.rate_hz, names, pos, quat)
     gaps = _gap_table(names, np.isnan(pos).any(axis=2), pose.rate_hz)
+    if rigid is not None:
+        rigid = rigid[rigid["subject"].isin(names)].reset_index(drop=True)
     return ViconLog(path, fmt, pose.rate_hz, table, gaps, tuple(s.name for s in sections),
-                    pose.name, representation)
+                    pose.name, representation, markers, rigid)
 
 
 def _check_devices(text: _Text, sections: list[_Section], frame_rate: float) -> None:
