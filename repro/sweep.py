@@ -614,14 +614,22 @@ def write_summary(out_dir: str | Path, df) -> Path:
     return path
 
 
+def _is_number_column(v) -> bool:
+    """Numbers but not booleans; pandas' own test, which knows its string and nullable dtypes
+    (``np.issubdtype`` raises on pandas 3's default string dtype)."""
+    from pandas.api import types
+
+    return types.is_numeric_dtype(v.dtype) and not types.is_bool_dtype(v.dtype)
+
+
 def _levels(values, max_levels: int = 6):
     """Bins of a parameter column: ``(label, mask)`` pairs ("off" for zeros, then values or tertiles)."""
     import pandas as pd
 
     v = pd.Series(values).reset_index(drop=True)
     uniq = pd.unique(v.dropna())
-    numeric = np.issubdtype(v.dtype, np.number) and not np.issubdtype(v.dtype, np.bool_)
-    continuous = numeric and np.issubdtype(v.dtype, np.floating) and not np.all(np.mod(uniq, 1) == 0)
+    numeric = _is_number_column(v)
+    continuous = numeric and pd.api.types.is_float_dtype(v.dtype) and not np.all(np.mod(uniq, 1) == 0)
     if not numeric or len(uniq) <= (3 if continuous else max_levels):
         try:
             uniq = sorted(uniq)
@@ -699,7 +707,7 @@ def _axis_positions(values):
     import pandas as pd
 
     v = pd.Series(values)
-    if np.issubdtype(v.dtype, np.number) and not np.issubdtype(v.dtype, np.bool_):
+    if _is_number_column(v):
         return v.to_numpy(dtype=float), None
     cats = sorted(pd.unique(v.astype(str)))
     return np.array([cats.index(x) for x in v.astype(str)], dtype=float), cats

@@ -128,6 +128,8 @@ _MAX_ANGLE_RAD = 100.0  # a helical or Euler angle is within a few pi; 16 turns 
 _MAX_QUATERNION = 1e3  # quaternion components are near unit size (the norm is divided out)
 _DIGITS = 10  # significant digits write_vicon writes (see the module docstring for what it buys)
 _DECIMAL_COMMA = re.compile(r"\d,\d")
+_LINE_END = re.compile(r"\r\n|\r|\n")
+_CHUNK_ROWS = 20_000  # data rows parsed per pandas call: bounds the text copies to a few MB
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE)
 
 
@@ -333,7 +335,9 @@ def _tokenize(path: Path) -> _Text:
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise _error(path, line, "expected UTF-8 text", f"the byte {raw[exc.start]:#04x}") from exc
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    del raw  # memory: the file is held once as text, then once as lines, never three times
+    lines = _LINE_END.split(text)
+    del text
     if lines and lines[-1] == "":
         lines.pop()  # the final line end does not start another line
     delim = ","
@@ -468,8 +472,20 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
     """Data rows -> frame, sub_frame, values (NaN for empty cells), line numbers.
 
     Rows are checked for their field count one line at a time (string operations only); the
-    numbers are then parsed in one pandas call, not cell by cell.
+    numbers are then parsed by pandas, :data:`_CHUNK_ROWS` rows per call (never cell by cell, and
+    never a copy of the whole section's text).
     """
+    n_cols = len(components)
+    values = np.empty((stop - start, n_cols))
+    for a in range(start, stop, _CHUNK_ROWS):  # chunks: a long log never needs its text copied whole
+        b = min(a + _CHUNK_ROWS, stop)
+        values[a - start:b - start] = _parse_chunk(text, a, b, start, components, names)
+    return _check_rows(text, start, stop, values, components, names)
+
+
+def _parse_chunk(text: _Text, start: int, stop: int, first: int, components: list[str],
+                 names: list[str]) -> np.ndarray:
+    """Lines [start, stop) of a section's data (which starts at line index ``first``) -> floats."""
     src, d, n_cols = text.source, text.delim, len(components)
     strip = d + " \t"
     rows = []
@@ -487,7 +503,7 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
             rows.append(trimmed + d * (n_cols - n_kept))
             continue
         got = f"{n_kept} fields (not counting trailing empty ones)" if n_kept > n_cols else f"{n_all} fields"
-        raise _error(src, k + 1, f"expected {n_cols} fields (as in the component row, line {start - 1}) "
+        raise _error(src, k + 1, f"expected {n_cols} fields (as in the component row, line {first - 1}) "
                      "or only the frame number", got)
     try:
         values = pd.read_csv(
@@ -499,6 +515,13 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
         _raise_bad_cell(text, start, rows, components, names)
         # a spelling our number pattern accepts but pandas does not (e.g. 'Infinity')
         raise _error(src, start + 1, "expected numeric data rows", str(exc)) from exc
+    return values
+
+
+def _check_rows(text: _Text, start: int, stop: int, values: np.ndarray, components: list[str],
+                names: list[str]):
+    """Parsed data rows -> frame, sub_frame, values, line numbers (checked: finite, integer, increasing)."""
+    src, d = text.source, text.delim
     row_lines = np.arange(start + 1, stop + 1, dtype=np.int64)
     bad = np.isinf(values)
     if bad.any():
@@ -635,8 +658,11 @@ def _frame_grid(text: _Text, sec: _Section):
         raise _error(src, sec.row_lines[r], f"expected Sub Frame 0 (column 2) in the pose section "
                      f"{sec.name!r}", f"{sec.sub_frame[r]}")
     idx = sec.frame - f0
-    grid = np.full((n_frames, sec.n_cols), np.nan)
-    grid[idx] = sec.values
+    if len(idx) == n_frames:  # no frame missing from the file: the rows are the grid (no copy)
+        grid = sec.values
+    else:
+        grid = np.full((n_frames, sec.n_cols), np.nan)
+        grid[idx] = sec.values
     line_of = np.zeros(n_frames, dtype=np.int64)
     line_of[idx] = sec.row_lines
     return f0, grid, line_of
@@ -978,6 +1004,7 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     path = Path(path)
     text = _tokenize(path)
     sections = _parse_sections(text)
+    text.lines.clear()  # memory: past parsing only numbers and line numbers are needed, not the text
     by_name = {s.name: s for s in sections}
     if "Objects" in by_name:
         fmt, pose = "tracker", by_name["Objects"]
