@@ -363,13 +363,13 @@ def execute_run(task: dict) -> str:
     """
     from repro.runner import run_scenario
 
-    s = scenario_from_dict(task["config"], task["source"])
     key = task["key"]
+    run_dir = contained(Path(task["out"]) / RUNS_DIR, key, "sweep run key")  # a task may come over the network
+    s = scenario_from_dict(task["config"], task["source"])
     if s.digest() != key:
         raise SweepError(f"run {key}: the worker resolved a different config (digest {s.digest()}); are the "
                          "worker's repro and the submitting one the same version?")
     out = Path(task["out"])
-    run_dir = contained(out / RUNS_DIR, key, "sweep run key")  # a task may come over the network
     marker = out / RUNNING_DIR / f"{key}.pid"
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(f"{os.getpid()}\n")  # a marker only: never read for results, so no atomic write

@@ -381,8 +381,8 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
     from repro.workers import guarded_pool
 
     with guarded_pool(jobs) as pool:  # its workers die with this process
-        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides), str(contained(results_root, name, f"run {name!r}"))):
-                   name for name, spec in todo}
+        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides),
+                               str(contained(results_root, name, f"run {name!r}"))): name for name, spec in todo}
         for fut in as_completed(futures):
             fut.result()  # re-raise a worker's error here
             if bar is not None:

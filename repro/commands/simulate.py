@@ -19,9 +19,8 @@ def add_parser(sub):
 
 def run(args) -> int:
     from repro.config import load_scenario
-    from repro.runner import run_scenario
-
     from repro.paths import output_dir
+    from repro.runner import run_scenario
 
     s = load_scenario(args.config, overrides=args.set)
     output_dir(args.out, "--out")

@@ -31,7 +31,6 @@ def run(args) -> int:
     from pathlib import Path
 
     from repro import results, sweep
-
     from repro.paths import output_dir
 
     spec = sweep.load_sweep(args.sweep)
