@@ -424,6 +424,48 @@ def _view_limits(s: Scenario, res: SimResult, margin: float = 1.0):
     return np.maximum(lo - margin, box_lo), np.minimum(hi + margin, box_hi)
 
 
+def has_z_offsets(s: Scenario, tol: float = 1e-9) -> bool:
+    """Whether any phase's formation places UAVs at different heights (offsets' z spread > tol [m])."""
+    return any(np.ptp(ph.offsets_array()[:, 2]) > tol for ph in s.phases)
+
+
+def side_view(s: Scenario, res: SimResult, ax=None, *, snapshot_times: Sequence[float] | None = None,
+              body_scale: float = 0.5, xlim: tuple[float, float] | None = None) -> Plot:
+    """Side view (x right, z up, equal aspect) of the UAV paths, with the Theta/2 bodies at the snapshots.
+
+    The bodies are the x-z sections of the ellipsoids with semi-axes ``body_scale * (theta_a,
+    theta_c)``. Two UAVs are apart (d_ij >= 1) whenever their bodies are apart in *either* view:
+    a projection of overlapping ellipsoids always overlaps, so a gap in one view proves a gap in
+    3-D. For a formation stacked in z the top view overlaps although the pair is safe; this view
+    shows the vertical separation that keeps it safe.
+    """
+    fig, ax = _new(ax, style.DOUBLE_COLUMN_IN, 1.6)
+    plot = Plot(fig, [ax])
+    x, z = res.x[..., 0], res.x[..., 2]
+    for i in range(s.n_agents):
+        plot.add("side_paths", *ax.plot(x[:, i], z[:, i], color=style.uav_color(i), lw=0.7, zorder=3))
+    a, c = float(s.nmpc.theta[0]) * body_scale, float(s.nmpc.theta[2]) * body_scale
+    times = snapshot_times if snapshot_times is not None else (s.scenario.snapshot_times
+                                                                or (0.0, float(res.t[-1])))
+    for tk in times:
+        if res.t[0] - 1e-9 <= tk <= res.t[-1] + 1e-9:
+            k = _index_at(res.t, tk)
+            for i in range(s.n_agents):
+                body = Ellipse((x[k, i], z[k, i]), 2 * a, 2 * c, fc=style.uav_color(i), ec="k", lw=0.5, zorder=5)
+                ax.add_patch(body)
+                plot.add("side_bodies", body)
+    lo, hi = _view_limits(s, res)
+    z_lo = max(float(np.nanmin(z)) - 2 * c, float(s.scenario.p_min[2]))
+    z_hi = min(float(np.nanmax(z)) + 2 * c, float(s.scenario.p_max[2]))
+    ax.set_xlim(*(xlim if xlim is not None else (lo[0], hi[0])))
+    ax.set_ylim(z_lo, z_hi)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x$ [m]")
+    ax.set_ylabel("$z$ [m]")
+    ax.grid(True, lw=0.3, alpha=0.25)
+    return plot
+
+
 def trajectories(s: Scenario, res: SimResult, m: RunMetrics | None = None, ax=None, *,
                  snapshot_times: Sequence[float] | None = None, body_scale: float = 0.5,
                  xlim: tuple[float, float] | None = None, ylim: tuple[float, float] | None = None,
@@ -446,8 +488,22 @@ def trajectories(s: Scenario, res: SimResult, m: RunMetrics | None = None, ax=No
         Times [s] of the snapshots (default: ``scenario.snapshot_times``, else start and end).
     edges : bool
         Also draw the communication graph's arrows at each snapshot.
+
+    A formation with z offsets (:func:`has_z_offsets`) gets a :func:`side_view` (x-z) below the
+    top view when this function makes the figure (``ax=None``).
     """
     del m
+    side_ax = None
+    if ax is None and has_z_offsets(s):
+        style.apply_style()
+        # rows as tall as their data at one scale, so both equal-aspect views span the same x range
+        lo, hi = _view_limits(s, res)
+        c = float(s.nmpc.theta[2])
+        ranges = [hi[1] - lo[1], float(np.nanmax(res.x[..., 2]) - np.nanmin(res.x[..., 2])) + 4 * c]
+        axis_w = style.DOUBLE_COLUMN_IN - 0.55
+        height = min(9.0, axis_w * sum(ranges) / max(hi[0] - lo[0], 1e-9) + 1.2)
+        fig, (ax, side_ax) = plt.subplots(2, 1, figsize=(style.DOUBLE_COLUMN_IN, height),
+                                          gridspec_kw={"height_ratios": ranges})
     fig, ax = _new(ax, style.DOUBLE_COLUMN_IN, 2.4)
     plot = Plot(fig, [ax])
     p = res.x[..., :2]
@@ -476,6 +532,10 @@ def trajectories(s: Scenario, res: SimResult, m: RunMetrics | None = None, ax=No
     if legend:
         handles = _traj_handles(s.n_agents, obstacles=bool(s.obstacles_array().size))
         _legend_above(ax, ncol=math.ceil(len(handles) / 2), handles=handles, labels=[h.get_label() for h in handles])
+    if side_ax is not None:
+        plot.merge(side_view(s, res, side_ax, snapshot_times=times, body_scale=body_scale, xlim=ax.get_xlim()))
+        plot.axes.append(side_ax)
+        ax.set_xlabel("")
     return plot
 
 
@@ -528,6 +588,11 @@ def paper_trajectories(cases: Sequence[tuple[Scenario, SimResult, RunMetrics]], 
         spans = _row_spans(lo[0], hi[0])
         for k, span in enumerate(spans):
             rows.append((s, res, m, span, (lo[1], hi[1]), k, len(spans)))
+            if has_z_offsets(s):  # stacked in z: the top view alone shows bodies overlapping that are apart
+                c = float(s.nmpc.theta[2])
+                z = res.x[..., 2]
+                rows.append((s, res, m, span, (float(np.nanmin(z)) - c, float(np.nanmax(z)) + c), "side",
+                             len(spans)))
     width = style.DOUBLE_COLUMN_IN
     axis_w = width - 0.55
     longest = max(r[3][1] - r[3][0] for r in rows)
@@ -539,6 +604,10 @@ def paper_trajectories(cases: Sequence[tuple[Scenario, SimResult, RunMetrics]], 
     plot = Plot(fig, list(axes))
     n_max = max(s.n_agents for s, _, _ in cases)
     for ax, (s, res, m, span, ylim, k, nrows) in zip(axes, rows, strict=True):
+        if k == "side":
+            plot.merge(side_view(s, res, ax, xlim=(span[0], span[0] + longest)))
+            ax.set_title("side view", loc="left", fontsize=7, pad=2)
+            continue
         sub = trajectories(s, res, m, ax=ax, xlim=(span[0], span[0] + longest), ylim=ylim, legend=False)
         plot.merge(sub)
         part = f" (part {k + 1}/{nrows})" if nrows > 1 else ""

@@ -313,3 +313,40 @@ def test_command_module_does_not_import_matplotlib():
     code = "import sys, repro.commands.figures; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def _stacked_in_z(s, res):
+    """The tiny run with UAVs alternately 0.45 m above and below, and offsets that say so."""
+    dz = np.where(np.arange(s.n_agents) % 2 == 0, 0.45, -0.45)
+    phases = tuple(dataclasses.replace(ph, offsets=tuple((ox, oy, oz + dz[i]) for i, (ox, oy, oz)
+                                                         in enumerate(ph.offsets))) for ph in s.phases)
+    x = res.x.copy()
+    x[..., 2] += dz
+    return dataclasses.replace(s, phases=phases), dataclasses.replace(res, x=x)
+
+
+def test_trajectories_add_a_side_view_for_formations_with_z_offsets(tiny):
+    s, res, m = tiny
+    assert not F.has_z_offsets(s) and len(F.trajectories(s, res, m).axes) == 1  # flat: top view only
+    s3, res3 = _stacked_in_z(s, res)
+    assert F.has_z_offsets(s3)
+    plot = F.trajectories(s3, res3, m)
+    top, side = plot.axes
+    assert side.get_ylabel() == "$z$ [m]" and side.get_xlabel() == "$x$ [m]"
+    for i, line in enumerate(plot.artists["side_paths"]):
+        np.testing.assert_array_equal(_xy(line), res3.x[:, i, [0, 2]])
+    bodies = plot.artists["side_bodies"]
+    assert len(bodies) == 3 * s.n_agents
+    assert (bodies[0].width, bodies[0].height) == pytest.approx((s.nmpc.theta[0], s.nmpc.theta[2]))
+    np.testing.assert_allclose([b.center for b in bodies[-s.n_agents:]], res3.x[-1][:, [0, 2]])
+    # a pair 0.9 m apart in z: the x-z sections of the Theta/2 bodies (half-height 0.36 m) are apart
+    centers = np.array([b.center for b in bodies[-s.n_agents:]])
+    assert abs(centers[0, 1] - centers[1, 1]) > s.nmpc.theta[2]
+
+
+def test_paper_trajectories_add_a_side_row_for_z_offsets(tiny):
+    s, res, m = tiny
+    s3, res3 = _stacked_in_z(s, res)
+    plot = F.paper_trajectories([(s3, res3, m)])
+    assert len(plot.axes) == 2 and plot.axes[1].get_title(loc="left") == "side view"
+    assert len(plot.artists["side_paths"]) == s.n_agents
