@@ -258,3 +258,30 @@ def test_meta_that_is_a_directory_or_not_utf8_is_one_error(saved, tmp_path):
     (run_dir / META_FILE).mkdir()
     with pytest.raises(DataFormatError, match="cannot read"):
         read_meta(run_dir)
+
+
+def test_the_issue_sequence_through_the_cli(tmp_path, monkeypatch, capsys):
+    """Finished A in D; `simulate --force` B into D dies after run.npz is replaced; plain A simulates again."""
+    from repro import cli
+
+    a = [str(ROOT / "configs" / "hexagon_short.toml"), "--set", "sim.duration=0.5", "--set",
+         "scenario.snapshot_times=[]", "--out", str(tmp_path / "D"), "--no-progress"]
+    b = a[:1] + ["--set", "law.gamma=1.5"] + a[1:]
+    assert cli.main(["simulate", *a]) == 0
+    assert "reused" in (cli.main(["simulate", *a]), capsys.readouterr().out)[1]  # positive control
+    real = results.atomic_write_json
+
+    def killed(path, data):  # the kill lands between the run.npz and the meta.json renames
+        if Path(path).name == META_FILE:
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(results, "atomic_write_json", killed)
+    assert cli.main(["simulate", *b, "--force"]) == 130  # interrupted
+    monkeypatch.setattr(results, "atomic_write_json", real)
+    capsys.readouterr()
+    assert cli.main(["simulate", *a]) == 0
+    out = capsys.readouterr().out
+    assert "reused" not in out and "wrote" in out
+    loaded, meta = load_run(tmp_path / "D")
+    assert meta["config"]["law"]["gamma"] != 1.5  # D now holds A's arrays with A's meta
