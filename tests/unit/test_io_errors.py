@@ -276,3 +276,9 @@ def test_debug_still_shows_the_traceback(monkeypatch):
     monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), boom))
     with pytest.raises(OSError):
         cli.main(["--debug", "check", str(SHORT)])
+
+
+def test_an_output_file_that_is_a_directory_is_one_line(tmp_path, capsys):
+    (tmp_path / "out" / "trajectories.csv").mkdir(parents=True)  # where replay writes a file
+    code, _, err = run_cli(["replay", TRACKER, "--out", tmp_path / "out", "--no-figures"], capsys)
+    assert_one_line_error(code, err, "trajectories.csv", "expected a file to write, got a directory")

@@ -42,7 +42,10 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has exited; it only waits for its (new) parent to reap it
 
 
-def test_sigkill_of_the_sweep_main_process_ends_its_workers(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killing_the_sweep_main_process_ends_its_workers(tmp_path, sig):
+    """SIGKILL: no handler runs, the workers notice on their own. SIGTERM: the main process shuts
+    its pool down and exits with the interrupted status 130."""
     spec = tmp_path / "long.toml"
     # two runs long enough (60 s of flight each) to be in flight when the main process is killed
     spec.write_text(f'base = "{SHORT}"\n[set]\n"sim.duration" = 60.0\n"scenario.snapshot_times" = []\n'
@@ -62,8 +65,9 @@ def test_sigkill_of_the_sweep_main_process_ends_its_workers(tmp_path):
         children = _children(proc.pid)
         assert workers <= children and len(children) >= 3  # two workers and the resource tracker
     finally:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
+        os.kill(proc.pid, sig)
+        code = proc.wait(timeout=30)
+    assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 130), proc.stderr.read().decode()
     deadline = time.monotonic() + 10
     while any(_alive(p) for p in children) and time.monotonic() < deadline:
         time.sleep(0.1)
