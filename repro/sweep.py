@@ -595,8 +595,9 @@ def summary_table(out_dir: str | Path, spec: SweepSpec | None = None, runs: list
         manifest = json.loads((out / MANIFEST).read_text())
         rows = []
         for r in manifest["runs"]:
+            run_dir = contained(out / RUNS_DIR, str(r["key"]), f"{out / MANIFEST}: runs[].key")  # read from a file
             try:
-                meta = results.read_meta(out / RUNS_DIR / r["key"])
+                meta = results.read_meta(run_dir)
             except ReproError:
                 continue  # not finished
             s = scenario_from_dict(meta["config"], source=meta.get("source", r["key"]))
