@@ -344,6 +344,11 @@ def run(args) -> int:
     return status
 
 
+def _run_dir(results_root: Path, name: str) -> Path:
+    """``<results>/<name>`` for a manifest run, refused if the name leads out of ``--results``."""
+    return contained(results_root, name, f"--results {results_root}: run {name!r}")
+
+
 def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
     """Worker: simulate one manifest run (a separate process; no progress bar)."""
     from repro.config import load_scenario
@@ -368,7 +373,7 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
     for name in sorted(names):
         spec = manifest.runs[name]
         s = load_scenario(spec.config, overrides=list(spec.overrides))
-        if args.force or not results.is_complete(contained(results_root, name, f"run {name!r}"), s):
+        if args.force or not results.is_complete(_run_dir(results_root, name), s):
             todo.append((name, spec))
     jobs = min(len(todo), max(1, int(getattr(args, "jobs", None) or os.cpu_count() or 1)))
     if jobs <= 1:
@@ -382,7 +387,7 @@ def _simulate_missing(manifest, names, results_root: Path, args) -> set[str]:
 
     with guarded_pool(jobs) as pool:  # its workers die with this process
         futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides),
-                               str(contained(results_root, name, f"run {name!r}"))): name for name, spec in todo}
+                               str(_run_dir(results_root, name))): name for name, spec in todo}
         for fut in as_completed(futures):
             fut.result()  # re-raise a worker's error here
             if bar is not None:
@@ -428,7 +433,7 @@ def _draw_manifest(args, opts: dict):
             print(f"  {name:<15} config only   {spec.config}")
             continue
         t1 = time.perf_counter()
-        run_dir = contained(results_root, name, f"{manifest.path}: run {name!r}")
+        run_dir = _run_dir(results_root, name)
         run_dir, reused = run_scenario(s, run_dir, force=args.force and name not in fresh,
                                        progress=not args.no_progress)
         try:
