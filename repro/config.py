@@ -24,6 +24,7 @@ from typing import Any, Literal
 import numpy as np
 
 from repro.errors import ConfigError, GraphError
+from repro.paths import input_file
 
 
 def _f(default=dataclasses.MISSING, *, shape=None, gt=None, ge=None, lt=None, le=None, doc=""):
@@ -424,8 +425,6 @@ def read_toml(path: str | Path, what: str = "config file") -> dict:
     One line for every way a file can be wrong: missing, a directory or device, too large, not
     UTF-8, not TOML, or nested deeper than :data:`MAX_CONFIG_DEPTH` levels.
     """
-    from repro.paths import input_file
-
     path = input_file(path, what, max_bytes=MAX_CONFIG_BYTES)
     try:
         raw = path.read_bytes()
@@ -462,7 +461,7 @@ def _resolve(path: Path) -> dict:
     """Read ``path`` and the files its ``extends`` chain names (iteratively), merged base first."""
     chain: list[tuple[Path, dict]] = []
     seen: list[Path] = []
-    path = path.resolve()
+    path = input_file(path, "config file").resolve()
     while True:
         if path in seen:
             raise ConfigError(f"{path}: circular 'extends' chain: {' -> '.join(map(str, seen + [path]))}")
@@ -478,7 +477,7 @@ def _resolve(path: Path) -> dict:
         if not isinstance(parent, str):
             raise ConfigError(f"{path}: extends: expected a file name (string), got {parent!r}")
         target = path.parent / parent
-        if not target.is_file():
+        if "\0" in parent or not target.is_file():
             raise ConfigError(f"{path}: extends = {parent!r}: {target} not found")
         path = target.resolve()
     merged: dict = {}
@@ -626,7 +625,8 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
         data = apply_overrides(_resolve(path), overrides)
     except ConfigError as exc:
         msg = str(exc)
-        named = msg.startswith((str(path), str(path.resolve()), str(path.absolute())))
+        named = msg.startswith((str(path), str(path.absolute()), repr(str(path)))) or (
+            "\0" not in str(path) and msg.startswith(str(path.resolve())))  # resolve() refuses a NUL byte
         raise ConfigError(msg if named else f"{path}: {msg}") from None
     return scenario_from_dict(data, source=str(path))
 

@@ -106,6 +106,8 @@ def input_file(path: str | Path, what: str, *, max_bytes: int | None = None) -> 
     ``what``. With ``max_bytes``, a larger file is refused before it is read.
     """
     path = Path(path)
+    if "\0" in str(path):  # the OS cannot name such a file (os.stat raises ValueError)
+        raise ConfigError(f"{str(path)!r}: expected a {what} path, got one with a NUL byte")
     try:
         st = path.stat()
     except FileNotFoundError:

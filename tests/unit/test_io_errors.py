@@ -282,3 +282,12 @@ def test_an_output_file_that_is_a_directory_is_one_line(tmp_path, capsys):
     (tmp_path / "out" / "trajectories.csv").mkdir(parents=True)  # where replay writes a file
     code, _, err = run_cli(["replay", TRACKER, "--out", tmp_path / "out", "--no-figures"], capsys)
     assert_one_line_error(code, err, "trajectories.csv", "expected a file to write, got a directory")
+
+
+def test_a_nul_byte_in_a_config_path_is_one_line(tmp_path, capsys):
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[[runs]]\nname = "x"\nconfig = "a\\u0000b"\n'
+                        '[[figures]]\nstem = "s"\nkind = "trajectories"\nruns = ["x"]\n')
+    code, _, err = run_cli(["figures", "--all", "--manifest", manifest, "--out", tmp_path / "f",
+                            "--results", tmp_path / "r", "--no-progress"], capsys)
+    assert_one_line_error(code, err, "NUL byte")
