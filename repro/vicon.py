@@ -735,11 +735,10 @@ def rigid_body_fit(markers) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     ok = n >= 3
     h[~ok] = np.eye(3)  # placeholders; masked below
     u, sv, vt = np.linalg.svd(h)
-    rot = np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)
-    d = np.sign(np.linalg.det(rot))
+    v, ut = np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2)
     fix = np.ones((len(n), 3))
-    fix[:, 2] = d
-    rot = np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
+    fix[:, 2] = np.sign(np.linalg.det(v @ ut))  # -1: the best orthogonal fit is a reflection
+    rot = v @ (fix[:, :, None] * ut)
     ok &= sv[:, 1] > 1e-9 * np.maximum(sv[:, 0], 1e-300)  # collinear markers leave a free rotation
     p = y_bar - np.einsum("tij,tj->ti", rot, m_bar)
     fitted = p[None] + np.einsum("tij,kj->kti", rot, layout)

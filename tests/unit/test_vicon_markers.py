@@ -125,9 +125,15 @@ def test_fit_agrees_with_scipy_align_vectors_under_occlusion_and_noise():
     assert checked > 20
 
 
-def test_noise_free_fit_recovers_the_motion_exactly():
+@pytest.mark.parametrize("planar", [False, True])
+def test_noise_free_fit_recovers_the_motion_exactly(planar):
+    """Also for a planar layout, whose cross-covariance has rank 2: there the unconstrained
+    orthogonal fit may be a reflection, which the det correction must turn into the rotation."""
     rng = np.random.default_rng(3)
     layout, rots, p, y = _random_case(rng, 4, 30)
+    if planar:
+        layout[:, 2] = 0.0
+        y = p[None] + np.stack([rots.apply(m) for m in layout])
     pos, quat, rms, _, ref = rigid_body_fit(y)
     # body frame = world axes at the reference frame, origin at the layout centroid
     rel = rots * rots[ref].inv()
