@@ -39,8 +39,7 @@ def contained(root: str | Path, name: str, where: str) -> Path:
     """
     text = str(name)
     parts = Path(text).parts
-    bad = (not text.strip() or "\0" in text or Path(text).is_absolute() or ".." in parts
-           or text.startswith("~"))
+    bad = not text.strip() or "\0" in text or Path(text).is_absolute() or ".." in parts
     root = Path(root)
     target = root / text
     if not bad:

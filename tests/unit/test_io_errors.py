@@ -46,7 +46,7 @@ def assert_one_line_error(code, err, *needles):
 # ---------------------------------------------------------------------------------- containment
 
 
-@pytest.mark.parametrize("name", ["../x", "../../../../x", "a/../../x", "/tmp/x", "", "~/x", "a\0b"])
+@pytest.mark.parametrize("name", ["../x", "../../../../x", "a/../../x", "/tmp/x", "", " ", "a\0b"])
 def test_names_that_leave_the_root_are_refused(tmp_path, name):
     with pytest.raises(ConfigError, match="stays inside"):
         contained(tmp_path, name, "M.toml: runs[0].name")
