@@ -40,12 +40,10 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import time
-import tomllib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,8 +51,10 @@ from pathlib import Path
 import numpy as np
 
 from repro import generators, results
-from repro.config import Scenario, apply_overrides, load_scenario, scenario_from_dict
+from repro.config import Scenario, apply_overrides, load_scenario, read_toml, scenario_from_dict
 from repro.errors import ConfigError, ReproError
+from repro.paths import contained
+from repro.workers import guarded_pool
 
 __all__ = [
     "GENERATOR_STREAM",
@@ -243,12 +243,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         On unknown keys, a missing base, a bad mode or axis, naming the file and the key.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: sweep file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    raw = read_toml(path, "sweep file")  # one line for missing, directory, not UTF-8, nesting
     where = str(path)
     if extra := sorted(set(raw) - _TOP_KEYS):
         raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_TOP_KEYS)}")
@@ -368,8 +363,9 @@ def execute_run(task: dict) -> str:
     """
     from repro.runner import run_scenario
 
-    s = scenario_from_dict(task["config"], task["source"])
     key = task["key"]
+    run_dir = contained(Path(task["out"]) / RUNS_DIR, key, "sweep run key")  # a task may come over the network
+    s = scenario_from_dict(task["config"], task["source"])
     if s.digest() != key:
         raise SweepError(f"run {key}: the worker resolved a different config (digest {s.digest()}); are the "
                          "worker's repro and the submitting one the same version?")
@@ -378,7 +374,7 @@ def execute_run(task: dict) -> str:
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(f"{os.getpid()}\n")  # a marker only: never read for results, so no atomic write
     try:
-        run_scenario(s, out / RUNS_DIR / key, progress=False)
+        run_scenario(s, run_dir, progress=False)
     finally:
         marker.unlink(missing_ok=True)
     return key
@@ -401,9 +397,8 @@ class SweepOutcome:
 def _pool_map(tasks: list[dict], workers: int, done: Callable[[str], None]) -> list[tuple[str, Exception]]:
     errors = []
     finished = 0
-    ctx = multiprocessing.get_context("spawn")  # clean interpreters, as Dask's workers
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    try:
+    # workers that die with this process (repro.workers): killing the sweep leaves no orphan behind
+    with guarded_pool(workers) as pool:
         futures = {pool.submit(execute_run, t): t["key"] for t in tasks}
         for fut in as_completed(futures):
             try:
@@ -417,8 +412,6 @@ def _pool_map(tasks: list[dict], workers: int, done: Callable[[str], None]) -> l
                 ) from exc
             except Exception as exc:  # noqa: BLE001  a failing run must not stop the others
                 errors.append((futures[fut], exc))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
     return errors
 
 
@@ -602,8 +595,9 @@ def summary_table(out_dir: str | Path, spec: SweepSpec | None = None, runs: list
         manifest = json.loads((out / MANIFEST).read_text())
         rows = []
         for r in manifest["runs"]:
+            run_dir = contained(out / RUNS_DIR, str(r["key"]), f"{out / MANIFEST}: runs[].key")  # read from a file
             try:
-                meta = results.read_meta(out / RUNS_DIR / r["key"])
+                meta = results.read_meta(run_dir)
             except ReproError:
                 continue  # not finished
             s = scenario_from_dict(meta["config"], source=meta.get("source", r["key"]))
@@ -621,14 +615,22 @@ def write_summary(out_dir: str | Path, df) -> Path:
     return path
 
 
+def _is_number_column(v) -> bool:
+    """Numbers but not booleans; pandas' own test, which knows its string and nullable dtypes
+    (``np.issubdtype`` raises on pandas 3's default string dtype)."""
+    from pandas.api import types
+
+    return types.is_numeric_dtype(v.dtype) and not types.is_bool_dtype(v.dtype)
+
+
 def _levels(values, max_levels: int = 6):
     """Bins of a parameter column: ``(label, mask)`` pairs ("off" for zeros, then values or tertiles)."""
     import pandas as pd
 
     v = pd.Series(values).reset_index(drop=True)
     uniq = pd.unique(v.dropna())
-    numeric = np.issubdtype(v.dtype, np.number) and not np.issubdtype(v.dtype, np.bool_)
-    continuous = numeric and np.issubdtype(v.dtype, np.floating) and not np.all(np.mod(uniq, 1) == 0)
+    numeric = _is_number_column(v)
+    continuous = numeric and pd.api.types.is_float_dtype(v.dtype) and not np.all(np.mod(uniq, 1) == 0)
     if not numeric or len(uniq) <= (3 if continuous else max_levels):
         try:
             uniq = sorted(uniq)
@@ -706,7 +708,7 @@ def _axis_positions(values):
     import pandas as pd
 
     v = pd.Series(values)
-    if np.issubdtype(v.dtype, np.number) and not np.issubdtype(v.dtype, np.bool_):
+    if _is_number_column(v):
         return v.to_numpy(dtype=float), None
     cats = sorted(pd.unique(v.astype(str)))
     return np.array([cats.index(x) for x in v.astype(str)], dtype=float), cats

@@ -18,8 +18,12 @@ What the reader accepts (the layouts Vicon software writes):
   Section names: ``Objects`` (Tracker), ``Trajectories``, ``Segments``, ``Devices``, ``Joints``,
   ``Model Outputs`` (Nexus). A Tracker file has one ``Objects`` section.
 - **Pose section.** Tracker: ``Objects``. Nexus: ``Segments`` if present (rotation + translation
-  per ``Subject:Segment``), else ``Trajectories`` (``X,Y,Z`` per ``Subject:Marker``; the subject
-  position is the mean of its markers at samples where all of them are present, orientation NaN).
+  per ``Subject:Segment``), else ``Trajectories`` (``X,Y,Z`` per ``Subject:Marker``). Every marker
+  of a ``Trajectories`` section is kept in :attr:`ViconLog.markers`, keyed by (subject, marker).
+  A subject with >= 3 markers is fitted as a rigid body in every frame with >= 3 of them present
+  (:func:`rigid_body_fit`; position = centroid of its marker layout, orientation relative to the
+  reference frame and RMS residual in :attr:`ViconLog.rigid_bodies`); a subject with 1 or 2
+  markers gets their mean where all are present; ``frames`` orientation stays NaN.
   ``Devices``, ``Joints`` and ``Model Outputs`` are checked for structure and skipped; ``Devices``
   run at an integer multiple of the frame rate, ``Sub Frame`` counting the samples in a frame.
 - **Rotations.** ``RX,RY,RZ`` is a helical vector (rotation vector: axis times angle, Vicon's
@@ -71,6 +75,7 @@ import pandas as pd
 
 from repro.atomic import atomic_write_text
 from repro.errors import ConfigError, DataFormatError, ShapeError
+from repro.paths import input_file
 
 __all__ = [
     "SECTION_NAMES",
@@ -81,6 +86,9 @@ __all__ = [
     "read_vicon",
     "interpolate_gaps",
     "write_vicon",
+    "MARKER_COLUMNS",
+    "RIGID_BODY_COLUMNS",
+    "rigid_body_fit",
     "to_trajectories_csv",
     "gaps_to_csv",
     "helical_to_quaternion",
@@ -96,6 +104,11 @@ SECTION_NAMES = ("Trajectories", "Model Outputs", "Segments", "Devices", "Joints
 FRAME_COLUMNS = ("frame", "time_s", "subject", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")
 #: columns of :attr:`ViconLog.gaps`
 GAP_COLUMNS = ("subject", "n_gaps", "longest_gap_s", "missing_s", "missing_fraction")
+#: columns of :attr:`ViconLog.markers` (one row per marker and frame of a ``Trajectories`` section)
+MARKER_COLUMNS = ("frame", "time_s", "subject", "marker", "x_m", "y_m", "z_m")
+#: columns of :attr:`ViconLog.rigid_bodies` (one row per fitted subject and frame)
+RIGID_BODY_COLUMNS = ("frame", "time_s", "subject", "n_markers", "qw", "qx", "qy", "qz", "rms_residual_m",
+                      "reference_frame")
 #: columns written by :func:`to_trajectories_csv`
 TRAJECTORY_CSV_COLUMNS = ("time_s", "subject", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")
 
@@ -106,9 +119,17 @@ _HELICAL = ("RX", "RY", "RZ", "TX", "TY", "TZ")
 _QUATERNION = ("RX", "RY", "RZ", "RW", "TX", "TY", "TZ")
 _MARKER = ("X", "Y", "Z")
 _ROTATIONS = ("helical", "euler_xyz")
+_MARKER_POSES = ("rigid", "mean")
 _MAX_FRAMES = 10_000_000  # 27 h at 100 Hz: beyond this a frame number is corrupt, not a long flight
+_MAX_FRAME_NUMBER = 2**53  # floats hold integers exactly up to here; beyond, a frame number is corrupt
+_RATE_RANGE_HZ = (1e-3, 1e6)  # Vicon cameras run at 1 Hz-2 kHz, analog devices below 1 MHz
+_MAX_POSITION_M = 1e4  # a capture volume spans metres; a coordinate 10 km out is corrupt data
+_MAX_ANGLE_RAD = 100.0  # a helical or Euler angle is within a few pi; 16 turns is corrupt data
+_MAX_QUATERNION = 1e3  # quaternion components are near unit size (the norm is divided out)
 _DIGITS = 10  # significant digits write_vicon writes (see the module docstring for what it buys)
 _DECIMAL_COMMA = re.compile(r"\d,\d")
+_LINE_END = re.compile(r"\r\n|\r|\n")
+_CHUNK_ROWS = 20_000  # data rows parsed per pandas call: bounds the text copies to a few MB
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE)
 
 
@@ -304,13 +325,19 @@ class _Text:
 
 
 def _tokenize(path: Path) -> _Text:
-    raw = path.read_bytes()
+    input_file(path, "Vicon log")  # a directory, /dev/zero or a pipe: one line, nothing read
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise _error(path, 1, "expected a readable file", exc.strerror or str(exc)) from None
     try:
         text = raw.decode("utf-8-sig")  # -sig drops the BOM Windows tools put first
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise _error(path, line, "expected UTF-8 text", f"the byte {raw[exc.start]:#04x}") from exc
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    del raw  # memory: the file is held once as text, then once as lines, never three times
+    lines = _LINE_END.split(text)
+    del text
     if lines and lines[-1] == "":
         lines.pop()  # the final line end does not start another line
     delim = ","
@@ -399,8 +426,9 @@ def _parse_section(text: _Text, i: int) -> tuple[_Section, int]:
             raise _error(src, i + k + 1, f"expected the {row} of section {name!r}", "a blank line")
     rate_fields = text.fields(i + 1)
     rate = _float_or_none(rate_fields[0], text.decimal) if len(rate_fields) == 1 else None
-    if rate is None or not math.isfinite(rate) or rate <= 0:
-        raise _error(src, i + 2, f"expected the rate of section {name!r} in Hz (a positive number)",
+    lo, hi = _RATE_RANGE_HZ
+    if rate is None or not math.isfinite(rate) or not lo <= rate <= hi:
+        raise _error(src, i + 2, f"expected the rate of section {name!r} in Hz (a number in [{lo:g}, {hi:g}])",
                      _show(text.lines[i + 1]))
 
     components = text.fields(i + 3)
@@ -444,8 +472,20 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
     """Data rows -> frame, sub_frame, values (NaN for empty cells), line numbers.
 
     Rows are checked for their field count one line at a time (string operations only); the
-    numbers are then parsed in one pandas call, not cell by cell.
+    numbers are then parsed by pandas, :data:`_CHUNK_ROWS` rows per call (never cell by cell, and
+    never a copy of the whole section's text).
     """
+    n_cols = len(components)
+    values = np.empty((stop - start, n_cols))
+    for a in range(start, stop, _CHUNK_ROWS):  # chunks: a long log never needs its text copied whole
+        b = min(a + _CHUNK_ROWS, stop)
+        values[a - start:b - start] = _parse_chunk(text, a, b, start, components, names)
+    return _check_rows(text, start, stop, values, components, names)
+
+
+def _parse_chunk(text: _Text, start: int, stop: int, first: int, components: list[str],
+                 names: list[str]) -> np.ndarray:
+    """Lines [start, stop) of a section's data (which starts at line index ``first``) -> floats."""
     src, d, n_cols = text.source, text.delim, len(components)
     strip = d + " \t"
     rows = []
@@ -463,7 +503,7 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
             rows.append(trimmed + d * (n_cols - n_kept))
             continue
         got = f"{n_kept} fields (not counting trailing empty ones)" if n_kept > n_cols else f"{n_all} fields"
-        raise _error(src, k + 1, f"expected {n_cols} fields (as in the component row, line {start - 1}) "
+        raise _error(src, k + 1, f"expected {n_cols} fields (as in the component row, line {first - 1}) "
                      "or only the frame number", got)
     try:
         values = pd.read_csv(
@@ -475,6 +515,13 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
         _raise_bad_cell(text, start, rows, components, names)
         # a spelling our number pattern accepts but pandas does not (e.g. 'Infinity')
         raise _error(src, start + 1, "expected numeric data rows", str(exc)) from exc
+    return values
+
+
+def _check_rows(text: _Text, start: int, stop: int, values: np.ndarray, components: list[str],
+                names: list[str]):
+    """Parsed data rows -> frame, sub_frame, values, line numbers (checked: finite, integer, increasing)."""
+    src, d = text.source, text.delim
     row_lines = np.arange(start + 1, stop + 1, dtype=np.int64)
     bad = np.isinf(values)
     if bad.any():
@@ -482,13 +529,14 @@ def _parse_rows(text: _Text, start: int, stop: int, components: list[str], names
         raise _error(src, row_lines[r], f"expected a finite number in column {c + 1} "
                      f"({_column_label(names, components, c)})", f"{values[r, c]}")
     frame = values[:, 0]
-    bad = ~(np.isfinite(frame) & (frame == np.round(frame)))
+    bad = ~(np.isfinite(frame) & (frame == np.round(frame)) & (np.abs(frame) <= _MAX_FRAME_NUMBER))
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
         got = text.lines[row_lines[r] - 1].split(d)[0].strip()
-        raise _error(src, row_lines[r], "expected an integer frame number in column 1 (Frame)", repr(got))
+        raise _error(src, row_lines[r], "expected an integer frame number in column 1 (Frame), at most 2**53",
+                     repr(got))
     sub = np.nan_to_num(values[:, 1], nan=0.0)  # frame-number-only rows leave Sub Frame empty
-    bad = (sub != np.round(sub)) | (sub < 0)
+    bad = (sub != np.round(sub)) | (sub < 0) | (sub > _MAX_FRAME_NUMBER)
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
         raise _error(src, row_lines[r], "expected a non-negative integer in column 2 (Sub Frame)",
@@ -563,16 +611,41 @@ def _groups(text: _Text, sec: _Section) -> list[_Group]:
     return groups
 
 
+def _limits(layout: tuple[str, ...]) -> np.ndarray:
+    """Largest plausible magnitude per component of a group, in m, rad or 1 (see the constants)."""
+    if layout == _QUATERNION:
+        return np.array([_MAX_QUATERNION] * 4 + [_MAX_POSITION_M] * 3)
+    if layout == _HELICAL:
+        return np.array([_MAX_ANGLE_RAD] * 3 + [_MAX_POSITION_M] * 3)
+    return np.full(len(layout), _MAX_POSITION_M)
+
+
+def _scaled_cells(text: _Text, sec: _Section, g: _Group, grid: np.ndarray, line_of: np.ndarray) -> np.ndarray:
+    """The group's cells in m and rad, refusing magnitudes no capture can produce (e.g. 1e308 mm)."""
+    cells = grid[:, g.start:g.stop] * g.scale
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(cells) > _limits(g.layout)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        unit = "m" if g.layout[c] in ("TX", "TY", "TZ", "X", "Y", "Z") else \
+            ("" if g.layout == _QUATERNION else "rad")
+        raise _error(text.source, line_of[r], f"expected |{sec.label(g.start + c)}| <= "
+                     f"{_limits(g.layout)[c]:g} {unit}".rstrip(), f"{cells[r, c]:g} {unit}".rstrip())
+    return cells
+
+
 def _subject_key(name: str) -> tuple[str, str]:
     """'Global Angle cf1:cf1' -> ('cf1', 'cf1'); 'Subject:Marker' -> ('Subject', 'Marker')."""
     if name.startswith("Global Angle"):
         name = name[len("Global Angle"):].strip()
+        if name.startswith("("):  # 'Global Angle (Quaternion) cf1:cf1': a qualifier, not the subject
+            name = name.partition(")")[2].strip()
     subject, _, part = name.partition(":")
     return subject.strip(), (part or subject).strip()
 
 
-def _extract_poses(text: _Text, sec: _Section, rotation: str):
-    """Pose section -> (frames (T,), {subject: (positions (T,3) m, quaternions (T,4))}, representation)."""
+def _frame_grid(text: _Text, sec: _Section):
+    """Rows of a frame-rate section on the full frame range: (first frame, grid (T, n_cols), line of each)."""
     src = text.source
     f0 = int(sec.frame[0])
     n_frames = int(sec.frame[-1]) - f0 + 1
@@ -585,62 +658,176 @@ def _extract_poses(text: _Text, sec: _Section, rotation: str):
         raise _error(src, sec.row_lines[r], f"expected Sub Frame 0 (column 2) in the pose section "
                      f"{sec.name!r}", f"{sec.sub_frame[r]}")
     idx = sec.frame - f0
-    grid = np.full((n_frames, sec.n_cols), np.nan)
-    grid[idx] = sec.values
+    if len(idx) == n_frames:  # no frame missing from the file: the rows are the grid (no copy)
+        grid = sec.values
+    else:
+        grid = np.full((n_frames, sec.n_cols), np.nan)
+        grid[idx] = sec.values
     line_of = np.zeros(n_frames, dtype=np.int64)
     line_of[idx] = sec.row_lines
+    return f0, grid, line_of
 
+
+def _extract_markers(text: _Text, sec: _Section):
+    """Trajectories section -> (frames (T,), [(subject, marker)], positions (M, T, 3) [m], NaN occluded).
+
+    Unlabelled trajectories (Nexus names them ``*<n>``) are kept with subject ``""``.
+    """
+    f0, grid, line_of = _frame_grid(text, sec)
+    keys, xyz = [], []
+    for g in _groups(text, sec):
+        key = ("", g.name) if g.name.startswith("*") else _subject_key(g.name)
+        if key in keys:
+            raise _error(text.source, sec.name_line, "expected unique Subject:Marker names", f"{g.name!r} twice")
+        keys.append(key)
+        xyz.append(_scaled_cells(text, sec, g, grid, line_of))
+    return np.arange(f0, f0 + grid.shape[0], dtype=np.int64), keys, np.stack(xyz)
+
+
+def rigid_body_fit(markers) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Pose of a rigid marker set in every frame, by least squares (Kabsch), and its fit residual.
+
+    The body frame is the marker layout at the *reference frame*: the first frame with the most
+    markers present, axes parallel to the world axes there, origin at the centroid of those
+    markers. In frame t the pose (R_t, p_t) minimises sum_k |y_k(t) - (p_t + R_t m_k)|^2 over the
+    markers k present in t (m_k: layout coordinates, y_k(t): measured positions); with the
+    weighted centroids y_bar, m_bar and H = sum_k (m_k - m_bar)(y_k - y_bar)^T = U S V^T,
+    R = V diag(1, 1, det(V U^T)) U^T and p = y_bar - R m_bar. Markers absent at the reference
+    frame are not part of the layout.
+
+    Parameters
+    ----------
+    markers : array_like, shape (M, T, 3)
+        Marker positions [m]; NaN where occluded.
+
+    Returns
+    -------
+    positions : ndarray, shape (T, 3)
+        p_t [m]: the layout centroid, also when some markers are occluded; NaN with fewer than 3
+        present (or collinear) markers, unless all layout markers are present (then their mean).
+    quaternions : ndarray, shape (T, 4)
+        R_t as ``(w, x, y, z)``, w >= 0: orientation *relative to the reference frame*; NaN where
+        it is not determined (fewer than 3 or collinear markers).
+    rms_residual : ndarray, shape (T,)
+        sqrt(mean_k |y_k - (p + R m_k)|^2) over the present markers [m]; NaN where no fit.
+    n_used : ndarray, shape (T,)
+        Layout markers present in each frame.
+    reference : int
+        Index of the reference frame.
+    """
+    from scipy.spatial.transform import Rotation
+
+    y_all = np.asarray(markers, dtype=float)
+    present_all = np.isfinite(y_all).all(axis=-1)  # (M, T)
+    reference = int(np.argmax(present_all.sum(axis=0)))
+    use = present_all[:, reference]
+    y, present = y_all[use], present_all[use]  # (K, T, 3), (K, T)
+    layout = y[:, reference] - y[:, reference].mean(axis=0)  # (K, 3) body coordinates
+    w = present.astype(float)
+    n = w.sum(axis=0)  # (T,)
+    y0 = np.where(present[..., None], y, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y_bar = np.einsum("kt,kti->ti", w, y0) / n[:, None]
+        m_bar = np.einsum("kt,ki->ti", w, layout) / n[:, None]
+    mc = layout[:, None, :] - m_bar[None]  # (K, T, 3)
+    yc = np.where(present[..., None], y0 - y_bar[None], 0.0)
+    h = np.einsum("kt,kti,ktj->tij", w, mc, yc)  # (T, 3, 3)
+    ok = n >= 3
+    h[~ok] = np.eye(3)  # placeholders; masked below
+    u, sv, vt = np.linalg.svd(h)
+    v, ut = np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2)
+    fix = np.ones((len(n), 3))
+    fix[:, 2] = np.sign(np.linalg.det(v @ ut))  # -1: the best orthogonal fit is a reflection
+    rot = v @ (fix[:, :, None] * ut)
+    ok &= sv[:, 1] > 1e-9 * np.maximum(sv[:, 0], 1e-300)  # collinear markers leave a free rotation
+    p = y_bar - np.einsum("tij,tj->ti", rot, m_bar)
+    fitted = p[None] + np.einsum("tij,kj->kti", rot, layout)
+    sq = np.where(present, ((y0 - fitted) ** 2).sum(axis=-1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sq.sum(axis=0) / n)
+    complete = present.all(axis=0)
+    pos = np.where(ok[:, None], p, np.where(complete[:, None], y_bar, np.nan))
+    quat = np.full((len(n), 4), np.nan)
+    if ok.any():
+        quat[ok] = xyzw_to_wxyz(Rotation.from_matrix(rot[ok]).as_quat())
+    return pos, quat, np.where(ok, rms, np.nan), present.sum(axis=0), reference
+
+
+def _marker_poses(frames, keys, xyz, rate: float, marker_pose: str):
+    """Subject positions from their markers, and the per-frame rigid-body table (see read_vicon)."""
+    by_subject: dict[str, list[int]] = {}
+    for k, (subject, _) in enumerate(keys):
+        if subject:
+            by_subject.setdefault(subject, []).append(k)
+    poses, rows = {}, []
+    nan_q = np.full((len(frames), 4), np.nan)
+    for subject, idx in by_subject.items():
+        stack = xyz[idx]
+        if marker_pose == "rigid" and len(idx) >= 3:
+            pos, quat, rms, n_used, ref = rigid_body_fit(stack)
+            rows.append(pd.DataFrame({"frame": frames, "time_s": frames / rate, "subject": subject,
+                                      "n_markers": n_used, "qw": quat[:, 0], "qx": quat[:, 1],
+                                      "qy": quat[:, 2], "qz": quat[:, 3], "rms_residual_m": rms,
+                                      "reference_frame": frames[ref]}))
+        else:  # the mean where every marker is present (one or two markers fix no orientation)
+            complete = ~np.isnan(stack).any(axis=(0, 2))
+            pos = np.where(complete[:, None], stack.mean(axis=0), np.nan)
+        poses[subject] = (pos, nan_q.copy())
+    rigid = pd.concat(rows, ignore_index=True) if rows else None
+    return poses, rigid
+
+
+def _markers_table(frames, keys, xyz, rate: float) -> pd.DataFrame:
+    """Tidy per-marker table (:data:`MARKER_COLUMNS`), marker-major."""
+    m, t = len(keys), len(frames)
+    return pd.DataFrame({
+        "frame": np.tile(frames, m), "time_s": np.tile(frames, m) / rate,
+        "subject": np.repeat(np.array([k[0] for k in keys], dtype=object), t),
+        "marker": np.repeat(np.array([k[1] for k in keys], dtype=object), t),
+        "x_m": xyz[:, :, 0].reshape(-1), "y_m": xyz[:, :, 1].reshape(-1), "z_m": xyz[:, :, 2].reshape(-1),
+    })
+
+
+def _extract_poses(text: _Text, sec: _Section, rotation: str):
+    """Segments / Objects section -> (frames (T,), {subject: (positions (T,3) m, quaternions (T,4))},
+    representation)."""
+    src = text.source
+    f0, grid, line_of = _frame_grid(text, sec)
+    n_frames = grid.shape[0]
     groups = _groups(text, sec)
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    nan_q = np.full((n_frames, 4), np.nan)
-    if sec.name == "Trajectories":
-        markers: dict[str, list[np.ndarray]] = {}
-        for g in groups:
-            if g.name.startswith("*"):  # Nexus names unlabelled trajectories '*<n>'
-                continue
-            markers.setdefault(_subject_key(g.name)[0], []).append(grid[:, g.start:g.stop] * g.scale)
-        for subject, stack in markers.items():
-            xyz = np.stack(stack)  # (markers, T, 3)
-            complete = ~np.isnan(xyz).any(axis=(0, 2))
-            pos = np.where(complete[:, None], xyz.mean(axis=0), np.nan)
-            poses[subject] = (pos, nan_q.copy())
-        representation = "none"
-    else:
-        keys = [_subject_key(g.name) for g in groups]
-        per_subject: dict[str, int] = {}
-        for subject, _ in keys:
-            per_subject[subject] = per_subject.get(subject, 0) + 1
-        kinds = set()
-        for g, (subject, part) in zip(groups, keys, strict=True):
-            key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
-            if key in poses:
-                raise _error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
-            cells = grid[:, g.start:g.stop] * g.scale  # to m and rad
-            present = ~np.isnan(cells).any(axis=1)
-            if g.layout == _QUATERNION:
-                raw = cells[:, :4]
-                norm = np.linalg.norm(raw, axis=1)
-                zero = present & (norm < 1e-9)
-                if zero.any():
-                    r = int(np.flatnonzero(zero)[0])
-                    raise _error(src, line_of[r], f"expected a non-zero quaternion in columns "
-                                 f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
-                quat = xyzw_to_wxyz(np.where(present[:, None], raw, np.nan))
-                kinds.add("quaternion")
-            elif rotation == "euler_xyz":
-                quat = euler_xyz_to_quaternion(cells[:, :3])
-                kinds.add("euler_xyz")
-            else:
-                quat = helical_to_quaternion(cells[:, :3])
-                kinds.add("helical")
-            pos = cells[:, -3:].copy()
-            pos[~present] = np.nan
-            quat[~present] = np.nan
-            poses[key] = (pos, quat)
-        representation = kinds.pop() if len(kinds) == 1 else "mixed"
-    if not poses:
-        raise _error(src, sec.name_line, f"expected at least one labelled subject in section "
-                     f"{sec.name!r}", "only unlabelled trajectories")
+    keys = [_subject_key(g.name) for g in groups]
+    per_subject: dict[str, int] = {}
+    for subject, _ in keys:
+        per_subject[subject] = per_subject.get(subject, 0) + 1
+    kinds = set()
+    for g, (subject, part) in zip(groups, keys, strict=True):
+        key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
+        if key in poses:
+            raise _error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
+        cells = _scaled_cells(text, sec, g, grid, line_of)  # to m and rad
+        present = ~np.isnan(cells).any(axis=1)
+        if g.layout == _QUATERNION:
+            raw = cells[:, :4]
+            norm = np.linalg.norm(raw, axis=1)
+            zero = present & (norm < 1e-9)
+            if zero.any():
+                r = int(np.flatnonzero(zero)[0])
+                raise _error(src, line_of[r], f"expected a non-zero quaternion in columns "
+                             f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
+            quat = xyzw_to_wxyz(np.where(present[:, None], raw, np.nan))
+            kinds.add("quaternion")
+        elif rotation == "euler_xyz":
+            quat = euler_xyz_to_quaternion(cells[:, :3])
+            kinds.add("euler_xyz")
+        else:
+            quat = helical_to_quaternion(cells[:, :3])
+            kinds.add("helical")
+        pos = cells[:, -3:].copy()
+        pos[~present] = np.nan
+        quat[~present] = np.nan
+        poses[key] = (pos, quat)
+    representation = kinds.pop() if len(kinds) == 1 else "mixed"
     frames = np.arange(f0, f0 + n_frames, dtype=np.int64)
     return frames, poses, representation
 
@@ -676,6 +863,14 @@ class ViconLog:
     rotation : str
         How orientations were stored: ``"helical"``, ``"quaternion"``, ``"euler_xyz"`` or
         ``"none"`` (markers only).
+    markers : DataFrame or None
+        Every marker of the ``Trajectories`` section (:data:`MARKER_COLUMNS`), positions [m], NaN
+        where occluded; unlabelled trajectories (``*<n>``) with subject ``""``. None without one.
+    rigid_bodies : DataFrame or None
+        Per frame, for each subject whose position came from a rigid-body fit of >= 3 markers
+        (:data:`RIGID_BODY_COLUMNS`): markers used, orientation ``(w, x, y, z)`` relative to the
+        subject's pose at ``reference_frame`` (the file cannot say how the body axes sit, so this
+        is not put into :attr:`frames`), and the RMS fit residual [m]. None if no subject was fitted.
     """
 
     source: Path
@@ -686,6 +881,8 @@ class ViconLog:
     section_names: tuple[str, ...]
     pose_section: str
     rotation: str
+    markers: pd.DataFrame | None = None
+    rigid_bodies: pd.DataFrame | None = None
 
     @property
     def subjects(self) -> tuple[str, ...]:
@@ -769,7 +966,8 @@ def _gap_table(subjects: list[str], missing: np.ndarray, rate: float) -> pd.Data
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS)).astype({"n_gaps": np.int64})
 
 
-def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "helical") -> ViconLog:
+def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "helical",
+               marker_pose: str = "rigid") -> ViconLog:
     """Read a Vicon Nexus or Tracker CSV export into a tidy pose table with a gap report.
 
     Parameters
@@ -781,6 +979,13 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     rotation : {"helical", "euler_xyz"}
         Meaning of ``RX, RY, RZ`` columns (the file does not say; Vicon's default is helical).
         Quaternion exports (``RX, RY, RZ, RW``) are recognised by their columns.
+    marker_pose : {"rigid", "mean"}
+        Subject positions from a ``Trajectories`` section (used when there is no ``Segments``).
+        ``"rigid"``: a subject with >= 3 markers is fitted as a rigid body in every frame
+        (:func:`rigid_body_fit`), so its position survives the occlusion of some markers, and
+        :attr:`ViconLog.rigid_bodies` reports the orientation relative to the reference frame and
+        the fit residual; a subject with 1 or 2 markers gets their mean where all are present.
+        ``"mean"``: the mean of a subject's markers where all of them are present.
 
     Returns
     -------
@@ -798,6 +1003,7 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     path = Path(path)
     text = _tokenize(path)
     sections = _parse_sections(text)
+    text.lines.clear()  # memory: past parsing only numbers and line numbers are needed, not the text
     by_name = {s.name: s for s in sections}
     if "Objects" in by_name:
         fmt, pose = "tracker", by_name["Objects"]
@@ -806,8 +1012,22 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     else:
         raise _error(text.source, sections[0].line, "expected an 'Objects', 'Segments' or "
                      "'Trajectories' section", f"only {[s.name for s in sections]}")
+    if marker_pose not in _MARKER_POSES:
+        raise ConfigError(f"read_vicon(marker_pose=...): expected one of {_MARKER_POSES}, got {marker_pose!r}")
     _check_devices(text, sections, pose.rate_hz)
-    frames, poses, representation = _extract_poses(text, pose, rotation)
+    markers = rigid = None
+    if "Trajectories" in by_name:
+        traj = by_name["Trajectories"]
+        m_frames, keys, xyz = _extract_markers(text, traj)
+        markers = _markers_table(m_frames, keys, xyz, traj.rate_hz)
+    if pose.name == "Trajectories":
+        frames, representation = m_frames, "none"
+        poses, rigid = _marker_poses(m_frames, keys, xyz, traj.rate_hz, marker_pose)
+    else:
+        frames, poses, representation = _extract_poses(text, pose, rotation)
+    if not poses:
+        raise _error(text.source, pose.name_line, f"expected at least one labelled subject in section "
+                     f"{pose.name!r}", "only unlabelled trajectories")
     if subjects is not None:
         wanted = list(subjects)
         unknown = [s for s in wanted if s not in poses]
@@ -823,8 +1043,10 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     quat = np.stack([poses[k][1] for k in names])
     table = _frames_table(frames, pose.rate_hz, names, pos, quat)
     gaps = _gap_table(names, np.isnan(pos).any(axis=2), pose.rate_hz)
+    if rigid is not None:
+        rigid = rigid[rigid["subject"].isin(names)].reset_index(drop=True)
     return ViconLog(path, fmt, pose.rate_hz, table, gaps, tuple(s.name for s in sections),
-                    pose.name, representation)
+                    pose.name, representation, markers, rigid)
 
 
 def _check_devices(text: _Text, sections: list[_Section], frame_rate: float) -> None:
