@@ -19,8 +19,9 @@ CORE = ("repro.dynamics", "repro.flatness", "repro.ellipsoid", "repro.topology",
         "repro.qp", "repro.rti", "repro.agent", "repro.faults", "repro.plant", "repro.simulate", "repro.metrics",
         "repro.analysis")
 #: repro modules the core may use besides itself: the exception types, the validated scenario dataclasses
-#: (config reads TOML with the standard library only) and the solver-independent status enum
-CORE_MAY_USE = {"repro", "repro.errors", "repro.config", "repro.solvers", "repro.solvers.status"}
+#: (config reads TOML with the standard library only, checking its input files with repro.paths, which is
+#: standard library only too) and the solver-independent status enum
+CORE_MAY_USE = {"repro", "repro.errors", "repro.config", "repro.paths", "repro.solvers", "repro.solvers.status"}
 THIRD_PARTY_ALLOWED = {"numpy", "scipy"}
 EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "control", "casadi", "tqdm")
 #: deferred imports inside a function, each with its reason; any other one fails the test
