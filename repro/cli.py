@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from repro.errors import ReproError
@@ -56,12 +57,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # inside the try: a closed pipe surfaces here, not in the interpreter's exit
+        return code
     except ReproError as exc:
         if args.debug:
             raise
         print(f"repro {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of our output went away (`repro check | head`): nothing left to tell it; point stdout
+        # at /dev/null so the interpreter's final flush does not print a traceback either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a command killed by a closed pipe
     except (OSError, RecursionError, MemoryError) as exc:
         # a last resort: the commands check their files first, so reaching here is a gap in those
         # checks; the user still gets one line and exit 2, never a traceback
