@@ -47,14 +47,15 @@ def _stage_cost(x, u, x_ref, u_ref, q, qu):
 def run_single(solver: SolverConfig | None = None, nmpc: NMPCConfig | None = None, backend_factory=None,
                params=None) -> dict:
     """Closed loop of the *single* case; per-step wall time of the whole controller step."""
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import make_backend
 
     c = SINGLE
     solver = solver or SolverConfig()
     nmpc = nmpc or single_nmpc()
     params = params or dynamics.QuadrotorParams()
-    ctrl = RTIController(1, params, nmpc, solver, c["p_min"], c["p_max"], c["v_max"], len(c["cylinders"]),
-                         len(c["others_p0"]), backend_factory or make_backend)
+    ctrl = RTIController(batch=1, params=params, nmpc=nmpc, solver=solver, p_min=c["p_min"], p_max=c["p_max"],
+                         v_max=c["v_max"], n_obstacles=len(c["cylinders"]), n_neighbours=len(c["others_p0"]),
+                         backend_factory=backend_factory or make_backend)
     h, N = nmpc.h, nmpc.horizon
     q, qu = np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float)
     u_ref = np.array([params.g, 0.0, 0.0, 0.0])
@@ -115,7 +116,7 @@ def _timing_summary(times, iters) -> dict:
 def run_hexagon(batched: bool, config: str = "configs/scenarios/hexagon.toml", steps: int = 200,
                 overrides=None) -> dict:
     """The hexagon scenario for ``steps`` steps; per-UAV step time = controller wall time / n."""
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import make_backend
 
     s = load_scenario(config, overrides=overrides)
     res = simulate(s, make_backend, steps=steps, batched=batched)

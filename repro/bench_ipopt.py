@@ -7,7 +7,7 @@ closed-loop cost of RTI / SQP can be compared with the converged optimum of the 
 The NLP, per UAV and control step (eq. 18 with the SPEC §6 soft constraints), local frame::
 
     min   sum_{l=0}^{N} ||x_l - x_r,l||_Q^2 + sum_{l=0}^{N-1} ||u_l - u_r||_Qu^2
-          + sum_{l=1}^{N} sum_f w_f (slack_l1 s_l,f + slack_l2 s_l,f^2)
+          + sum_{l=1}^{N} sum_f w_f (slack_l1 s_l,f / c + slack_l2 s_l,f^2 / c^2)
     s.t.  x_0 = measured state,  x_{l+1} = x_l + h f(x_l, u_l)           (eq. 1-2, Euler)
           u_min <= u_l <= u_max (hard),  s_l >= 0
           p_min <= p_l + s_l,area / c,  p_l - s_l,area / c <= p_max        l = 2..N   (eq. 15)
@@ -138,12 +138,13 @@ def _cost_expression(X, U, S, XR, UR, weights: QPWeights):
     ca = _casadi()
     q = ca.DM(np.asarray(weights.q_diag, float))
     qu = ca.DM(np.asarray(weights.qu_diag, float))
-    ws = ca.DM(np.asarray(weights.slack_weights, float))
+    lin = ca.DM(weights.slack_linear)
+    quad = ca.DM(weights.slack_quadratic)
     N = U.shape[1]
     dx = X - XR
     du = U - ca.repmat(UR, 1, N)
     track = ca.sum2(ca.mtimes(q.T, dx * dx)) + ca.sum2(ca.mtimes(qu.T, du * du))
-    slack = ca.sum2(ca.mtimes(ws.T, weights.slack_l1 * S + weights.slack_l2 * S * S))
+    slack = ca.sum2(ca.mtimes(lin.T, S) + ca.mtimes(quad.T, S * S))
     return track + slack
 
 
@@ -319,10 +320,11 @@ class IpoptController(RTIController):
         Per step and UAV: ``iterations``, ``return_status``, ``t_ipopt_s``, ``t_eval_s``, ``t_call_s``.
     """
 
-    def __init__(self, batch, params, nmpc, solver, p_min, p_max, v_max, n_obstacles, n_neighbours,
+    def __init__(self, *, batch, params, nmpc, solver, p_min, p_max, v_max, n_obstacles, n_neighbours,
                  backend_factory=None, warm_duals: bool = True, ipopt_options: dict | None = None):
-        super().__init__(batch, params, nmpc, solver, p_min, p_max, v_max, n_obstacles, n_neighbours,
-                         lambda P, A, settings: None)
+        super().__init__(batch=batch, params=params, nmpc=nmpc, solver=solver, p_min=p_min, p_max=p_max,
+                         v_max=v_max, n_obstacles=n_obstacles, n_neighbours=n_neighbours,
+                         backend_factory=lambda P, A, settings: None)
         self.ocp = IpoptOCP(self.layout, params, self.h, warm_duals=warm_duals, options=ipopt_options)
         self._lam: list[tuple[np.ndarray, np.ndarray] | None] = [None] * batch
         self._s_plan: np.ndarray | None = None

@@ -187,7 +187,7 @@ def reciprocal_modes(config: str = CROSSING, modes=("first", "all"), steps: int 
                      quick: bool = False) -> dict:
     """The crossing swap under each ``nmpc.reciprocal_mode``: constraints per QP, step time, safety."""
     from repro.simulate import simulate
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import make_backend
 
     rows = []
     for mode in modes:
@@ -236,24 +236,27 @@ class _Timed:
         return timed
 
 
-PROFILE_CATEGORIES = ("linearise", "osqp_update", "osqp_solve", "fallback", "backend_glue",
-                      "controller_other")
+PROFILE_CATEGORIES = ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "clarabel",
+                      "backend_glue", "controller_other")
 
 
 def profile_single(quick: bool = False, solver: SolverConfig | None = None,
                    nmpc: NMPCConfig | None = None) -> dict:
     """Where a *single*-case controller step spends its time (perf_counter around each call).
 
-    Categories: ``linearise`` (:func:`repro.qp.linearise`), ``osqp_update`` (OSQP ``update`` +
-    ``warm_start`` + ``update_settings``: new numbers, rescaling, re-factorisation), ``osqp_solve``
-    (ADMM iterations), ``fallback`` (Clarabel), ``backend_glue`` (the rest of the backend's solve:
-    copies, status mapping) and ``controller_other`` (shift, collision check, local frame,
-    bookkeeping: the step's wall time minus the rest). Warm-up steps are excluded. ``solver`` and
-    ``nmpc`` default to the *single* case's settings (e.g. ``nmpc=single_nmpc(horizon=40)``).
+    Categories: ``linearise`` (:func:`repro.qp.linearise_coo`), ``condense`` (:func:`repro.condense.condense`
+    and ``expand``: the condensed path and OSQP's DAQP fallback), ``osqp_update`` (OSQP ``update`` +
+    ``warm_start``: new numbers, rescaling, re-factorisation), ``osqp_solve`` (ADMM iterations),
+    ``daqp_solve`` (the compiled DAQP call, its set-up included), ``clarabel`` (the interior-point
+    fallback), ``backend_glue`` (the rest of the backends' calls: copies, row selection, status and
+    active-set mapping) and ``controller_other`` (shift, collision check, local frame, bookkeeping:
+    the step's wall time minus the rest). Warm-up steps are excluded. ``solver`` (default
+    ``SolverConfig()``, i.e. OSQP) and ``nmpc`` default to the *single* case's settings.
     """
+    from types import SimpleNamespace
+
     from repro import rti
-    from repro.solvers import clarabel_backend
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import clarabel_backend, daqp_backend, make_backend
 
     steps: list[dict[str, float]] = []
     current: dict[str, float] = {}
@@ -263,11 +266,13 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
 
     def backend_factory(P, A, settings):
         b = make_backend(P, A, settings)
-        # Instrument the OSQP object inside our backend: update/warm_start vs solve are separate calls.
-        b._prob = _Timed(b._prob, {"update": "osqp_update", "warm_start": "osqp_update",
-                                   "update_settings": "osqp_update", "solve": "osqp_solve",
-                                   "setup": "osqp_setup"}, sink)
-        return _Timed(b, {"solve": "backend_total"}, sink)
+        if hasattr(b, "_prob"):  # OSQP: update/warm_start vs solve are separate calls
+            b._prob = _Timed(b._prob, {"update": "osqp_update", "warm_start": "osqp_update",
+                                       "update_settings": "osqp_update", "solve": "osqp_solve",
+                                       "setup": "osqp_setup"}, sink)
+        if getattr(b, "dense_fallback", None) is not None:
+            b.dense_fallback = _Timed(b.dense_fallback, {"solve_dense": "backend_total"}, sink)
+        return _Timed(b, {"solve": "backend_total", "solve_dense": "backend_total"}, sink)
 
     class TimedController(rti.RTIController):
         def step(self, inp):
@@ -275,7 +280,8 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
             t0 = time.perf_counter()
             out = super().step(inp)
             current["step_total"] = time.perf_counter() - t0
-            current["osqp_iterations"] = float(out.stats.iterations[0])
+            current["iterations"] = float(out.stats.iterations[0])
+            current["fallback"] = float(out.stats.fallback[0])
             steps.append(dict(current))
             return out
 
@@ -288,36 +294,42 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
                 sink(cat, time.perf_counter() - t0)
         return wrapper
 
-    with _single_steps(quick), mock.patch.object(rti, "linearise", timed(rti.linearise, "linearise")), \
-            mock.patch.object(clarabel_backend, "solve_qp", timed(clarabel_backend.solve_qp, "fallback")), \
+    daqp_timed = SimpleNamespace(solve=timed(daqp_backend.daqp.solve, "daqp_solve"))
+    with _single_steps(quick), mock.patch.object(rti, "linearise_coo", timed(rti.linearise_coo, "linearise")), \
+            mock.patch.object(rti, "condense", timed(rti.condense, "condense")), \
+            mock.patch.object(rti, "expand", timed(rti.expand, "condense")), \
+            mock.patch.object(daqp_backend, "daqp", daqp_timed), \
+            mock.patch.object(clarabel_backend, "solve_qp", timed(clarabel_backend.solve_qp, "clarabel")), \
             mock.patch.object(bench, "RTIController", TimedController):
         run = bench.run_single(solver=solver, nmpc=nmpc or single_nmpc(), backend_factory=backend_factory)
         warmup = bench.SINGLE["warmup"]
     rows = steps[warmup:]
     per = {c: np.zeros(len(rows)) for c in PROFILE_CATEGORIES}
     total = np.array([r["step_total"] for r in rows])
-    iters = np.array([r["osqp_iterations"] for r in rows])
+    iters = np.array([r["iterations"] for r in rows])
     for k, r in enumerate(rows):
-        for c in ("linearise", "osqp_update", "osqp_solve", "fallback"):
+        for c in ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "clarabel"):
             per[c][k] = r.get(c, 0.0)
-        inner = per["osqp_update"][k] + per["osqp_solve"][k] + per["fallback"][k]
+        inner = per["osqp_update"][k] + per["osqp_solve"][k] + per["daqp_solve"][k] + per["clarabel"][k]
         per["backend_glue"][k] = max(r.get("backend_total", 0.0) - inner, 0.0)
-        per["controller_other"][k] = max(total[k] - r.get("backend_total", 0.0) - per["linearise"][k], 0.0)
+        per["controller_other"][k] = max(total[k] - r.get("backend_total", 0.0) - per["linearise"][k]
+                                         - per["condense"][k], 0.0)
     slow = total >= np.percentile(total, 90)
     osqp_s = per["osqp_solve"]
-    it_pos = iters > 0
+    it_pos = (iters > 0) & (osqp_s > 0)
     out = {
+        "backend": (solver or SolverConfig()).backend,
         "samples": int(len(rows)),
         "median_step_ms": float(1e3 * np.median(total)), "p95_step_ms": float(1e3 * np.percentile(total, 95)),
         "fractions": {c: float(per[c].sum() / total.sum()) for c in PROFILE_CATEGORIES},
         "fractions_slowest_10pct": {c: float(per[c][slow].sum() / total[slow].sum())
                                     for c in PROFILE_CATEGORIES},
         "median_ms": {c: float(1e3 * np.median(per[c])) for c in PROFILE_CATEGORIES},
-        "median_osqp_iterations": float(np.median(iters)),
-        "median_osqp_iterations_slowest_10pct": float(np.median(iters[slow])),
+        "median_iterations": float(np.median(iters)),
+        "median_iterations_slowest_10pct": float(np.median(iters[slow])),
         "us_per_osqp_iteration": (float(1e6 * np.median(osqp_s[it_pos] / iters[it_pos]))
                                   if it_pos.any() else None),
-        "fallback_steps": int(np.sum(per["fallback"] > 0)),
+        "fallback_steps": int(sum(r["fallback"] for r in rows)),
         "run": {k: run[k] for k in ("median_ms", "p95_ms", "cost")},
     }
     return out
@@ -492,6 +504,7 @@ def bench_all(quick: bool = False, figures_dir: str | Path | None = None, repeat
     out["horizon_scaling"] = horizon_scaling(HORIZONS[:2] if quick else HORIZONS, quick=quick)
     out["reciprocal_modes"] = reciprocal_modes(quick=quick)
     out["profile"] = profile_single(quick=quick)
+    out["profile_daqp"] = profile_single(quick=quick, solver=dataclasses.replace(SolverConfig(), backend="daqp"))
     if "ipopt" in out["solver_comparison"]["single"]:
         out["ipopt_profile"] = ipopt_profile(out["solver_comparison"]["single"]["ipopt"])
     out["pipeline"] = pipeline_wall_time()
@@ -564,27 +577,29 @@ def render_markdown_sections(result: dict) -> str:
             met = "–" if t["met"] is None else ("yes" if t["met"] else "**no**")
             L.append(f"| {t['what']} | {t['by']} | {t['target']} | {met} |")
         L.append("")
-    prof = result.get("profile")
-    if prof:
+    profiles = [p for p in (result.get("profile"), result.get("profile_daqp")) if p]
+    for prof in profiles:
         fr, frs, med = prof["fractions"], prof["fractions_slowest_10pct"], prof["median_ms"]
-        L += ["### Where our time goes (profile of one *single* RTI run)", "",
+        be = prof.get("backend", "osqp")
+        L += [f"### Where our time goes (profile of one *single* RTI run, backend {be})", "",
               f"{prof['samples']} measured steps, median {prof['median_step_ms']:.3f} ms, p95 "
               f"{prof['p95_step_ms']:.3f} ms (timers add a little to both).", "",
               "| part | share of all time | share in the slowest 10 % of steps | median ms per step |",
               "|---|---|---|---|"]
         for c in PROFILE_CATEGORIES:
-            L.append(f"| {c} | {100 * fr[c]:.1f} % | {100 * frs[c]:.1f} % | {med[c]:.3f} |")
-        us = prof["us_per_osqp_iteration"]
-        L += ["", f"OSQP iterations: median {prof['median_osqp_iterations']:.0f} per step, "
-              f"{prof['median_osqp_iterations_slowest_10pct']:.0f} in the slowest 10 % of steps; "
-              f"{_f(us, 2)} µs per iteration; {prof['fallback_steps']} steps went to the Clarabel "
-              "fallback.", ""]
-        ip = result.get("ipopt_profile")
-        if ip:
-            L += [f"IPOPT for comparison: median {ip['median_iterations']:.0f} iterations, "
-                  f"{ip['ms_per_iteration']:.3f} ms per iteration, "
-                  f"{100 * ip['function_evaluation_fraction']:.0f} % of IPOPT's time in CasADi function "
-                  f"evaluations, {ip['casadi_call_overhead_ms']:.3f} ms CasADi call overhead per step.", ""]
+            if c in fr:
+                L.append(f"| {c} | {100 * fr[c]:.1f} % | {100 * frs[c]:.1f} % | {med[c]:.3f} |")
+        us = prof.get("us_per_osqp_iteration")
+        L += ["", f"Solver iterations: median {prof['median_iterations']:.0f} per step, "
+              f"{prof['median_iterations_slowest_10pct']:.0f} in the slowest 10 % of steps"
+              + (f"; {_f(us, 2)} µs per OSQP iteration" if us else "")
+              + f"; {prof['fallback_steps']} steps went to the fallback.", ""]
+    ip = result.get("ipopt_profile")
+    if ip:
+        L += [f"IPOPT for comparison: median {ip['median_iterations']:.0f} iterations, "
+              f"{ip['ms_per_iteration']:.3f} ms per iteration, "
+              f"{100 * ip['function_evaluation_fraction']:.0f} % of IPOPT's time in CasADi function "
+              f"evaluations, {ip['casadi_call_overhead_ms']:.3f} ms CasADi call overhead per step.", ""]
     hs = result.get("horizon_scaling")
     if hs and hs["rows"]:
         L += ["## Horizon scaling (*single*)", "",

@@ -100,9 +100,10 @@ class NMPCConfig:
     obstacle_sensing_radius: float = _f(6.0, gt=0, doc="cylinders within this horizontal range [m]")
     obstacle_margin: float = _f(0.03, ge=0, doc="extra radius in the obstacle constraint only [m]")
     speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]")
-    slack_l1: float = _f(1e5, gt=0, doc="exact-penalty weight on (scaled) slacks")
-    slack_l2: float = _f(1e3, ge=0, doc="quadratic weight on (scaled) slacks")
-    slack_scale: float = _f(0.1, gt=0, doc="slack variable = scale x violation")
+    slack_l1: float = _f(1e4, gt=0, doc="exact-penalty weight per unit of violation [1/m or s/m]")
+    slack_l2: float = _f(10.0, ge=0, doc="quadratic weight per unit² of violation")
+    slack_scale: float = _f(100.0, gt=0, doc="slack variable = scale x violation: the solver's unit only, "
+                            "chosen so that slack costs and multipliers sit beside the tracking cost")
     slack_weights: tuple[float, ...] = _f(
         (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0,
         doc="relative slack penalty per family (area, speed, obstacle, reciprocal): a static cylinder "
@@ -111,12 +112,14 @@ class NMPCConfig:
 
 @dataclass(frozen=True)
 class SolverConfig:
-    """OSQP settings and the SQP policy (defaults chosen by measurement, see BENCHMARKS.md)."""
+    """QP backend, OSQP settings and the SQP policy (defaults chosen by measurement, see BENCHMARKS.md)."""
 
+    backend: Literal["osqp", "daqp"] = _f(
+        "osqp", doc="sparse QP by OSQP (ADMM), or the input-condensed QP by DAQP (dual active set)")
     eps_abs: float = _f(1e-5, gt=0)
     eps_rel: float = _f(1e-5, gt=0)
     max_iter: int = _f(1000, ge=1, doc="OSQP iterations before the fallback takes over")
-    max_iter_after_fallback: int = _f(100, ge=1, doc="OSQP budget on the step after a fallback solve")
+    check_dualgap: bool = _f(True, doc="OSQP 1.x: also require a small duality gap to stop")
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)
     check_termination: int = _f(5, ge=1)
@@ -128,8 +131,9 @@ class SolverConfig:
     sqp_max_iter: int = _f(30, ge=1)
     sqp_tol: float = _f(1e-6, gt=0, doc="SQP stops when max |step| < tol")
     on_failure: Literal["hold_last", "raise"] = _f("hold_last", doc="policy for a failed QP")
-    fallback: Literal["clarabel", "none"] = _f(
-        "clarabel", doc="interior-point solve of a QP that OSQP leaves unsolved after max_iter")
+    fallback: Literal["daqp", "clarabel", "none"] = _f(
+        "daqp", doc="solver of a QP that OSQP leaves unsolved after max_iter: the condensed QP by DAQP, "
+                    "or the sparse QP by Clarabel (interior point)")
 
 
 @dataclass(frozen=True)

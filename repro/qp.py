@@ -8,7 +8,12 @@ loosely). Decision vector, for horizon N::
 
 ``s_l`` holds one non-negative slack per stage and constraint family (area, speed, obstacle,
 reciprocal): exact-penalty soft constraints, so every QP is feasible; inputs stay hard.
-A slack variable is ``slack_scale`` x the violation it absorbs (SPEC §6 slack scaling).
+The penalty is ``w_f (slack_l1 v + slack_l2 v^2)`` on the violation ``v`` [m or m/s]; the slack
+*variable* is ``s = slack_scale v``, a pure change of units chosen for the solver's conditioning
+(the optimum in (x, u) does not depend on it). With ``slack_scale = 100`` the slack's linear cost
+``w_f slack_l1 / slack_scale`` (100-1000) and hence the multipliers of the always-active ``s >= 0``
+rows sit in the range of the tracking cost (2-600) instead of 1e5-1e6, which is what OSQP's
+scaling and its duality-gap test need to stop at the median in ~20 instead of ~90 iterations.
 
 Rows of ``A`` (``l <= A w <= u``), in this order:
 
@@ -66,7 +71,11 @@ _BD_COLS = np.array([0, 0, 0, 1, 2, 3])
 
 @dataclass(frozen=True)
 class QPWeights:
-    """Cost weights of eq. (18) and the exact-penalty slack weights."""
+    """Cost weights of eq. (18) and the exact-penalty slack weights.
+
+    ``slack_l1`` [1/m] and ``slack_l2`` [1/m^2] weigh the violation ``v`` itself; ``slack_scale``
+    only sets the unit of the slack variable ``s = slack_scale v``.
+    """
 
     q_diag: np.ndarray  # (9,)
     qu_diag: np.ndarray  # (4,)
@@ -74,6 +83,16 @@ class QPWeights:
     slack_l2: float
     slack_scale: float
     slack_weights: np.ndarray = field(default_factory=lambda: np.ones(NS))  # (4,) per slack family
+
+    @property
+    def slack_linear(self) -> np.ndarray:
+        """(4,) linear cost per unit of the slack *variable*: ``w_f slack_l1 / slack_scale``."""
+        return self.slack_l1 * np.asarray(self.slack_weights, float) / self.slack_scale
+
+    @property
+    def slack_quadratic(self) -> np.ndarray:
+        """(4,) quadratic cost per unit² of the slack variable: ``w_f slack_l2 / slack_scale²``."""
+        return self.slack_l2 * np.asarray(self.slack_weights, float) / self.slack_scale**2
 
 
 class QPLayout:
@@ -195,11 +214,11 @@ class QPLayout:
             t[self.blocks["rec_s"]] = inv
         self.template = t
 
-        # constant Hessian (Gauss-Newton: P = 2 blkdiag(Q, .., Q, Q_u, .., 2 l2 I)), upper triangle
+        # constant Hessian (Gauss-Newton: P = 2 blkdiag(Q, .., Q, Q_u, .., slack quadratic)), upper triangle
         pdiag = np.concatenate([
             np.tile(2.0 * np.asarray(weights.q_diag, float), N + 1),
             np.tile(2.0 * np.asarray(weights.qu_diag, float), N),
-            np.tile(2.0 * weights.slack_l2 * np.asarray(weights.slack_weights, float), N),
+            np.tile(2.0 * weights.slack_quadratic, N),
         ])
         self.P = sp.diags(pdiag).tocsc()
         self.pdiag = pdiag
@@ -278,7 +297,7 @@ def _dynamics_constants(layout: QPLayout, params: QuadrotorParams, h: float):
         hi[rb["inputs"]] = np.tile(params.u_max, layout.N)
         lo[rb["slack"]] = 0.0
         w = layout.weights
-        q_s = np.tile(w.slack_l1 * np.asarray(w.slack_weights, float), layout.N)
+        q_s = np.tile(w.slack_linear, layout.N)
         cache[key] = (t, idx_a, idx_b, lo, hi, q_s)
     return cache[key]
 
@@ -294,6 +313,16 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
     Ax : ndarray (B, nnz)
         Constraint values in CSC order of :meth:`QPLayout.pattern`.
     q, lo, hi : ndarrays (B, n_var), (B, n_con), (B, n_con)
+    """
+    vals, q, lo, hi = linearise_coo(layout, data, x_lin, u_lin, params, h)
+    return vals[:, layout.csc_perm], q, lo, hi
+
+
+def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarray, params: QuadrotorParams,
+                  h: float):
+    """:func:`linearise` with the constraint values in the layout's COO entry order (``layout.blocks``).
+
+    The condensed path (:mod:`repro.condense`) reads the stage-wise Jacobians from these blocks.
     """
     N, M, J = layout.N, layout.M, layout.J
     B = data.x0.shape[0]
@@ -377,7 +406,7 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
     q[:, : layout.n_x] = (-2.0 * np.asarray(w.q_diag) * data.x_ref).reshape(B, -1)
     q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
     q[:, layout.s0 :] = q_slack
-    return vals[:, layout.csc_perm], q, lo, hi
+    return vals, q, lo, hi
 
 
 _EX = np.array([1.0, 0.0, 0.0])

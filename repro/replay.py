@@ -911,7 +911,7 @@ def controller_replay(cfg: ReplayConfig, states: ReplayStates, backend_factory,
     cfg : ReplayConfig
     states : ReplayStates
     backend_factory : callable
-        QP backend factory (:func:`repro.solvers.osqp_backend.make_backend`).
+        QP backend factory (:func:`repro.solvers.make_backend`).
     progress : callable ``(k, K)``, optional
     """
     from repro.simulate import Swarm
@@ -1046,7 +1046,7 @@ def replay(log_path: str | Path, config: str | Path | ReplayConfig | None = None
     })
     if controller:
         if backend_factory is None:
-            from repro.solvers.osqp_backend import make_backend as backend_factory
+            from repro.solvers import make_backend as backend_factory
         out.controller = controller_replay(cfg, st, backend_factory, progress)
         out.summary["controller"] = _controller_summary(out.controller, st)
         out.summary["controller"]["reference_resync_s"] = cfg.options.reference_resync_s

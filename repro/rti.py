@@ -14,6 +14,8 @@ its sensing range (no trajectory communication, claim C13).
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,8 +23,9 @@ import numpy as np
 from repro import dynamics, ellipsoid
 from repro.dynamics import QuadrotorParams
 from repro.errors import ShapeError, SolverFailure
-from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
-from repro.solvers.status import QPStatus
+from repro.condense import CondensedLayout, condense, expand
+from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.solvers.status import QPSolution, QPStatus
 
 
 @dataclass
@@ -76,23 +79,33 @@ class ControllerOutput:
 class RTIController:
     """NMPC for a batch of B UAVs, one QP backend each.
 
+    All parameters are keyword-only.
+
     Parameters
     ----------
     batch : int
-        Number of UAVs linearised together (1 for the per-UAV path).
+        Number of UAVs linearised together (1 for the per-UAV path). Each member only ever sees
+        its own row of :class:`ControllerInput`.
     params : QuadrotorParams
         Prediction model.
     nmpc : repro.config.NMPCConfig
+        Horizon, weights, safety ellipsoid and slack penalties.
     solver : repro.config.SolverConfig
-    p_min, p_max : (3,) array
-        Position box [m]; ``v_max`` [m/s] the speed limit.
+        Backend settings and the RTI / SQP policy.
+    p_min, p_max : (3,) array_like
+        Position box [m].
+    v_max : float
+        Speed limit [m/s].
     n_obstacles, n_neighbours : int
         Obstacle and neighbour slots M and J of the fixed QP pattern.
     backend_factory : callable ``(P, A, settings) -> backend``
+        Builds one backend per member. A backend with ``condensed = True`` (DAQP) is handed the
+        input-condensed QP of :mod:`repro.condense`; any other gets the sparse QP, and if it has a
+        ``dense_fallback`` the condensed QP of a member it leaves unsolved goes there.
     """
 
-    def __init__(self, batch: int, params: QuadrotorParams, nmpc, solver, p_min, p_max, v_max: float,
-                 n_obstacles: int, n_neighbours: int, backend_factory):
+    def __init__(self, *, batch: int, params: QuadrotorParams, nmpc, solver, p_min, p_max, v_max: float,
+                 n_obstacles: int, n_neighbours: int, backend_factory: Callable):
         self.B = batch
         self.params = params
         self.nmpc = nmpc
@@ -107,12 +120,16 @@ class RTIController:
         self.layout = QPLayout(self.N, n_obstacles, n_neighbours, weights)
         A = self.layout.pattern()
         self.backends = [backend_factory(self.layout.P, A, solver) for _ in range(batch)]
+        self.condensed = bool(self.backends) and bool(getattr(self.backends[0], "condensed", False))
+        needs_dense = self.condensed or any(getattr(b, "dense_fallback", None) is not None for b in self.backends)
+        self.condensed_layout = CondensedLayout(self.layout) if needs_dense else None
         l_idx = np.arange(self.N + 1)
         self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
+        self._active: list[np.ndarray | None] = [None] * batch  # condensed QP's active set (shifted next step)
 
     # ------------------------------------------------------------------------------------------
     def _check(self, inp: ControllerInput) -> None:
@@ -245,10 +262,13 @@ class RTIController:
         w_sol = lay.join(x_lin, u_lin)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
-        for _ in range(n_iter):
-            Ax, q, lo, hi = linearise(lay, data, x_lin, u_lin, self.params, self.h)
-            for b in np.nonzero(active)[0]:
-                sol = self.backends[b].solve(q[b], lo[b], hi[b], Ax[b], warm_x=w_sol[b], warm_y=self._y[b])
+        for sqp_k in range(n_iter):
+            vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h)
+            if self.condensed:
+                sols = self._solve_condensed(np.nonzero(active)[0], vals, q, lo, hi, shift=sqp_k == 0)
+            else:
+                sols = self._solve_sparse(np.nonzero(active)[0], vals, q, lo, hi, w_sol, shift=sqp_k == 0)
+            for b, sol in sols:
                 iters[b] += sol.iterations
                 sqp_iters[b] += 1
                 times[b] += sol.solve_time_s
@@ -257,7 +277,6 @@ class RTIController:
                 if not sol.status.usable:
                     active[b] = False
                     continue
-                self._y[b] = sol.y
                 step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
                 w_sol[b] = sol.x
                 if step_size < self.solver.sqp_tol:
@@ -267,3 +286,48 @@ class RTIController:
             x_lin, u_lin, _ = (a.copy() for a in lay.split(w_sol))
         return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
                            solve_time_s=times, fallback=fallback)
+
+    def _solve_sparse(self, members, vals, q, lo, hi, w_warm, shift: bool):
+        """Each member's sparse QP by its backend; unsolved ones go to its dense fallback if it has one."""
+        Ax = vals[:, self.layout.csc_perm]
+        out = []
+        for b in members:
+            sol = self.backends[b].solve(q[b], lo[b], hi[b], Ax[b], warm_x=w_warm[b], warm_y=self._y[b])
+            dense = getattr(self.backends[b], "dense_fallback", None)
+            if sol.status is not QPStatus.SOLVED and dense is not None:
+                (_, fb), = self._solve_condensed([b], vals, q, lo, hi, shift=shift, solvers=[dense])
+                if fb.status.usable:
+                    sol = dataclasses.replace(fb, iterations=sol.iterations,
+                                              solve_time_s=sol.solve_time_s + fb.solve_time_s, fallback=True)
+            if sol.status.usable and sol.y is not None:
+                self._y[b] = sol.y
+            out.append((b, sol))
+        return out
+
+    def _solve_condensed(self, members, vals, q, lo, hi, shift: bool, solvers=None):
+        """The condensed QPs of ``members`` (one batched condensing), each solved by its dense solver.
+
+        The previous active set of each member, shifted by one stage at the first QP of a control
+        step (as the plan is), warm-starts the active-set solver.
+        """
+        members = np.asarray(members, dtype=np.int64)
+        if members.size == 0:
+            return []
+        cl = self.condensed_layout
+        cqp = condense(cl, vals[members], q[members], lo[members], hi[members])
+        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
+        z = np.zeros((members.size, cl.nz))
+        sols = []
+        for k, b in enumerate(members):
+            warm = self._active[b]
+            if warm is not None and shift:
+                warm = (warm[0][cl.shift_vars], warm[1][cl.shift_rows])
+            sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
+                                         cqp.hi[k], warm_active=warm)
+            self._active[b] = sol.active if sol.status.usable else None
+            z[k] = sol.z
+            sols.append(sol)
+        w = expand(cl, cqp, z)
+        return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
+                               solve_time_s=sol.solve_time_s))
+                for k, (b, sol) in enumerate(zip(members, sols, strict=True))]

@@ -14,7 +14,7 @@ from repro.simulate import simulate
 
 
 def default_backend():
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import make_backend
 
     return make_backend
 

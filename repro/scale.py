@@ -87,7 +87,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
         ``target`` (the 100-UAV check against :data:`TARGET_MS_PER_STEP`).
     """
     from repro.simulate import simulate
-    from repro.solvers.osqp_backend import make_backend
+    from repro.solvers import make_backend
 
     affinity = None
     if one_core and hasattr(os, "sched_setaffinity"):

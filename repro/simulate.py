@@ -121,8 +121,9 @@ class Swarm:
         self.M = min(self.obstacles.shape[0], MAX_OBSTACLE_SLOTS)
         self.J = min(n - 1, MAX_NEIGHBOUR_SLOTS)
         batched = s.sim.batched if batched is None else batched
-        make = lambda b: RTIController(b, self.params, s.nmpc, s.solver, info.p_min, info.p_max,  # noqa: E731
-                                       info.v_max, self.M, self.J, backend_factory)
+        make = lambda b: RTIController(batch=b, params=self.params, nmpc=s.nmpc, solver=s.solver,  # noqa: E731
+                                       p_min=info.p_min, p_max=info.p_max, v_max=info.v_max, n_obstacles=self.M,
+                                       n_neighbours=self.J, backend_factory=backend_factory)
         self.controllers = [make(n)] if batched else [make(1) for _ in range(n)]
         self.batched = batched
         self._set_graphs([Digraph.from_edges(n, ph.edges) for ph in s.phases])
@@ -195,10 +196,10 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     Parameters
     ----------
     s : Scenario
-        A validated scenario (:func:`repro.config.load_scenario`).
     backend_factory : callable, optional
-        QP backend factory; default OSQP (:func:`repro.solvers.osqp_backend.make_backend`, imported
-        only when this default is used, so the loop itself never imports a solver).
+        QP backend factory; default :func:`repro.solvers.make_backend`, which builds the backend named
+        by ``s.solver.backend`` (OSQP unless configured; imported only when this default is used, so
+        the loop itself never imports a solver).
     steps : int, optional
         Number of control steps (default: ``sim.duration / nmpc.h``).
     batched : bool, optional
@@ -215,7 +216,7 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units.
     """
     if backend_factory is None:
-        from repro.solvers.osqp_backend import make_backend as backend_factory
+        from repro.solvers import make_backend as backend_factory
     h, n = s.nmpc.h, s.n_agents
     K = int(round(s.sim.duration / h)) if steps is None else int(steps)
     rng = np.random.default_rng(s.scenario.seed)

@@ -2,18 +2,18 @@
 
 One :class:`OSQPBackend` per UAV: set up once with the fixed pattern, then updated in place
 (``q``, ``l``, ``u``, ``Ax``) and warm-started every control step. A QP that OSQP does not solve
-within ``max_iter`` goes to the interior-point fallback (``solver.fallback = "clarabel"``).
+within ``max_iter`` goes to the fallback: with ``solver.fallback = "daqp"`` the controller hands
+the member's condensed QP to :attr:`OSQPBackend.dense_fallback` (an active-set solve, exact), with
+``"clarabel"`` the sparse QP is solved here by interior point.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from repro.solvers.status import QPStatus
+from repro.solvers.status import QPSolution, QPStatus
 
 _FROM_OSQP = {
     "OSQP_SOLVED": QPStatus.SOLVED,
@@ -23,17 +23,8 @@ _FROM_OSQP = {
     "OSQP_PRIMAL_INFEASIBLE_INACCURATE": QPStatus.INFEASIBLE,
 }
 _SETTINGS = ("eps_abs", "eps_rel", "max_iter", "polishing", "warm_starting", "check_termination",
-             "adaptive_rho_interval", "scaling", "rho", "sigma")
-
-
-@dataclass
-class QPSolution:
-    x: np.ndarray
-    y: np.ndarray | None  # multipliers in OSQP's convention (also after a fallback: they warm-start OSQP)
-    status: QPStatus
-    iterations: int  # OSQP iterations (the fallback's are not added)
-    solve_time_s: float
-    fallback: bool = False  # solved by the interior-point fallback
+             "adaptive_rho_interval", "scaling", "rho", "sigma", "check_dualgap")
+_BOOL_SETTINGS = ("polishing", "warm_starting", "check_dualgap")
 
 
 def _status(info) -> QPStatus:
@@ -61,15 +52,19 @@ class OSQPBackend:
         self._indices = A.indices.copy()
         self._prob = osqp.OSQP()
         kw = {name: getattr(settings, name) for name in _SETTINGS}
-        kw["polishing"] = bool(kw["polishing"])
+        for name in _BOOL_SETTINGS:
+            kw[name] = bool(kw[name])
         self._setup_args = (sp.triu(P, format="csc"), A, kw)
         self._ready = False
-        self._fallback = getattr(settings, "fallback", "none") == "clarabel"
+        fallback = getattr(settings, "fallback", "none")
+        self._fallback = fallback == "clarabel"
         self._fallback_cache: dict = {}
-        self._max_iter = int(settings.max_iter)
-        self._short_budget = min(int(getattr(settings, "max_iter_after_fallback", settings.max_iter)), self._max_iter)
-        self._budget = self._max_iter
-        self._last_fallback = False
+        #: the condensed-QP solver the controller hands unsolved QPs to (``solver.fallback = "daqp"``)
+        self.dense_fallback = None
+        if fallback == "daqp":
+            from repro.solvers.daqp_backend import DAQPBackend
+
+            self.dense_fallback = DAQPBackend(settings)
 
     def _setup(self, q, lo, hi, Ax):
         P, A, kw = self._setup_args
@@ -90,12 +85,6 @@ class OSQPBackend:
             self._prob.update(q=np.array(q), l=np.array(lo), u=np.array(hi), Ax=np.array(Ax))
         if warm_x is not None:
             self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
-        # Hard QPs come in runs (a UAV skirting a cylinder with saturated inputs): right after a
-        # fallback, give ADMM a short budget before handing over again.
-        budget = self._short_budget if self._last_fallback else self._max_iter
-        if budget != self._budget:
-            self._prob.update_settings(max_iter=budget)
-            self._budget = budget
         res = self._prob.solve(raise_error=False)  # a non-converged solve is data: the fallback takes it
         status = _status(res.info)
         seconds = float(res.info.solve_time) + float(res.info.update_time)
@@ -106,10 +95,8 @@ class OSQPBackend:
             A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=A.shape)
             x, y, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi, cache=self._fallback_cache)
             if fb_status.usable:
-                self._last_fallback = True
                 return QPSolution(x=x, y=y, status=fb_status, iterations=int(res.info.iter),
                                   solve_time_s=seconds + fb_seconds, fallback=True)
-        self._last_fallback = False
         return QPSolution(x=np.array(res.x), y=np.array(res.y), status=status, iterations=int(res.info.iter),
                           solve_time_s=seconds)
 

@@ -155,9 +155,10 @@ def test_ipopt_reaches_our_full_sqp_optimum(obstacle_y):
     # tight OSQP (polished) and SQP tolerances so that the SQP is converged, not a benchmark setting
     solver = dataclasses.replace(SolverConfig(), mode="sqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True,
                                  max_iter=20000, sqp_tol=1e-9, sqp_max_iter=100)
-    sqp = RTIController(1, PARAMS, nmpc, solver, p_min, p_max, v_max, 1, 1, make_backend)
+    box = {"p_min": p_min, "p_max": p_max, "v_max": v_max, "n_obstacles": 1, "n_neighbours": 1}
+    sqp = RTIController(batch=1, params=PARAMS, nmpc=nmpc, solver=solver, backend_factory=make_backend, **box)
     tight = {"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 0.0}
-    ip = bench_ipopt.IpoptController(1, PARAMS, nmpc, solver, p_min, p_max, v_max, 1, 1, ipopt_options=tight)
+    ip = bench_ipopt.IpoptController(batch=1, params=PARAMS, nmpc=nmpc, solver=solver, ipopt_options=tight, **box)
     a, b = sqp.step(inp), ip.step(inp)
     assert a.stats.status[0].usable and b.stats.status[0].usable
     assert a.stats.sqp_iterations[0] < solver.sqp_max_iter  # the SQP converged (step < sqp_tol)

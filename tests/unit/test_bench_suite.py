@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from repro import bench_suite
+from repro.config import SolverConfig
 
 
 def _row(median, p95, cost, **extra):
@@ -120,14 +121,17 @@ def test_plots_are_written(tmp_path):
     assert all((tmp_path / n).stat().st_size > 0 for n in names)
 
 
-def test_profile_partitions_the_step_time():
-    prof = bench_suite.profile_single(quick=True)
-    assert prof["samples"] == 25
+@pytest.mark.parametrize("backend, solve", [("osqp", "osqp_solve"), ("daqp", "daqp_solve")])
+def test_profile_partitions_the_step_time(backend, solve):
+    prof = bench_suite.profile_single(quick=True, solver=SolverConfig(backend=backend))
+    assert prof["samples"] == 25 and prof["backend"] == backend
     # controller_other is the step time minus the timed parts, so the shares add up to 1 unless a timed
     # part exceeded the step (clipped at 0, impossible for nested timers): exact up to rounding
     assert sum(prof["fractions"].values()) == pytest.approx(1.0, abs=1e-9)
-    assert prof["fractions"]["osqp_solve"] > 0.0 and prof["fractions"]["linearise"] > 0.0
-    assert prof["median_osqp_iterations"] >= 1
+    assert prof["fractions"][solve] > 0.0 and prof["fractions"]["linearise"] > 0.0
+    if backend == "daqp":
+        assert prof["fractions"]["condense"] > 0.0 and prof["fractions"]["osqp_solve"] == 0.0
+    assert prof["median_iterations"] >= (1 if backend == "osqp" else 0)
 
 
 def test_reciprocal_modes_rows_follow_the_modes():

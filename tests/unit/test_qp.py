@@ -255,12 +255,15 @@ def test_bounds_follow_the_documented_constraints(layout):
     rec_lo = lo[rb["reciprocal"]].reshape(N, J)
     assert set(np.flatnonzero(np.isfinite(rec_lo[:, 0])) + 1) == {3}  # only the flagged stage 3
     assert np.all(rec_lo[:, 1] == -np.inf)
-    # linear cost: -2 Q x_ref, -2 Q_u u_ref, L1 slack weight (with P = 2 diag(Q, Q_u, l2))
+    # linear cost: -2 Q x_ref, -2 Q_u u_ref, L1 slack weight (with P = 2 diag(Q, Q_u, l2)); the slack
+    # variable is s = scale v, so the weights per unit of v become l1 / scale and l2 / scale^2 per unit of s
+    sc = WEIGHTS.slack_scale
     np.testing.assert_allclose(q[0, : layout.n_x], -2 * (data.x_ref[0] * WEIGHTS.q_diag).ravel(), rtol=1e-15)
     np.testing.assert_allclose(layout.pdiag[: layout.n_x], np.tile(2 * WEIGHTS.q_diag, N + 1), rtol=0)
-    np.testing.assert_array_equal(q[0, layout.s0:], np.tile(WEIGHTS.slack_l1 * WEIGHTS.slack_weights, N))
-    np.testing.assert_array_equal(layout.pdiag[layout.s0:],
-                                  np.tile(2 * WEIGHTS.slack_l2 * WEIGHTS.slack_weights, N))
+    np.testing.assert_allclose(q[0, layout.s0:], np.tile(WEIGHTS.slack_l1 * WEIGHTS.slack_weights / sc, N),
+                               rtol=1e-15)
+    np.testing.assert_allclose(layout.pdiag[layout.s0:],
+                               np.tile(2 * WEIGHTS.slack_l2 * WEIGHTS.slack_weights / sc**2, N), rtol=1e-15)
 
 
 def test_stage_one_position_is_fixed_by_the_measured_state():

@@ -239,7 +239,8 @@ def sqp_input() -> ControllerInput:
 
 def controller(solver: SolverConfig, horizon=N_SQP, backend_factory=make_backend, **nmpc):
     nm = NMPCConfig(horizon=horizon, **nmpc)
-    return RTIController(1, PARAMS, nm, solver, BOX[0], BOX[1], V_MAX, 1, 1, backend_factory)
+    return RTIController(batch=1, params=PARAMS, nmpc=nm, solver=solver, p_min=BOX[0], p_max=BOX[1], v_max=V_MAX,
+                         n_obstacles=1, n_neighbours=1, backend_factory=backend_factory)
 
 
 def rollout(U):

@@ -1,0 +1,193 @@
+"""Condensing: eliminate the states of the sparse QP of :mod:`repro.qp`, leaving a dense QP in the inputs.
+
+With x_0 fixed and the linearised Euler dynamics ``x_{l+1} = A_l x_l + B_l u_l + c_l`` (the
+``dyn`` rows of :class:`repro.qp.QPLayout`), every state is affine in the inputs::
+
+    x_l = a_l + sum_{k<l} G_{l,k} u_k,   a_0 = x_0, a_{l+1} = A_l a_l + c_l,
+    G_{l+1,k} = A_l G_{l,k} (k < l),  G_{l+1,l} = B_l,
+
+so ``G`` is block lower triangular and is built stage by stage by batched products (B UAVs at
+once, only the k < l blocks), never by a generic solve. Substituting into the QP gives, in
+``z = [u (4N) | s (4N)]`` (the same slack variables and exact-penalty cost as the sparse QP)::
+
+    min ½ zᵀ H z + fᵀ z   s.t.  u_min <= u <= u_max,  s >= 0,  lo' <= C z <= hi'
+    H_uu = Gᵀ P_x G + P_u,  f_u = Gᵀ (P_x a + q_x) + q_u,   H_ss = P_s, f_s = q_s
+
+where every constraint row r of the sparse QP (area, speed, obstacle, reciprocal) involves the
+states of one stage ``l_r`` only: ``C_r = [c_rᵀ G_{l_r} | slack coefficient]`` and
+``lo' = lo - c_rᵀ a_{l_r}``. The row coefficients are read from the sparse QP's own values
+(COO order of the layout), so both paths linearise through the same code and solve the same QP.
+
+Pure numpy: no solver, no I/O. Shapes: B batch, N horizon, R constraint rows per UAV,
+nz = 8 N decision variables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from repro.qp import _AD_COLS, _AD_ROWS, _BD_COLS, _BD_ROWS, NS, NU, NX, QPLayout
+
+#: the constraint row blocks that are kept as rows of the condensed QP (in the layout's order)
+ROW_BLOCKS = ("area", "speed", "obstacle", "reciprocal")
+#: COO value blocks of those rows: (block holding state coefficients, block holding the slack coefficient)
+_ENTRY_BLOCKS = (("area_p", "area_s"), ("speed_v", "speed_s"), ("obs_p", "obs_s"), ("rec_p", "rec_s"))
+
+
+class CondensedLayout:
+    """Index maps from a :class:`repro.qp.QPLayout` to its condensed QP (built once per layout).
+
+    Attributes
+    ----------
+    rows : (R,) int   rows of the sparse QP kept as condensed rows (the ROW_BLOCKS, in order)
+    row_stage : (R,) int   the stage l_r whose states row r involves
+    nz : int   number of condensed variables, 8 N
+    """
+
+    def __init__(self, layout: QPLayout):
+        self.layout = layout
+        N = layout.N
+        self.nz = (NU + NS) * N
+        rb = layout.row_blocks
+        self.rows = np.concatenate([np.arange(rb[b].start, rb[b].stop) for b in ROW_BLOCKS])
+        R = self.rows.size
+        pos = np.full(layout.n_con, -1)
+        pos[self.rows] = np.arange(R)
+        r_all, c_all = self._coo(layout)
+        self.row_stage = np.full(R, -1)
+        x_ent, x_dst, s_ent, s_row, s_col = [], [], [], [], []
+        for xb, sb in _ENTRY_BLOCKS:
+            if xb not in layout.blocks:
+                continue
+            e = np.arange(layout.blocks[xb].start, layout.blocks[xb].stop)
+            r, c = pos[r_all[e]], c_all[e]
+            self.row_stage[r] = c // NX
+            x_ent.append(e)
+            x_dst.append(r * NX + c % NX)
+            e = np.arange(layout.blocks[sb].start, layout.blocks[sb].stop)
+            s_ent.append(e)
+            s_row.append(pos[r_all[e]])
+            s_col.append(NU * N + (c_all[e] - layout.s0))
+        if (self.row_stage < 0).any():
+            raise RuntimeError("CondensedLayout: a constraint row without state entries")  # programming error
+        self.x_entries = np.concatenate(x_ent)  # COO entries of state coefficients ...
+        self.x_target = np.concatenate(x_dst)  # ... and where they go in the (R, 9) coefficient array
+        self.s_entries = np.concatenate(s_ent)
+        self.s_rows = np.concatenate(s_row)
+        self.s_cols = np.concatenate(s_col)
+        self.n_rows = R
+        # the state coefficients of a row are all at one stage: its row of G is gathered per stage
+        self.dyn_A = layout.blocks["dyn_A"]
+        self.dyn_B = layout.blocks["dyn_B"]
+        # Hessian diagonal split into states / inputs / slacks
+        self.px = layout.pdiag[: layout.n_x].reshape(N + 1, NX)
+        self.pu = layout.pdiag[layout.n_x : layout.s0]
+        self.ps = layout.pdiag[layout.s0 :]
+        # stage shift of the warm-start active set: rows and slack/input bounds of stage l+1 -> stage l
+        self.shift_rows = _stage_shift(self.row_stage, N)
+        self.shift_vars = np.concatenate([_stage_shift(np.repeat(np.arange(N), NU), N - 1),
+                                          NU * N + _stage_shift(np.repeat(np.arange(N), NS), N - 1)])
+
+    @staticmethod
+    def _coo(layout: QPLayout):
+        """Row and column of every COO entry (inverse of the layout's CSC permutation)."""
+        A = layout.pattern(layout.csc_perm + 1.0)  # CSC position i holds COO entry csc_perm[i]
+        coo = A.tocoo()
+        order = coo.data.astype(np.int64) - 1
+        r = np.empty(layout.nnz, dtype=np.int64)
+        c = np.empty(layout.nnz, dtype=np.int64)
+        r[order], c[order] = coo.row, coo.col
+        return r, c
+
+
+def _stage_shift(stage: np.ndarray, last: int) -> np.ndarray:
+    """For each item at ``stage``, the index of the same item one stage later (itself at the last stage).
+
+    Items of one stage are consecutive blocks of equal size within each family, so the item one
+    stage later is ``index + (items per stage)`` of its family; found here by matching positions.
+    """
+    idx = np.arange(stage.size)
+    out = idx.copy()
+    for l in range(last):
+        here, nxt = idx[stage == l], idx[stage == l + 1]
+        if here.size == nxt.size:
+            out[here] = nxt
+    return out
+
+
+@dataclass
+class CondensedQP:
+    """A batch of dense QPs ``min ½zᵀHz + fᵀz, z_lo <= z <= z_hi, lo <= C z <= hi`` and the state map.
+
+    Shapes: H (B, nz, nz), f (B, nz), z_lo/z_hi (B, nz), C (B, R, nz), lo/hi (B, R),
+    a (B, N+1, 9) and G (B, N+1, 9, 4N): the states ``x = a + G u``.
+    """
+
+    H: np.ndarray
+    f: np.ndarray
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    C: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    a: np.ndarray
+    G: np.ndarray
+
+    def states(self, u: np.ndarray) -> np.ndarray:
+        """(B, N+1, 9) states of inputs ``u`` (B, 4N) by the condensed dynamics."""
+        return self.a + np.einsum("blkm,bm->blk", self.G, u)
+
+
+def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> CondensedQP:
+    """Condense a batch of sparse QPs given by :func:`repro.qp.linearise_coo` (values in COO order).
+
+    ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con). Returns :class:`CondensedQP`.
+    """
+    lay = cl.layout
+    B, N, nu = vals.shape[0], lay.N, NU * lay.N
+    rb = lay.row_blocks
+    A = np.zeros((B, N, NX, NX))
+    A[:, :, _AD_ROWS, _AD_COLS] = -vals[:, cl.dyn_A].reshape(B, N, _AD_ROWS.size)
+    Bm = np.zeros((B, N, NX, NU))
+    Bm[:, :, _BD_ROWS, _BD_COLS] = -vals[:, cl.dyn_B].reshape(B, N, _BD_ROWS.size)
+    c = lo[:, rb["dyn"]].reshape(B, N, NX)
+    a = np.empty((B, N + 1, NX))
+    a[:, 0] = lo[:, rb["init"]]
+    G = np.zeros((B, N + 1, NX, nu))
+    for l in range(N):  # block lower triangular: only the columns of inputs k < l are non-zero
+        a[:, l + 1] = np.einsum("bij,bj->bi", A[:, l], a[:, l]) + c[:, l]
+        if l:
+            G[:, l + 1, :, : NU * l] = A[:, l] @ G[:, l, :, : NU * l]
+        G[:, l + 1, :, NU * l : NU * (l + 1)] = Bm[:, l]
+    # cost: states substituted (P is diagonal: a weighted Gram matrix of G)
+    qx = q[:, : lay.n_x].reshape(B, N + 1, NX)
+    Gw = G * cl.px[None, :, :, None]
+    H = np.zeros((B, cl.nz, cl.nz))
+    H[:, :nu, :nu] = np.einsum("blkm,blkn->bmn", Gw, G)
+    d = np.arange(cl.nz)
+    H[:, d[:nu], d[:nu]] += cl.pu
+    H[:, d[nu:], d[nu:]] = cl.ps
+    f = np.empty((B, cl.nz))
+    f[:, :nu] = np.einsum("blkm,blk->bm", G, cl.px * a + qx) + q[:, lay.n_x : lay.s0]
+    f[:, nu:] = q[:, lay.s0 :]
+    # constraint rows: coefficients on the states of one stage, times that stage's rows of G
+    coef = np.zeros((B, cl.n_rows * NX))
+    coef[:, cl.x_target] = vals[:, cl.x_entries]
+    coef = coef.reshape(B, cl.n_rows, NX)
+    C = np.zeros((B, cl.n_rows, cl.nz))
+    C[:, :, :nu] = np.einsum("brk,brkm->brm", coef, G[:, cl.row_stage])
+    C[:, cl.s_rows, cl.s_cols] = vals[:, cl.s_entries]
+    shift = np.einsum("brk,brk->br", coef, a[:, cl.row_stage])
+    z_lo = np.concatenate([lo[:, rb["inputs"]], lo[:, rb["slack"]]], axis=1)
+    z_hi = np.concatenate([hi[:, rb["inputs"]], hi[:, rb["slack"]]], axis=1)
+    return CondensedQP(H=H, f=f, z_lo=z_lo, z_hi=z_hi, C=C, lo=lo[:, cl.rows] - shift, hi=hi[:, cl.rows] - shift,
+                       a=a, G=G)
+
+
+def expand(cl: CondensedLayout, qp: CondensedQP, z: np.ndarray) -> np.ndarray:
+    """Decision vectors (B, n_var) of the sparse QP from condensed solutions ``z`` (B, nz)."""
+    nu = NU * cl.layout.N
+    x = qp.states(z[:, :nu])
+    return cl.layout.join(x, z[:, :nu].reshape(-1, cl.layout.N, NU), z[:, nu:].reshape(-1, cl.layout.N, NS))

@@ -1,0 +1,95 @@
+"""DAQP backend: the only module that imports ``daqp`` (a dual active-set solver for small dense QPs).
+
+It solves the input-condensed QP of :mod:`repro.condense`::
+
+    min ½ zᵀ H z + fᵀ z   s.t.  z_lo <= z <= z_hi  (inputs, slacks >= 0),   lo <= C z <= hi
+
+exactly (an active-set solver stops at a vertex of the active set, to its primal/dual tolerances
+of 1e-6 by default, far inside OSQP's 1e-5 relative ones). The slacks stay decision variables
+with their exact-penalty cost, so the soft constraints are the sparse QP's. Rows whose two
+bounds are infinite (unused obstacle / neighbour slots, stage 1 positions) are dropped before the
+call. A warm start marks the previous step's active constraints (flags ``ACTIVE | LOWER`` per
+DAQP's ``sense``); if DAQP rejects that working set it is solved again cold.
+
+``DAQPBackend`` is used in two ways: as the backend of ``solver.backend = "daqp"`` (the controller
+sees ``condensed = True``), and as OSQP's ``dense_fallback`` for the rare QPs ADMM does not finish.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+
+from repro.solvers.status import QPStatus
+
+#: DAQP's ``sense`` flags (DAQP documentation, "parameters")
+ACTIVE, LOWER = 1, 2
+#: a bound beyond this is infinite for DAQP
+_INF = 1e30
+#: multipliers below this fraction of the largest one do not enter the next warm start
+_LAM_THRESHOLD = 1e-9
+_FROM_DAQP = {1: QPStatus.SOLVED, 2: QPStatus.SOLVED, -1: QPStatus.INFEASIBLE, -4: QPStatus.MAX_ITER}
+#: exit flags meaning "this working set was unusable": solve again without it (cycling, overdetermined start)
+_RETRY_COLD = (-2, -6)
+
+
+@dataclass
+class DenseSolution:
+    """A condensed QP's solution: ``z`` (nz,), ``active`` = (bound flags (nz,), row flags (R,)) int32."""
+
+    z: np.ndarray
+    active: tuple[np.ndarray, np.ndarray]
+    status: QPStatus
+    iterations: int
+    solve_time_s: float
+
+
+class DAQPBackend:
+    """One UAV's DAQP solver with its settings (stateless between calls: the controller keeps the warm start).
+
+    Parameters
+    ----------
+    settings : repro.config.SolverConfig
+        ``daqp_iter_limit`` if present; DAQP's own tolerances otherwise.
+    """
+
+    condensed = True
+
+    def __init__(self, settings=None):
+        self._kw = {"iter_limit": int(getattr(settings, "daqp_iter_limit", 1000))}
+
+    def solve(self, *args, **kwargs):  # the sparse interface: this backend only takes condensed QPs
+        raise TypeError("DAQPBackend solves condensed QPs (solve_dense); the controller condenses for it")
+
+    def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None) -> DenseSolution:
+        """Solve one condensed QP; ``warm_active`` is a previous :attr:`DenseSolution.active` (or None)."""
+        t0 = time.perf_counter()
+        keep = np.isfinite(lo) | np.isfinite(hi)
+        nz = H.shape[0]
+        bu = np.concatenate([np.minimum(z_hi, _INF), np.minimum(hi[keep], _INF)])
+        bl = np.concatenate([np.maximum(z_lo, -_INF), np.maximum(lo[keep], -_INF)])
+        A = np.ascontiguousarray(C[keep])
+        cold = np.zeros(nz + A.shape[0], dtype=np.int32)
+        sense = cold if warm_active is None else np.concatenate([warm_active[0], warm_active[1][keep]])
+        x, _, flag, info = daqp.solve(H, f, A, bu, bl, sense.astype(np.int32), **self._kw)
+        iters = int(info["iterations"])
+        if flag in _RETRY_COLD and warm_active is not None:
+            x, _, flag, info = daqp.solve(H, f, A, bu, bl, cold, **self._kw)
+            iters += int(info["iterations"])
+        status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
+        lam = np.asarray(info["lam"])
+        # thresholded: a multiplier that is zero to rounding marks no active constraint for the next start
+        on = np.abs(lam) > _LAM_THRESHOLD * max(1.0, float(np.max(np.abs(lam), initial=0.0)))
+        flags = np.where(on, ACTIVE, 0) | np.where(on & (lam < 0.0), LOWER, 0)  # DAQP: lam < 0 at a lower bound
+        rows = np.zeros(C.shape[0], dtype=np.int32)
+        rows[keep] = flags[nz:]
+        return DenseSolution(z=np.asarray(x), active=(flags[:nz].astype(np.int32), rows), status=status,
+                             iterations=iters, solve_time_s=time.perf_counter() - t0)
+
+
+def make_backend(P=None, A=None, settings=None) -> DAQPBackend:
+    """Factory passed into :mod:`repro.rti` (same signature as the OSQP one; P and A are not needed)."""
+    return DAQPBackend(settings)
