@@ -116,9 +116,10 @@ class SolverConfig:
 
     backend: Literal["osqp", "daqp"] = _f(
         "osqp", doc="sparse QP by OSQP (ADMM), or the input-condensed QP by DAQP (dual active set)")
-    eps_abs: float = _f(1e-5, gt=0)
-    eps_rel: float = _f(1e-5, gt=0)
-    max_iter: int = _f(1000, ge=1, doc="OSQP iterations before the fallback takes over")
+    eps_abs: float = _f(1e-6, gt=0, doc="OSQP absolute tolerance (1e-5 left 1e-4 m violations on *single*)")
+    eps_rel: float = _f(1e-6, gt=0)
+    max_iter: int = _f(100, ge=1, doc="OSQP iterations before the fallback takes over (the ADMM tail goes to "
+                                     "the exact condensed solve)")
     check_dualgap: bool = _f(True, doc="OSQP 1.x: also require a small duality gap to stop")
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)
