@@ -4,6 +4,9 @@
 past two cylinders (radius used directly as r_o) and two UAVs that really fly at constant velocity;
 r̂ = 0 and a reciprocal constraint at every horizon step; 30 warm-up steps, then 200 measured.
 *hexagon*: the 7-UAV hexagon scenario, 200 steps, batched and per-UAV paths.
+Every path runs with each QP backend (``solver.backend``: OSQP on the sparse QP, DAQP on the
+input-condensed one). :func:`run_probe` runs the external yardstick (``../shared/bench``) in the
+same benchmark run, so times can be reported as ratios to it.
 
 The functions return plain dicts of numbers; the CLI writes JSON and BENCHMARKS.md.
 """
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -111,6 +115,41 @@ def _timing_summary(times, iters) -> dict:
         "max_iterations": int(np.max(iters)),
         "samples": int(len(t)),
     }
+
+
+#: where the yardstick probe lives, relative to the repository root (not part of the repository)
+PROBE = Path("..") / "shared" / "bench" / "osqp_rti_probe.py"
+
+
+def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
+    """Run the yardstick probe (a plain one-UAV OSQP RTI, eps 1e-4) once; its per-step timing.
+
+    Returns ``{"median_ms": ..., "p95_ms": ...}``, or ``{"note": ...}`` when the probe is absent or
+    fails (the benchmark then reports absolute times only). The probe is run as a separate Python
+    process of this benchmark run, on the same interpreter, and its JSON read back (data only).
+    """
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    script = (Path(root) / PROBE).resolve()
+    if not script.is_file():
+        return {"note": f"yardstick probe not found at {script}: ratios to it skipped"}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "probe.json"
+        try:
+            subprocess.run([sys.executable, str(script), "--configs", "eps1e-4", "--json", str(out)], check=True,
+                           capture_output=True, timeout=timeout_s, cwd=script.parent)
+            res = json.loads(out.read_text())["results"][0]["per_step_total"]
+        except (OSError, ValueError, KeyError, IndexError, subprocess.SubprocessError) as exc:
+            return {"note": f"yardstick probe {script} failed ({type(exc).__name__}): ratios to it skipped"}
+    return {"median_ms": float(res["median_ms"]), "p95_ms": float(res["p95_ms"]), "script": str(PROBE)}
+
+
+def with_backend(solver: SolverConfig | None, backend: str) -> SolverConfig:
+    """``solver`` (default settings if None) with ``backend`` as its QP backend."""
+    return dataclasses.replace(solver or SolverConfig(), backend=backend)
 
 
 def run_hexagon(batched: bool, config: str = "configs/scenarios/hexagon.toml", steps: int = 200,

@@ -41,8 +41,8 @@ class CondensedLayout:
 
     Attributes
     ----------
-    rows : (R,) int   rows of the sparse QP kept as condensed rows (the ROW_BLOCKS, in order)
-    row_stage : (R,) int   the stage l_r whose states row r involves
+    rows : (R,) int   rows of the sparse QP kept as condensed rows (the ROW_BLOCKS), grouped by stage
+    row_stage : (R,) int   the stage l_r (1..N) whose states row r involves (non-decreasing)
     nz : int   number of condensed variables, 8 N
     """
 
@@ -51,27 +51,37 @@ class CondensedLayout:
         N = layout.N
         self.nz = (NU + NS) * N
         rb = layout.row_blocks
-        self.rows = np.concatenate([np.arange(rb[b].start, rb[b].stop) for b in ROW_BLOCKS])
+        rows = np.concatenate([np.arange(rb[b].start, rb[b].stop) for b in ROW_BLOCKS])
+        r_all, c_all = self._coo(layout)
+        # the stage of each row (all its state entries are at one stage), then the rows grouped by
+        # stage: the condensed rows of stage l are then one (rows per stage x 9) block times G_l
+        stage = np.full(layout.n_con, -1)
+        for xb, _ in _ENTRY_BLOCKS:
+            if xb in layout.blocks:
+                e = np.arange(layout.blocks[xb].start, layout.blocks[xb].stop)
+                stage[r_all[e]] = c_all[e] // NX
+        if (stage[rows] < 1).any():
+            raise RuntimeError("CondensedLayout: a constraint row without state entries")  # programming error
+        self.rows = rows[np.argsort(stage[rows], kind="stable")]
+        self.row_stage = stage[self.rows]
         R = self.rows.size
+        counts = np.bincount(self.row_stage, minlength=N + 1)
+        if np.any(counts[1:] != counts[1]):
+            raise RuntimeError("CondensedLayout: constraint rows are not one set per stage 1..N")  # programming error
+        self.rows_per_stage = int(counts[1])
         pos = np.full(layout.n_con, -1)
         pos[self.rows] = np.arange(R)
-        r_all, c_all = self._coo(layout)
-        self.row_stage = np.full(R, -1)
         x_ent, x_dst, s_ent, s_row, s_col = [], [], [], [], []
         for xb, sb in _ENTRY_BLOCKS:
             if xb not in layout.blocks:
                 continue
             e = np.arange(layout.blocks[xb].start, layout.blocks[xb].stop)
-            r, c = pos[r_all[e]], c_all[e]
-            self.row_stage[r] = c // NX
             x_ent.append(e)
-            x_dst.append(r * NX + c % NX)
+            x_dst.append(pos[r_all[e]] * NX + c_all[e] % NX)
             e = np.arange(layout.blocks[sb].start, layout.blocks[sb].stop)
             s_ent.append(e)
             s_row.append(pos[r_all[e]])
             s_col.append(NU * N + (c_all[e] - layout.s0))
-        if (self.row_stage < 0).any():
-            raise RuntimeError("CondensedLayout: a constraint row without state entries")  # programming error
         self.x_entries = np.concatenate(x_ent)  # COO entries of state coefficients ...
         self.x_target = np.concatenate(x_dst)  # ... and where they go in the (R, 9) coefficient array
         self.s_entries = np.concatenate(s_ent)
@@ -140,46 +150,66 @@ class CondensedQP:
         return self.a + np.einsum("blkm,bm->blk", self.G, u)
 
 
+def _workspace(cl: CondensedLayout, B: int) -> dict:
+    """Arrays of a batch of B reused from call to call, their structural zeros written once.
+
+    Why: these arrays are 0.1-0.5 MB each, above glibc's mmap threshold, so fresh ones cost page
+    faults on every call; measured, that tripled the time of :func:`condense` (1.5 ms against 0.5
+    ms for B = 7, CPU time).
+    """
+    ws = cl.__dict__.setdefault("_ws", {})
+    if B not in ws:
+        N, nu, Rs = cl.layout.N, NU * cl.layout.N, cl.rows_per_stage
+        d = np.arange(cl.nz)
+        H = np.zeros((B, cl.nz, cl.nz))
+        H[:, d[nu:], d[nu:]] = cl.ps  # slack block: constant and diagonal
+        ws.clear()  # one batch size per controller: keep the newest only
+        ws[B] = {"A": np.zeros((B, N, NX, NX)), "Bm": np.zeros((B, N, NX, NU)), "a": np.empty((B, N + 1, NX)),
+                 "G": np.zeros((B, N + 1, NX, nu)), "Gw": np.empty((B, (N + 1) * NX, nu)), "H": H,
+                 "Huu": np.empty((B, nu, nu)), "f": np.empty((B, cl.nz)), "coef": np.zeros((B, cl.n_rows * NX)),
+                 "Cu": np.empty((B, N, Rs, nu)), "C": np.zeros((B, cl.n_rows, cl.nz))}
+    return ws[B]
+
+
 def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> CondensedQP:
     """Condense a batch of sparse QPs given by :func:`repro.qp.linearise_coo` (values in COO order).
 
-    ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con). Returns :class:`CondensedQP`.
+    ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con). Returns :class:`CondensedQP`,
+    whose arrays are the layout's workspace: valid until the next call with the same B.
     """
     lay = cl.layout
     B, N, nu = vals.shape[0], lay.N, NU * lay.N
     rb = lay.row_blocks
-    A = np.zeros((B, N, NX, NX))
+    ws = _workspace(cl, B)
+    A, Bm, a, G = ws["A"], ws["Bm"], ws["a"], ws["G"]
     A[:, :, _AD_ROWS, _AD_COLS] = -vals[:, cl.dyn_A].reshape(B, N, _AD_ROWS.size)
-    Bm = np.zeros((B, N, NX, NU))
     Bm[:, :, _BD_ROWS, _BD_COLS] = -vals[:, cl.dyn_B].reshape(B, N, _BD_ROWS.size)
     c = lo[:, rb["dyn"]].reshape(B, N, NX)
-    a = np.empty((B, N + 1, NX))
     a[:, 0] = lo[:, rb["init"]]
-    G = np.zeros((B, N + 1, NX, nu))
-    for l in range(N):  # block lower triangular: only the columns of inputs k < l are non-zero
-        a[:, l + 1] = np.einsum("bij,bj->bi", A[:, l], a[:, l]) + c[:, l]
+    for l in range(N):  # block lower triangular: only the columns of inputs k < l are non-zero (never written)
+        a[:, l + 1] = np.matmul(A[:, l], a[:, l, :, None])[..., 0] + c[:, l]
         if l:
-            G[:, l + 1, :, : NU * l] = A[:, l] @ G[:, l, :, : NU * l]
+            G[:, l + 1, :, : NU * l] = np.matmul(A[:, l], G[:, l, :, : NU * l])
         G[:, l + 1, :, NU * l : NU * (l + 1)] = Bm[:, l]
-    # cost: states substituted (P is diagonal: a weighted Gram matrix of G)
+    # cost: states substituted (P is diagonal: a weighted Gram matrix of G, one batched matmul)
     qx = q[:, : lay.n_x].reshape(B, N + 1, NX)
-    Gw = G * cl.px[None, :, :, None]
-    H = np.zeros((B, cl.nz, cl.nz))
-    H[:, :nu, :nu] = np.einsum("blkm,blkn->bmn", Gw, G)
-    d = np.arange(cl.nz)
-    H[:, d[:nu], d[:nu]] += cl.pu
-    H[:, d[nu:], d[nu:]] = cl.ps
-    f = np.empty((B, cl.nz))
-    f[:, :nu] = np.einsum("blkm,blk->bm", G, cl.px * a + qx) + q[:, lay.n_x : lay.s0]
+    Gf = G.reshape(B, (N + 1) * NX, nu)
+    Gw = np.multiply(Gf, cl.px.reshape(-1)[None, :, None], out=ws["Gw"])
+    H = ws["H"]
+    H[:, :nu, :nu] = np.matmul(Gw.transpose(0, 2, 1), Gf, out=ws["Huu"])
+    d = np.arange(nu)
+    H[:, d, d] += cl.pu
+    f = ws["f"]
+    f[:, :nu] = np.matmul((cl.px * a + qx).reshape(B, 1, -1), Gf)[:, 0] + q[:, lay.n_x : lay.s0]
     f[:, nu:] = q[:, lay.s0 :]
-    # constraint rows: coefficients on the states of one stage, times that stage's rows of G
-    coef = np.zeros((B, cl.n_rows * NX))
+    # constraint rows (grouped by stage): the coefficients on one stage's states times that stage's G
+    coef = ws["coef"]
     coef[:, cl.x_target] = vals[:, cl.x_entries]
-    coef = coef.reshape(B, cl.n_rows, NX)
-    C = np.zeros((B, cl.n_rows, cl.nz))
-    C[:, :, :nu] = np.einsum("brk,brkm->brm", coef, G[:, cl.row_stage])
+    coef = coef.reshape(B, N, cl.rows_per_stage, NX)
+    C = ws["C"]
+    C[:, :, :nu] = np.matmul(coef, G[:, 1:], out=ws["Cu"]).reshape(B, cl.n_rows, nu)
     C[:, cl.s_rows, cl.s_cols] = vals[:, cl.s_entries]
-    shift = np.einsum("brk,brk->br", coef, a[:, cl.row_stage])
+    shift = np.matmul(coef, a[:, 1:, :, None]).reshape(B, cl.n_rows)
     z_lo = np.concatenate([lo[:, rb["inputs"]], lo[:, rb["slack"]]], axis=1)
     z_hi = np.concatenate([hi[:, rb["inputs"]], hi[:, rb["slack"]]], axis=1)
     return CondensedQP(H=H, f=f, z_lo=z_lo, z_hi=z_hi, C=C, lo=lo[:, cl.rows] - shift, hi=hi[:, cl.rows] - shift,

@@ -10,14 +10,15 @@ UAVs, one OSQP solve per UAV, plant integration) and the NMPC part alone is take
 ``step_time_s``.
 
 Every number is measured in one run of this function, side by side; nothing is asserted. The
-real-time target of the issue is 100 UAVs at >= 2.5x real time: <= 20 ms per 50 ms control step,
-on one core.
+real-time target is 100 UAVs at >= 3x real time: <= 16.7 ms per 50 ms control step, on one core,
+linear in n. ``backend`` picks the QP backend (``solver.backend``) of every run.
 
 Edge module (benchmark): :func:`plot_scale` imports matplotlib lazily.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -32,8 +33,8 @@ __all__ = ["BASE_SCENARIO", "TARGET_MS_PER_STEP", "scale_scenario", "scale_bench
 
 BASE_SCENARIO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "hexagon.toml"
 """Model, law, NMPC and solver settings of the benchmark: the paper's (Table I) via the hexagon scenario."""
-TARGET_MS_PER_STEP = 20.0
-"""The issue's target: 100 UAVs at >= 2.5x real time, i.e. <= 20 ms per 50 ms control step."""
+TARGET_MS_PER_STEP = 50.0 / 3.0
+"""The target: 100 UAVs at >= 3x real time, i.e. <= 16.7 ms per 50 ms control step."""
 SPACING_M = 1.5
 """Grid spacing of the formation [m] (the hexagon's)."""
 JITTER_M = 0.2
@@ -64,7 +65,7 @@ def scale_scenario(n: int, seed: int = 0, steps: int = 40, base=None):
 
 
 def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warmup: int = 10,
-                    one_core: bool = True) -> dict:
+                    one_core: bool = True, backend: str = "osqp") -> dict:
     """Time the batched closed loop for every swarm size in ``ns``.
 
     Parameters
@@ -77,6 +78,8 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
         Seed of the generated scenarios.
     one_core : bool
         Pin this process to one CPU while measuring (restored afterwards; Linux only).
+    backend : {"osqp", "daqp"}
+        The QP backend of every run.
 
     Returns
     -------
@@ -98,6 +101,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
         for n in ns:
             total = warmup + steps
             s = scale_scenario(int(n), seed=seed, steps=total)
+            s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, backend=backend))
             stamps = []
             t_start = time.perf_counter()
             res = simulate(s, make_backend, steps=total, batched=True,
@@ -126,7 +130,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
     n_arr = np.array([r["n"] for r in rows], dtype=float)
     t_arr = np.array([r["median_ms_per_step"] for r in rows])
     out = {"steps": steps, "warmup": warmup, "seed": seed, "one_core": bool(affinity is not None),
-           "rows": rows}
+           "backend": backend, "rows": rows}
     if len(rows) >= 2:
         out["loglog_slope"] = float(np.polyfit(np.log(n_arr), np.log(t_arr), 1)[0])
         slope, intercept = np.polyfit(n_arr, t_arr, 1)
@@ -162,7 +166,7 @@ def plot_scale(result: dict, out_dir: str | Path) -> list[Path]:
     a1.plot(n, [r["median_ms_per_step"] for r in rows], "o-", label="median, whole closed-loop step")
     a1.plot(n, [r["p95_ms_per_step"] for r in rows], "s--", label="p95")
     a1.plot(n, [r["median_nmpc_ms_per_step"] for r in rows], "^:", label="median, NMPC only")
-    a1.axhline(TARGET_MS_PER_STEP, color="#c0392b", lw=0.8, ls="--", label="target 20 ms (2.5x real time)")
+    a1.axhline(TARGET_MS_PER_STEP, color="#c0392b", lw=0.8, ls="--", label="target 16.7 ms (3x real time)")
     a1.axhline(50.0, color="0.3", lw=0.8, ls=":", label="real time (h = 50 ms)")
     if "linear_fit_ms" in result:
         fit = result["linear_fit_ms"]
