@@ -264,10 +264,11 @@ class RTIController:
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
             vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h)
+            u_guess = u_lin.reshape(B, -1)
             if self.condensed:
-                sols = self._solve_condensed(np.nonzero(active)[0], vals, q, lo, hi, shift=sqp_k == 0)
+                sols = self._solve_condensed(np.nonzero(active)[0], vals, q, lo, hi, u_guess, shift=sqp_k == 0)
             else:
-                sols = self._solve_sparse(np.nonzero(active)[0], vals, q, lo, hi, w_sol, shift=sqp_k == 0)
+                sols = self._solve_sparse(np.nonzero(active)[0], vals, q, lo, hi, w_sol, u_guess, shift=sqp_k == 0)
             for b, sol in sols:
                 iters[b] += sol.iterations
                 sqp_iters[b] += 1
@@ -287,7 +288,7 @@ class RTIController:
         return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
                            solve_time_s=times, fallback=fallback)
 
-    def _solve_sparse(self, members, vals, q, lo, hi, w_warm, shift: bool):
+    def _solve_sparse(self, members, vals, q, lo, hi, w_warm, u_guess, shift: bool):
         """Each member's sparse QP by its backend; unsolved ones go to its dense fallback if it has one."""
         Ax = vals[:, self.layout.csc_perm]
         out = []
@@ -295,7 +296,7 @@ class RTIController:
             sol = self.backends[b].solve(q[b], lo[b], hi[b], Ax[b], warm_x=w_warm[b], warm_y=self._y[b])
             dense = getattr(self.backends[b], "dense_fallback", None)
             if sol.status is not QPStatus.SOLVED and dense is not None:
-                (_, fb), = self._solve_condensed([b], vals, q, lo, hi, shift=shift, solvers=[dense])
+                (_, fb), = self._solve_condensed([b], vals, q, lo, hi, u_guess, shift=shift, solvers=[dense])
                 if fb.status.usable:
                     sol = dataclasses.replace(fb, iterations=sol.iterations,
                                               solve_time_s=sol.solve_time_s + fb.solve_time_s, fallback=True)
@@ -304,11 +305,12 @@ class RTIController:
             out.append((b, sol))
         return out
 
-    def _solve_condensed(self, members, vals, q, lo, hi, shift: bool, solvers=None):
+    def _solve_condensed(self, members, vals, q, lo, hi, u_guess, shift: bool, solvers=None):
         """The condensed QPs of ``members`` (one batched condensing), each solved by its dense solver.
 
         The previous active set of each member, shifted by one stage at the first QP of a control
-        step (as the plan is), warm-starts the active-set solver.
+        step (as the plan is), warm-starts the active-set solver; the linearisation point
+        ``u_guess`` (B, 4N) lets it leave out rows far from their bounds (checked at the solution).
         """
         members = np.asarray(members, dtype=np.int64)
         if members.size == 0:
@@ -322,8 +324,9 @@ class RTIController:
             warm = self._active[b]
             if warm is not None and shift:
                 warm = (warm[0][cl.shift_vars], warm[1][cl.shift_rows])
+            guess = np.concatenate([u_guess[b], np.zeros(cl.nz - u_guess.shape[1])])
             sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
-                                         cqp.hi[k], warm_active=warm)
+                                         cqp.hi[k], warm_active=warm, z_guess=guess)
             self._active[b] = sol.active if sol.status.usable else None
             z[k] = sol.z
             sols.append(sol)

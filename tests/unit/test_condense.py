@@ -15,7 +15,7 @@ import scipy.sparse as sp
 
 from repro.condense import CondensedLayout, condense, expand
 from repro.config import SolverConfig, load_scenario
-from repro.qp import QPLayout, linearise_coo
+from repro.qp import NS, QPLayout, linearise_coo
 from repro.simulate import simulate
 from repro.solvers import make_backend
 from repro.solvers.daqp_backend import DAQPBackend
@@ -91,13 +91,17 @@ def test_daqp_solves_the_sparse_qp(layout, seed):
     cl = CondensedLayout(layout)
     vals, q, lo, hi = sampled_qp(layout, 10 + seed, scale=0.5)
     cqp = condense(cl, vals, q, lo, hi)
-    sol = DAQPBackend(SolverConfig()).solve_dense(cqp.H[0], cqp.f[0], cqp.z_lo[0], cqp.z_hi[0], cqp.C[0],
-                                                  cqp.lo[0], cqp.hi[0])
-    assert sol.status is QPStatus.SOLVED
-    w = expand(cl, cqp, sol.z[None])[0]
     ref, status = clarabel_qp(layout.P, q[0], layout.pattern(vals[0, layout.csc_perm]), lo[0], hi[0])
     assert status == "Solved"
-    assert np.abs(w[: layout.s0] - ref[: layout.s0]).max() <= 1e-6
+    # with every row, and with the rows screened at a guess (here: zero inputs, far from the optimum,
+    # so rows are left out that the solution violates and must be added back)
+    guesses = (None, np.zeros(cl.nz), np.concatenate([ref[layout.u0 : layout.s0], np.zeros(NS * N)]))
+    for guess in guesses:
+        sol = DAQPBackend(SolverConfig()).solve_dense(cqp.H[0], cqp.f[0], cqp.z_lo[0], cqp.z_hi[0], cqp.C[0],
+                                                      cqp.lo[0], cqp.hi[0], z_guess=guess)
+        assert sol.status is QPStatus.SOLVED
+        w = expand(cl, cqp, sol.z[None])[0]
+        assert np.abs(w[: layout.s0] - ref[: layout.s0]).max() <= 1e-6
     # the warm start from its own active set reaches the same point in at most one more iteration
     again = DAQPBackend(SolverConfig()).solve_dense(cqp.H[0], cqp.f[0], cqp.z_lo[0], cqp.z_hi[0], cqp.C[0],
                                                     cqp.lo[0], cqp.hi[0], warm_active=sol.active)
