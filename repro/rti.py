@@ -14,6 +14,7 @@ its sensing range (no trajectory communication, claim C13).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -315,9 +316,14 @@ class RTIController:
         members = np.asarray(members, dtype=np.int64)
         if members.size == 0:
             return []
+        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
+        context = getattr(solvers[0], "dense_context", None)
+        with context() if context is not None else contextlib.nullcontext():
+            return self._condense_and_solve(members, vals, q, lo, hi, u_guess, shift, solvers)
+
+    def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
         cqp = condense(cl, vals[members], q[members], lo[members], hi[members])
-        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
         z = np.zeros((members.size, cl.nz))
         sols = []
         for k, b in enumerate(members):

@@ -52,6 +52,22 @@ class DenseSolution:
     solve_time_s: float
 
 
+_THREADPOOLS = None
+
+
+def one_blas_thread():
+    """Context limiting BLAS to one thread: the condensed path's products are small (40 x 100 x 40
+    for N = 10), and a threaded OpenBLAS spends more time waking threads than multiplying (measured
+    on 2 cores: a 160 x 440 Gram product 3.3 ms CPU with 2 threads, 0.42 ms with 1). Entering it costs
+    ~11 µs (threadpoolctl finds the libraries once)."""
+    global _THREADPOOLS
+    if _THREADPOOLS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _THREADPOOLS = ThreadpoolController()
+    return _THREADPOOLS.limit(limits=1, user_api="blas")
+
+
 class DAQPBackend:
     """One UAV's DAQP solver with its settings (stateless between calls: the controller keeps the warm start).
 
@@ -62,6 +78,8 @@ class DAQPBackend:
     """
 
     condensed = True
+    #: context the controller condenses and solves in (see :func:`one_blas_thread`)
+    dense_context = staticmethod(one_blas_thread)
 
     def __init__(self, settings=None):
         self._kw = {"iter_limit": int(getattr(settings, "daqp_iter_limit", 1000))}
