@@ -105,7 +105,7 @@ def _rel(a: float, b: float) -> float:
 
 
 def solver_comparison(quick: bool = False, repeats: int = 3, hexagon_repeats: int | None = None) -> dict:
-    """Our RTI / full SQP against IPOPT to convergence on *single* and *hexagon* (same run).
+    """Our RTI (each QP backend) / full SQP against IPOPT to convergence on *single* and *hexagon* (same run).
 
     The solvers of a case run interleaved (A, B, C, A, B, C, ...), so a load spike from another
     process hits every solver alike and the ratios stay meaningful; each keeps its median repeat
@@ -127,9 +127,13 @@ def solver_comparison(quick: bool = False, repeats: int = 3, hexagon_repeats: in
     nm = single_nmpc()
     sqp = dataclasses.replace(SolverConfig(), mode="sqp")
     have_ipopt = bench_ipopt.casadi_available()
+    daqp = bench.with_backend(None, "daqp")
     single = {"rti": lambda: bench.run_single(nmpc=nm),
+              "rti_daqp": lambda: bench.run_single(solver=daqp, nmpc=nm),
               "full_sqp": lambda: bench.run_single(solver=sqp, nmpc=nm)}
     hexagon = {"rti_batched": lambda: bench.run_hexagon(True, steps=steps),
+               "rti_batched_daqp": lambda: bench.run_hexagon(True, steps=steps,
+                                                             overrides={"solver.backend": "daqp"}),
                "rti_per_uav": lambda: bench.run_hexagon(False, steps=steps),
                "full_sqp": lambda: bench.run_hexagon(True, steps=steps, overrides={"solver.mode": "sqp"})}
     if have_ipopt:
@@ -532,7 +536,9 @@ def _repeats(key: str, row: dict) -> str:
     return f"{_LABELS.get(key, key)} " + ", ".join(f"{v:.3f}" for v in row.get("repeat_median_ms", ()))
 
 
-_LABELS = {"rti": "ours RTI (per UAV)", "rti_batched": "ours RTI batched", "rti_per_uav": "ours RTI per UAV",
+_LABELS = {"rti": "ours RTI (per UAV, OSQP)", "rti_daqp": "ours RTI (per UAV, condensed DAQP)",
+           "rti_batched": "ours RTI batched (OSQP)", "rti_batched_daqp": "ours RTI batched (condensed DAQP)",
+           "rti_per_uav": "ours RTI per UAV (OSQP)",
            "full_sqp": "ours full SQP", "ipopt": "CasADi + IPOPT (x and duals warm)",
            "ipopt_primal_ws": "CasADi + IPOPT (x warm only)"}
 

@@ -141,7 +141,8 @@ def render_markdown(result: dict) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for case in ("single", "hexagon"):
             for path, r in nm.get(case, {}).items():
-                lines.append(f"| {case} | {path} | {_fmt(r['median_ms'])} | {_fmt(r.get('ratio_to_probe'), 2)} | "
+                ratio = r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None
+                lines.append(f"| {case} | {path} | {_fmt(r['median_ms'])} | {_fmt(ratio, 2)} | "
                              f"{_fmt(r['p95_ms'])} | {_fmt(r['p95_ms'] / r['median_ms'], 1)} | {_fmt(r['max_ms'])} | "
                              f"{_fmt(r['median_iterations'], 0)} | {_fmt(r['cost'], 1)} | {r['failed_solves']} | "
                              f"{_fmt(r['max_slack'], 4)} | {_fmt(r['min_clearance_m'], 4)} | "

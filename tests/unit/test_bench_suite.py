@@ -151,3 +151,37 @@ def test_without_ipopt_the_converged_reference_is_our_full_sqp():
     assert not any(i.startswith(("rti_speedup", "sqp_")) for i in ids)  # nothing to compare against
     md = bench_suite.render_markdown_sections({"solver_comparison": comp})
     assert "our full SQP's (IPOPT not run here)" in md
+
+
+def _nmpc_row(median, p95, cost=8774.8, clearance=0.0):
+    return {"median_ms": median, "p95_ms": p95, "max_ms": p95, "median_iterations": 1.0, "cost": cost,
+            "failed_solves": 0, "max_slack": 0.0, "min_clearance_m": clearance, "min_dij": 1.0}
+
+
+def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
+    from repro.commands import bench as cmd
+
+    out = {"probe": {"median_ms": 0.6, "p95_ms": 0.7, "script": "probe.py"},
+           "single": {"per_uav": _nmpc_row(0.6, 1.2), "per_uav_daqp": _nmpc_row(0.3, 0.9, cost=8800.0,
+                                                                                 clearance=-2e-6)},
+           "hexagon": {"batched": _nmpc_row(0.36, 0.5), "batched_daqp": _nmpc_row(0.12, 0.2)}}
+    rows = {t["what"]: t for t in cmd.nmpc_targets(out)}
+    fast = rows["single per_uav_daqp: median per UAV-step / probe"]
+    assert fast["value"] == pytest.approx(0.5) and not fast["met"] and "1.4x over" in fast["by"]
+    assert rows["hexagon batched_daqp: median per UAV-step / probe"]["met"]  # 0.2 <= 0.25
+    assert not rows["hexagon batched: median per UAV-step / probe"]["met"]  # 0.6 > 0.5
+    assert not rows["single per_uav_daqp: p95 / median"]["met"]  # 3.0 > 2
+    assert rows["single per_uav: p95 / median"]["met"]  # 2.0 <= 3
+    cost = [t for w, t in rows.items() if w.startswith("single per_uav_daqp: closed-loop cost")][0]
+    assert not cost["met"]  # +0.29 % > 0.1 %
+    assert not rows["single per_uav_daqp: cylinder constraint violation [m]"]["met"]  # 2e-6 > 1e-6
+    md = cmd.render_markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "git_revision": "g", "versions": {}},
+                              "nmpc": out | {"targets": list(rows.values())}})
+    assert "| single | per_uav_daqp | 0.300 | 0.50 |" in md and "Missed targets" in md
+
+
+def test_probe_is_skipped_with_a_note_when_absent(tmp_path):
+    from repro import bench
+
+    r = bench.run_probe(tmp_path)
+    assert "median_ms" not in r and "not found" in r["note"]
