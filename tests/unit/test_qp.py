@@ -362,8 +362,8 @@ def test_speed_row_is_an_outer_approximation(layout):
 
 
 def _solve(layout, data, x_lin, u_lin, eps, fallback="none"):
-    # OSQP alone (no interior-point fallback), with room to converge: this QP takes ~3e3 ADMM
-    # iterations at eps = 1e-5 and ~6.5e3 at 1e-8
+    # OSQP alone (no fallback), with room to converge: this QP takes ~370 ADMM iterations at
+    # eps = 1e-5 and ~650 at 1e-8 (~3e3 and ~6.5e3 before the slacks were put in solver units)
     cfg = SolverConfig(eps_abs=eps, eps_rel=eps, max_iter=50000, fallback=fallback)
     vals, q, lo, hi = linearise(layout, data, x_lin, u_lin, PARAMS, H)
     backend = make_backend(layout.P, layout.pattern(), cfg)
@@ -381,8 +381,8 @@ def test_osqp_solution_satisfies_its_constraints_and_kkt(layout, eps):
     with z in [l, u] and y in the normal cone of [l, u] at z. So the distance of A x to [l, u] is
     at most the primal tolerance, stationarity holds to the dual tolerance, and a multiplier
     y_i > 0 (< 0) means row i is at its upper (lower) bound to the primal tolerance. Note that
-    ||q||_inf = slack_l1 x max(slack_weights) = 1e6 with the shipped weights, so the dual
-    tolerance is eps_rel * 1e6 (10 at the default eps = 1e-5).
+    ||q||_inf = slack_l1 x max(slack_weights) / slack_scale = 1e3 with the shipped weights, so the
+    dual tolerance is eps_rel * 1e3 (1e-2 at eps = 1e-5).
     """
     rng = np.random.default_rng(8)
     data = make_data(rng)
@@ -402,7 +402,7 @@ def test_osqp_solution_satisfies_its_constraints_and_kkt(layout, eps):
     tol_d = eps + eps * max(np.abs(Px).max(), np.abs(ATy).max(), np.abs(q).max())
     assert np.abs(Px + q + ATy).max() <= tol_d
     # complementarity and multiplier signs; |y| below 1e-10 ||y|| is rounding noise of the ADMM
-    # updates (seen: 1e-14 of either sign on unbounded rows, against ||y|| ~ 1e5-1e6 on the slack rows)
+    # updates (seen: 1e-14 of either sign on unbounded rows, against ||y|| ~ 1e2-1e3 on the slack rows)
     big = np.abs(y) > 1e-10 * np.abs(y).max()
     y = np.where(big, y, 0.0)
     assert np.all(np.isfinite(hi[y > 0])) and np.all(np.isfinite(lo[y < 0]))
@@ -415,7 +415,7 @@ def test_osqp_solution_satisfies_its_constraints_and_kkt(layout, eps):
     assert np.all(np.abs(Ax - z)[big] <= tol_p)
     # slacks are not needed here (the constraints are satisfiable): the exact penalty keeps them at 0
     _, _, s = layout.split(x)
-    assert np.abs(s).max() <= 10 * tol_p  # slack = 0.1 x violation; a slack row's own tolerance
+    assert np.abs(s).max() <= 10 * tol_p  # a slack row's own tolerance (slack = 100 x violation: 1e-2 tol_p in m)
 
 
 @pytest.mark.parametrize(("eps", "bound"), [(1e-5, 0.1), (1e-8, 1e-4)])
@@ -423,9 +423,10 @@ def test_osqp_tolerance_controls_the_error(layout, eps, bound):
     """How far the applied input is from the exact QP solution (a 1e-10 solve) at a given eps.
 
     OSQP's dual tolerance is eps_rel * ||q||_inf, and ||q||_inf is the slack penalty
-    slack_l1 x max(slack_weights) = 1e6: 10 at the default eps = 1e-5, in cost-gradient units.
+    slack_l1 x max(slack_weights) / slack_scale = 1e3: 1e-2 at eps = 1e-5, in cost-gradient units.
     The cheapest direction is the thrust (Hessian 2 Q_u = 2), so the thrust carries most of the
-    error: observed 5.5e-3 m/s^2 at eps = 1e-5 (3.3e-2 with unit slack weights) and 5e-6 at 1e-8.
+    error: observed 1.9e-3 m/s^2 at eps = 1e-5 and 1.4e-5 at 1e-8 (with the slacks in solver units of
+    100 x the violation; 5.5e-3 and 5e-6 with the former 0.1 x).
     The bounds sit a factor 3-20 above, and scale with eps as the tolerance does.
     """
     rng = np.random.default_rng(9)
@@ -452,7 +453,7 @@ def test_fallback_solution_is_feasible_and_agrees_with_osqp(layout):
     # Clarabel's feasibility tolerance 1e-8 is relative to max(1, ||b||) with ||b|| <= 45 (the box)
     assert np.max(np.maximum(lo[0] - Ax, Ax - hi[0])) <= 1e-8 * 50
     # its multipliers are returned in OSQP's convention (they warm-start OSQP): stationarity to the
-    # same relative tolerance on the scale of q (||q|| = 1e6 slack penalty; observed 2e-7)
+    # same relative tolerance on the scale of q (||q|| = 1e3 slack penalty)
     assert np.abs(layout.P @ sol.x + q[0] + A.T @ sol.y).max() <= 1e-8 * np.abs(q[0]).max()
     y = np.where(np.abs(sol.y) > 1e-10 * np.abs(sol.y).max(), sol.y, 0.0)
     assert np.all(np.isfinite(hi[0][y > 0])) and np.all(np.isfinite(lo[0][y < 0]))

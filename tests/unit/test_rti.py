@@ -298,8 +298,8 @@ def slsqp_solution():
 def test_sqp_converges_and_matches_an_independent_nlp_solve(slsqp_solution):
     """mode = "sqp" iterates the QP to a KKT point of the NLP; it must be the SLSQP optimum.
 
-    OSQP is run alone at eps = 1e-8 (its dual tolerance eps * ||q|| = 1e-2 against the 1e6 slack
-    penalty; at the default 1e-5 the SQP cost came out 1.6e-4 above the optimum), with
+    OSQP is run alone at eps = 1e-8 (its dual tolerance eps * ||q|| = 1e-5 against the 1e3 slack
+    penalty per solver unit; at 1e-5 the SQP cost came out 1.6e-4 above the optimum), with
     sqp_tol = 1e-6. SLSQP gets ftol = 1e-14 and forward-difference gradients (error ~1e-8).
     Observed: cost within 3e-7 relative, first input within 4e-7. Tolerances: cost 1e-5
     relative and first input 1e-4 (the brief's 1e-4 / 1e-3 tightened, still 30-250 x the
