@@ -88,6 +88,9 @@ class CondensedLayout:
         self.s_rows = np.concatenate(s_row)
         self.s_cols = np.concatenate(s_col)
         self.n_rows = R
+        # which slack variable each row involves (one per row): (R, nz) incidence for the row screening
+        self.slack_of_row = np.zeros((R, self.nz), dtype=bool)
+        self.slack_of_row[self.s_rows, self.s_cols] = True
         # the state coefficients of a row are all at one stage: its row of G is gathered per stage
         self.dyn_A = layout.blocks["dyn_A"]
         self.dyn_B = layout.blocks["dyn_B"]
@@ -214,6 +217,26 @@ def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarra
     z_hi = np.concatenate([hi[:, rb["inputs"]], hi[:, rb["slack"]]], axis=1)
     return CondensedQP(H=H, f=f, z_lo=z_lo, z_hi=z_hi, C=C, lo=lo[:, cl.rows] - shift, hi=hi[:, cl.rows] - shift,
                        a=a, G=G)
+
+
+def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: float,
+           active_rows: np.ndarray | None = None):
+    """Rows worth handing to an active-set solver, and the variables they involve, for a batch.
+
+    A row is kept if it has a finite bound within ``margin`` of its value at ``z_guess`` (B, nz)
+    (the linearisation point), or is flagged in ``active_rows`` (B, R) (the previous active set).
+    Inputs are always kept; a slack only if a kept row involves it (otherwise it is 0 at the
+    optimum). Returns ``rows`` (B, R) and ``cols`` (B, nz) bool. Leaving rows out is a relaxation:
+    the solver must check them at its solution (:meth:`repro.solvers.daqp_backend.DAQPBackend.solve_dense`).
+    """
+    g = np.matmul(qp.C, z_guess[..., None])[..., 0]
+    finite = np.isfinite(qp.lo) | np.isfinite(qp.hi)
+    rows = finite & ((g - qp.lo < margin) | (qp.hi - g < margin))
+    if active_rows is not None:
+        rows |= finite & (active_rows != 0)
+    cols = np.matmul(rows.astype(np.float64), cl.slack_of_row) > 0.0
+    cols[:, : NU * cl.layout.N] = True
+    return rows, cols
 
 
 def expand(cl: CondensedLayout, qp: CondensedQP, z: np.ndarray) -> np.ndarray:

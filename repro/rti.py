@@ -24,9 +24,13 @@ import numpy as np
 from repro import dynamics, ellipsoid
 from repro.dynamics import QuadrotorParams
 from repro.errors import ShapeError, SolverFailure
-from repro.condense import CondensedLayout, condense, expand
+from repro.condense import CondensedLayout, condense, expand, screen
 from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
 from repro.solvers.status import QPSolution, QPStatus
+
+#: rows farther than this from their bounds at the linearisation point are left out of the active-set
+#: solve (and checked at its solution) [m, m/s or 1, the rows' own units]
+SCREEN_MARGIN = 0.5
 
 
 @dataclass
@@ -324,15 +328,19 @@ class RTIController:
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
         cqp = condense(cl, vals[members], q[members], lo[members], hi[members])
+        warm = [self._active[b] for b in members]
+        if shift:  # the plan moved one stage: so does its active set
+            warm = [None if a is None else (a[0][cl.shift_vars], a[1][cl.shift_rows]) for a in warm]
+        have = [a is not None for a in warm]
+        prev_rows = np.stack([a[1] if a is not None else np.zeros(cl.n_rows, np.int32) for a in warm]) \
+            if any(have) else None
+        guess = np.concatenate([u_guess[members], np.zeros((members.size, cl.nz - u_guess.shape[1]))], axis=1)
+        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows)
         z = np.zeros((members.size, cl.nz))
         sols = []
         for k, b in enumerate(members):
-            warm = self._active[b]
-            if warm is not None and shift:
-                warm = (warm[0][cl.shift_vars], warm[1][cl.shift_rows])
-            guess = np.concatenate([u_guess[b], np.zeros(cl.nz - u_guess.shape[1])])
             sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
-                                         cqp.hi[k], warm_active=warm, z_guess=guess)
+                                         cqp.hi[k], warm_active=warm[k], rows=rows[k], cols=cols[k])
             self._active[b] = sol.active if sol.status.usable else None
             z[k] = sol.z
             sols.append(sol)

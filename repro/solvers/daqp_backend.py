@@ -31,8 +31,6 @@ ACTIVE, LOWER = 1, 2
 _INF = 1e30
 #: multipliers below this fraction of the largest one do not enter the next warm start
 _LAM_THRESHOLD = 1e-9
-#: rows farther than this from their bounds at the linearisation point are left out (then checked) [m, m/s, 1]
-SCREEN_MARGIN = 0.5
 _MAX_SCREEN_ROUNDS = 4
 #: violation of a left-out row accepted at the solution: DAQP's own primal tolerance
 _PRIMAL_TOL = 1e-6
@@ -87,70 +85,69 @@ class DAQPBackend:
     def solve(self, *args, **kwargs):  # the sparse interface: this backend only takes condensed QPs
         raise TypeError("DAQPBackend solves condensed QPs (solve_dense); the controller condenses for it")
 
-    def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, z_guess=None) -> DenseSolution:
+    def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, rows=None, cols=None) -> DenseSolution:
         """Solve one condensed QP exactly.
 
-        ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). With ``z_guess`` (the
-        linearisation point in z, e.g. the shifted plan) only the rows within :data:`SCREEN_MARGIN`
-        of a bound there, or active before, go to DAQP, with the slacks they involve; the other rows
-        are checked at the solution and added if violated (then solved again). That is exact: a
-        solution of a relaxation that satisfies the dropped rows solves the full QP.
+        ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). ``rows`` (R,) and
+        ``cols`` (nz,) bool (from :func:`repro.condense.screen`) name the rows and variables to hand
+        to DAQP; every other finite row is checked at the solution and added if violated (then
+        solved again). That is exact: a solution of a relaxation that satisfies the rows left out
+        solves the full QP. Without ``rows`` every row with a finite bound is used.
         """
         t0 = time.perf_counter()
         finite = np.isfinite(lo) | np.isfinite(hi)
-        keep = finite.copy()
-        if z_guess is not None:
-            g = C @ z_guess
-            keep &= (g - lo < SCREEN_MARGIN) | (hi - g < SCREEN_MARGIN)
-            if warm_active is not None:
-                keep |= finite & (warm_active[1] != 0)
-        nu = int(np.isfinite(z_hi).sum())  # the inputs (boxed) come first, then the slacks (s >= 0 only)
+        keep = finite if rows is None else rows
+        if cols is None:
+            cols = np.ones(H.shape[0], dtype=bool)
         iters = 0
         for k in range(_MAX_SCREEN_ROUNDS + 1):
             if k == _MAX_SCREEN_ROUNDS:
-                keep = finite  # last resort: every row
-            z, flag, it, lam, cols = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, nu, warm_active)
+                keep, cols = finite, np.ones(H.shape[0], dtype=bool)  # last resort: everything
+            z, flag, it, lam = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
             iters += it
-            if flag not in (1, 2):
+            if flag not in (1, 2) or keep is finite:
                 break
             r = C @ z
             bad = finite & ~keep & ((r > hi + _PRIMAL_TOL) | (r < lo - _PRIMAL_TOL))
             if not bad.any():
                 break
             keep = keep | bad
+            cols = cols | np.any(C[bad] != 0.0, axis=0)
         status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        return DenseSolution(z=z, active=self._flags(lam, cols, keep, H.shape[0]), status=status, iterations=iters,
+        return DenseSolution(z=z, active=self._flags(lam, cols, keep), status=status, iterations=iters,
                              solve_time_s=time.perf_counter() - t0)
 
-    def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, nu, warm_active):
-        """DAQP on the rows ``keep`` and the variables they involve (inputs always; slacks if used)."""
-        A = C[keep]
-        cols = np.ones(H.shape[0], dtype=bool)
-        cols[nu:] = np.any(A[:, nu:] != 0.0, axis=0)  # a slack in no kept row is 0 at the optimum
-        A = np.ascontiguousarray(A[:, cols])
-        Hr = np.ascontiguousarray(H[np.ix_(cols, cols)])
-        bu = np.concatenate([np.minimum(z_hi[cols], _INF), np.minimum(hi[keep], _INF)])
-        bl = np.concatenate([np.maximum(z_lo[cols], -_INF), np.maximum(lo[keep], -_INF)])
-        n = int(cols.sum())
-        cold = np.zeros(n + A.shape[0], dtype=np.int32)
-        sense = cold if warm_active is None else np.concatenate([warm_active[0][cols], warm_active[1][keep]])
-        x, _, flag, info = daqp.solve(Hr, np.ascontiguousarray(f[cols]), A, bu, bl, sense.astype(np.int32), **self._kw)
+    def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
+        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0)."""
+        A = C[np.ix_(keep, cols)]
+        Hr = H[np.ix_(cols, cols)]
+        bu = np.concatenate([z_hi[cols], hi[keep]])
+        bl = np.concatenate([z_lo[cols], lo[keep]])
+        np.clip(bu, -_INF, _INF, out=bu)
+        np.clip(bl, -_INF, _INF, out=bl)
+        fr = f[cols]
+        if warm_active is None:
+            sense = np.zeros(bu.size, dtype=np.int32)
+        else:
+            sense = np.concatenate([warm_active[0][cols], warm_active[1][keep]])
+        x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, sense, **self._kw)
         iters = int(info["iterations"])
         if flag in _RETRY_COLD and warm_active is not None:
-            x, _, flag, info = daqp.solve(Hr, np.ascontiguousarray(f[cols]), A, bu, bl, cold, **self._kw)
+            x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
         z = np.zeros(H.shape[0])
         z[cols] = x
-        return z, int(flag), iters, np.asarray(info["lam"]), cols
+        return z, int(flag), iters, info["lam"]
 
     @staticmethod
-    def _flags(lam, cols, keep, nz):
+    def _flags(lam, cols, keep):
         """Active-set flags (bounds (nz,), rows (R,)) from DAQP's multipliers, thresholded."""
         # a multiplier that is zero to rounding marks no active constraint for the next start
-        on = np.abs(lam) > _LAM_THRESHOLD * max(1.0, float(np.max(np.abs(lam), initial=0.0)))
-        flags = (np.where(on, ACTIVE, 0) | np.where(on & (lam < 0.0), LOWER, 0)).astype(np.int32)
-        n = int(cols.sum())
-        bounds = np.full(nz, ACTIVE | LOWER, dtype=np.int32)  # a slack left out sits at its bound s = 0
+        lam = np.asarray(lam)
+        on = np.abs(lam) > _LAM_THRESHOLD * max(1.0, float(np.abs(lam).max(initial=0.0)))
+        flags = on.astype(np.int32) * (ACTIVE + LOWER * (lam < 0.0))
+        n = int(np.count_nonzero(cols))
+        bounds = np.full(cols.size, ACTIVE | LOWER, dtype=np.int32)  # a slack left out sits at its bound s = 0
         bounds[cols] = flags[:n]
         rows = np.zeros(keep.size, dtype=np.int32)
         rows[keep] = flags[n:]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from repro.condense import CondensedLayout, condense, expand
+from repro.condense import CondensedLayout, condense, expand, screen
 from repro.config import SolverConfig, load_scenario
 from repro.qp import NS, QPLayout, linearise_coo
 from repro.simulate import simulate
@@ -97,8 +97,11 @@ def test_daqp_solves_the_sparse_qp(layout, seed):
     # so rows are left out that the solution violates and must be added back)
     guesses = (None, np.zeros(cl.nz), np.concatenate([ref[layout.u0 : layout.s0], np.zeros(NS * N)]))
     for guess in guesses:
+        rows, cols = (None, None) if guess is None else (r[0] for r in screen(cl, cqp, guess[None], 0.5))
+        if guess is not None:
+            assert 0 < rows.sum() < np.isfinite(cqp.lo[0]).sum() + np.isfinite(cqp.hi[0]).sum()  # rows left out
         sol = DAQPBackend(SolverConfig()).solve_dense(cqp.H[0], cqp.f[0], cqp.z_lo[0], cqp.z_hi[0], cqp.C[0],
-                                                      cqp.lo[0], cqp.hi[0], z_guess=guess)
+                                                      cqp.lo[0], cqp.hi[0], rows=rows, cols=cols)
         assert sol.status is QPStatus.SOLVED
         w = expand(cl, cqp, sol.z[None])[0]
         assert np.abs(w[: layout.s0] - ref[: layout.s0]).max() <= 1e-6
