@@ -232,7 +232,7 @@ def _c16(ctx):
         _, res, _ = _load(ctx, n)
         ok &= int(res.failed.sum()) == 0
         parts.append(f"{n}: {int(res.failed.sum())} failed of {res.failed.size} QPs "
-                     f"({int(res.fallback.sum())} solved by the interior-point fallback, "
+                     f"({int(res.fallback.sum())} solved by the fallback solver, "
                      f"{int((res.max_slack > 1e-3).sum())} with a slack > 1 mm)")
     return _result(ctx, "C16", "the NMPC is recursively feasible in practice", "; ".join(parts), ok)
 

@@ -787,7 +787,7 @@ class ControllerReplay:
     ``z_v`` (K+1, n, 3), ``status`` (K, n) int codes of :class:`repro.solvers.QPStatus` (-1: step
     skipped), ``iterations``, ``solve_time_s``, ``max_slack``, ``n_reciprocal``, ``failed``,
     ``fallback``, ``active`` (K, n, 5) active rows per :data:`CONSTRAINT_FAMILIES` (-1 where the
-    duals are unknown: skipped steps and interior-point fallback solves), ``skipped`` (K,) bool.
+    duals are unknown: skipped steps and fallback solves), ``skipped`` (K,) bool.
     """
 
     t: np.ndarray

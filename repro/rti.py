@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from repro import dynamics, ellipsoid
+from repro.condense import CondensedLayout, condense, expand, screen
 from repro.dynamics import QuadrotorParams
 from repro.errors import ShapeError, SolverFailure
-from repro.condense import CondensedLayout, condense, expand, screen
 from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
 from repro.solvers.status import QPSolution, QPStatus
 
@@ -70,7 +70,7 @@ class StepStats:
     slack_family: np.ndarray  # index into repro.qp.SLACK_FAMILIES of that slack (-1 if none)
     n_reciprocal: np.ndarray  # reciprocal constraints in the QP
     failed: np.ndarray  # bool: the QP failed and the shifted previous plan was applied
-    fallback: np.ndarray  # bool: OSQP did not converge within max_iter; the interior-point fallback solved it
+    fallback: np.ndarray  # bool: OSQP did not converge within max_iter; the fallback solver (solver.fallback) solved it
 
 
 @dataclass
@@ -305,8 +305,8 @@ class RTIController:
                 if fb.status.usable:
                     sol = dataclasses.replace(fb, iterations=sol.iterations,
                                               solve_time_s=sol.solve_time_s + fb.solve_time_s, fallback=True)
-            if sol.status.usable and sol.y is not None:
-                self._y[b] = sol.y
+            if sol.status.usable:
+                self._y[b] = sol.y  # None after a condensed fallback: OSQP keeps its own iterate
             out.append((b, sol))
         return out
 

@@ -46,7 +46,7 @@ class SimResult:
     statistics ``status`` (int codes of :class:`repro.solvers.QPStatus`), ``iterations``,
     ``sqp_iterations``, ``solve_time_s`` (OSQP), ``step_time_s`` (whole controller step divided
     evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed`` and
-    ``fallback`` (solved by the interior-point fallback after OSQP's max_iter).
+    ``fallback`` (solved by the fallback solver after OSQP's max_iter).
     """
 
     t: np.ndarray

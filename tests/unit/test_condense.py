@@ -21,7 +21,7 @@ from repro.solvers import make_backend
 from repro.solvers.daqp_backend import DAQPBackend
 from repro.solvers.status import QPStatus
 
-from .test_qp import PARAMS, H, J, M, N, WEIGHTS, lin_point, make_data
+from .test_qp import PARAMS, WEIGHTS, H, J, M, N, lin_point, make_data
 
 
 @pytest.fixture(scope="module")
