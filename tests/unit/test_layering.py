@@ -16,17 +16,18 @@ from pathlib import Path
 import pytest
 
 CORE = ("repro.dynamics", "repro.flatness", "repro.ellipsoid", "repro.topology", "repro.reference", "repro.theory",
-        "repro.qp", "repro.rti", "repro.agent", "repro.faults", "repro.plant", "repro.simulate", "repro.metrics",
-        "repro.analysis")
+        "repro.qp", "repro.condense", "repro.rti", "repro.agent", "repro.faults", "repro.plant", "repro.simulate",
+        "repro.metrics", "repro.analysis")
 #: repro modules the core may use besides itself: the exception types, the validated scenario dataclasses
 #: (config reads TOML with the standard library only, checking its input files with repro.paths, which is
 #: standard library only too) and the solver-independent status enum
 CORE_MAY_USE = {"repro", "repro.errors", "repro.config", "repro.paths", "repro.solvers", "repro.solvers.status"}
 THIRD_PARTY_ALLOWED = {"numpy", "scipy"}
-EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "control", "casadi", "tqdm")
+EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "daqp", "threadpoolctl", "control", "casadi", "tqdm")
 #: deferred imports inside a function, each with its reason; any other one fails the test
 DEFERRED_ALLOWED = {
-    ("repro.simulate", "repro.solvers.osqp_backend"): "the default QP backend of simulate(), loaded when used",
+    ("repro.simulate", "repro.solvers"): "the default backend factory of simulate() (it picks s.solver.backend), "
+                                         "loaded when used",
     ("repro.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
 }
 
