@@ -260,7 +260,12 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
     from types import SimpleNamespace
 
     from repro import rti
-    from repro.solvers import clarabel_backend, daqp_backend, make_backend
+    from repro.solvers import daqp_backend, make_backend
+
+    try:
+        from repro.solvers import clarabel_backend  # optional (the "clarabel" fallback)
+    except ImportError:
+        clarabel_backend = None
 
     steps: list[dict[str, float]] = []
     current: dict[str, float] = {}
@@ -303,7 +308,8 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
             mock.patch.object(rti, "condense", timed(rti.condense, "condense")), \
             mock.patch.object(rti, "expand", timed(rti.expand, "condense")), \
             mock.patch.object(daqp_backend, "daqp", daqp_timed), \
-            mock.patch.object(clarabel_backend, "solve_qp", timed(clarabel_backend.solve_qp, "clarabel")), \
+            (mock.patch.object(clarabel_backend, "solve_qp", timed(clarabel_backend.solve_qp, "clarabel"))
+             if clarabel_backend is not None else contextlib.nullcontext()), \
             mock.patch.object(bench, "RTIController", TimedController):
         run = bench.run_single(solver=solver, nmpc=nmpc or single_nmpc(), backend_factory=backend_factory)
         warmup = bench.SINGLE["warmup"]

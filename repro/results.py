@@ -74,7 +74,8 @@ def versions() -> dict[str, str]:
     import importlib.metadata as md
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
-    for name in ("mracon-repro", "numpy", "scipy", "osqp", "pandas", "matplotlib", "control"):
+    for name in ("mracon-repro", "numpy", "scipy", "osqp", "daqp", "clarabel", "threadpoolctl", "pandas", "matplotlib",
+                 "control"):
         try:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
@@ -84,8 +85,8 @@ def versions() -> dict[str, str]:
 
 #: modules whose code determines a run's numbers (edges such as plotting and the CLI do not)
 _CORE = ("agent", "analysis", "config", "dynamics", "ellipsoid", "flatness", "metrics", "qp", "reference", "rti",
-         "simulate", "theory", "topology", "faults", "solvers/osqp_backend", "solvers/clarabel_backend",
-         "solvers/status")
+         "simulate", "theory", "topology", "faults", "condense", "solvers/__init__", "solvers/osqp_backend",
+         "solvers/daqp_backend", "solvers/clarabel_backend", "solvers/status")
 
 
 @functools.cache

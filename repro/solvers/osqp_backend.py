@@ -13,6 +13,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from repro.errors import ConfigError
 from repro.solvers.status import QPSolution, QPStatus
 
 _FROM_OSQP = {
@@ -58,6 +59,12 @@ class OSQPBackend:
         self._ready = False
         fallback = getattr(settings, "fallback", "none")
         self._fallback = fallback == "clarabel"
+        if self._fallback:
+            try:
+                import clarabel  # noqa: F401  (optional: fail here, at set-up, not in the middle of a run)
+            except ImportError:
+                raise ConfigError('solver.fallback = "clarabel" needs the clarabel package (pip install clarabel); '
+                                  'the default "daqp" needs nothing extra') from None
         self._fallback_cache: dict = {}
         #: the condensed-QP solver the controller hands unsolved QPs to (``solver.fallback = "daqp"``)
         self.dense_fallback = None

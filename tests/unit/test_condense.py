@@ -187,3 +187,14 @@ def test_condensed_controller_keeps_inputs_in_their_box():
     s, r = _short("hexagon", "daqp", 20)
     lo, hi = s.model.params().u_min, s.model.params().u_max
     assert np.all(r.u >= lo - 1e-9) and np.all(r.u <= hi + 1e-9)
+
+
+def test_clarabel_fallback_without_clarabel_is_a_one_line_config_error(monkeypatch):
+    import sys
+
+    from repro.errors import ConfigError
+
+    monkeypatch.setitem(sys.modules, "clarabel", None)  # as if not installed (it is an optional extra)
+    lay = QPLayout(N, M, J, WEIGHTS)
+    with pytest.raises(ConfigError, match='solver.fallback = "clarabel" needs the clarabel package'):
+        make_backend(lay.P, lay.pattern(), SolverConfig(fallback="clarabel"))
