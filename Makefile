@@ -11,7 +11,7 @@ all: figures
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,fly]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -34,7 +34,7 @@ check: $(STAMP)
 ## bench: measured benchmarks -> BENCHMARKS.md, benchmarks.json, figures/bench_*.png (installs the [bench] extra)
 BENCH_STAMP := $(VENV)/.installed-bench
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	$(BIN)/python -m pip install --quiet -e '.[test,fly,bench]'
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)

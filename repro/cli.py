@@ -32,6 +32,7 @@ COMMANDS = {
     "export-vicon": "export_vicon",
     "sweep": "sweep",
     "bench": "bench",
+    "fly": "fly",
 }
 
 

@@ -1,0 +1,135 @@
+"""A thin layer over cflib for the swarm: connect every vehicle, send setpoints, watch the links, stop.
+
+The only module that calls cflib's Crazyflie API (the emulator's driver is cflib's other user). It
+holds one ``cflib.crazyflie.Crazyflie`` per robot and:
+
+- connects them all with a deadline (``fully_connected``: TOCs and parameters downloaded);
+- logs ``pm.vbat`` (battery) and, for the sign check, ``stabilizer.*`` and ``ctrltarget.*``;
+- watches ``connection_lost`` (after a link loss cflib's ``send_setpoint`` silently does nothing);
+- sends the attitude setpoint, the zero-thrust unlock, ``send_notify_setpoint_stop`` (the correct
+  end of a flight: ``send_stop_setpoint`` alone locks the vehicle until reboot), the supervisor's
+  emergency stop and external poses (``send_extpose(x, y, z, qx, qy, qz, qw)``, w last).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from repro.errors import ReproError
+from repro.fly.setpoint import Setpoint
+
+
+class LinkError(ReproError, RuntimeError):
+    """A vehicle cannot be reached, or cflib is missing."""
+
+
+_drivers_ready = False
+
+
+def _init_cflib():
+    global _drivers_ready
+    try:
+        import cflib.crtp
+    except ImportError as exc:
+        raise LinkError("cflib is not installed: pip install 'mracon-repro[fly]'") from exc
+    if not _drivers_ready:
+        cflib.crtp.init_drivers()
+        _drivers_ready = True
+    logging.getLogger("cflib").setLevel(logging.ERROR)  # its TOC cache warnings are not ours to show
+
+
+class SwarmLink:
+    """cflib connections to the vehicles at ``uris`` (index i is UAV i + 1)."""
+
+    def __init__(self, uris: list[str], *, connect_timeout_s: float = 10.0,
+                 log_variables: tuple[str, ...] = ("pm.vbat",), log_period_ms: int = 100):
+        _init_cflib()
+        from cflib.crazyflie import Crazyflie
+
+        self.uris = list(uris)
+        self.cfs = []
+        self.lost = [False] * len(uris)
+        self.lost_reason = [""] * len(uris)
+        self.values: list[dict[str, float]] = [{} for _ in uris]
+        self._lock = threading.Lock()
+        done = [threading.Event() for _ in uris]
+        failed: list[str | None] = [None] * len(uris)
+        try:
+            for i, uri in enumerate(self.uris):
+                cf = Crazyflie(rw_cache=None)
+                cf.fully_connected.add_callback(lambda _uri, e=done[i]: e.set())
+                cf.connection_failed.add_callback(lambda _uri, msg, i=i: (failed.__setitem__(i, msg), done[i].set()))
+                cf.connection_lost.add_callback(lambda _uri, msg, i=i: self._on_lost(i, msg))
+                self.cfs.append(cf)
+                cf.open_link(uri)
+            for i, uri in enumerate(self.uris):
+                if not done[i].wait(connect_timeout_s):
+                    raise LinkError(f"{uri}: not connected within {connect_timeout_s:g} s; expected a powered "
+                                    "Crazyflie on this address (check the radio dongle, channel and address)")
+                if failed[i] is not None:
+                    raise LinkError(f"{uri}: connection failed: {failed[i]}")
+            for i in range(len(self.uris)):
+                self._start_log(i, log_variables, log_period_ms)
+        except BaseException:
+            self.close()
+            raise
+
+    def _on_lost(self, i: int, msg: str) -> None:
+        with self._lock:
+            self.lost[i] = True
+            self.lost_reason[i] = str(msg)
+
+    def _start_log(self, i: int, variables, period_ms: int) -> None:
+        from cflib.crazyflie.log import LogConfig
+
+        conf = LogConfig(name="repro", period_in_ms=period_ms)
+        for v in variables:
+            conf.add_variable(v, "float")
+        self.cfs[i].log.add_config(conf)
+
+        def store(_ts, data, _conf, i=i):
+            with self._lock:
+                self.values[i].update(data)
+
+        conf.data_received_cb.add_callback(store)
+        conf.start()
+
+    def value(self, i: int, name: str) -> float | None:
+        """Latest logged value of ``name`` from vehicle i (None before the first log packet)."""
+        with self._lock:
+            return self.values[i].get(name)
+
+    def link_ok(self) -> list[bool]:
+        with self._lock:
+            return [not x for x in self.lost]
+
+    def send(self, i: int, sp: Setpoint) -> None:
+        if not self.lost[i]:
+            self.cfs[i].commander.send_setpoint(sp.roll_deg, sp.pitch_deg, sp.yawrate_dps, sp.thrust)
+
+    def unlock(self, i: int) -> None:
+        """The zero-thrust setpoint that releases the firmware's thrust lock."""
+        self.send(i, Setpoint(0.0, 0.0, 0.0, 0))
+
+    def notify_stop(self, i: int) -> None:
+        if not self.lost[i]:
+            self.cfs[i].commander.send_notify_setpoint_stop()
+
+    def emergency_stop(self, i: int) -> None:
+        if not self.lost[i]:
+            self.cfs[i].supervisor.send_emergency_stop()
+
+    def send_extpose(self, i: int, p, q_wxyz) -> None:
+        """Forward a motion-capture pose to the on-board estimator (cflib takes w last)."""
+        if not self.lost[i]:
+            w, x, y, z = (float(v) for v in q_wxyz)
+            self.cfs[i].extpos.send_extpose(float(p[0]), float(p[1]), float(p[2]), x, y, z, w)
+
+    def close(self) -> None:
+        for cf in self.cfs:
+            try:
+                cf.close_link()
+            except Exception:  # closing a dead link must not hide the error that brought us here
+                pass
+        self.cfs = []

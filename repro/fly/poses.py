@@ -1,0 +1,200 @@
+"""Pose sources shaped like ``motioncapture``: every ``read()`` returns the latest pose of each rigid body.
+
+A source maps subject name -> :class:`Pose` (time stamp on the flight clock, position [m], unit
+quaternion (w, x, y, z)). As in ``motioncapture``, an occluded body is simply missing; a pose may be
+old (the supervisor, not the source, decides what is stale). Three sources:
+
+- :class:`MocapSource` -- a real system through ``motioncapture`` (vicon, optitrack, qualisys, vrpn),
+  read in a background thread: with no server, vicon and optitrack block forever inside the
+  library, so the connection gets a deadline and ``read`` never waits on the network;
+- :class:`ReplaySource` -- a Vicon CSV (:func:`repro.vicon.read_vicon`) streamed as if live: at clock
+  time t it gives the log's sample at ``t_first + t``;
+- :class:`EmulatedSource` -- the poses of emulated Crazyflies (:mod:`repro.fly.emulator`), which it
+  steps to the clock's time.
+
+:class:`FaultyPoses` wraps any source to inject dropouts (body missing over an interval), NaN poses
+and jumps (a position offset for one sample), to test the supervisor on a stream.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from repro.errors import ReproError
+
+
+class MocapError(ReproError, RuntimeError):
+    """The motion-capture system cannot be reached or stopped delivering frames."""
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One rigid-body pose: ``t`` [s] on the flight clock, ``p`` (3,) [m], ``q`` (4,) unit (w, x, y, z)."""
+
+    t: float
+    p: np.ndarray
+    q: np.ndarray
+
+
+class MocapSource:
+    """A motion-capture system through ``motioncapture.connect(kind, {"hostname": host})``.
+
+    Parameters
+    ----------
+    kind : {"vicon", "optitrack", "qualisys", "vrpn"}
+    hostname : str
+    clock
+        The flight clock (poses are stamped with ``clock.now()`` on arrival).
+    connect_timeout_s : float
+        Deadline for the first frame [s]; past it, :class:`MocapError`.
+    """
+
+    def __init__(self, kind: str, hostname: str, clock, *, connect_timeout_s: float = 5.0):
+        try:
+            import motioncapture
+        except ImportError as exc:
+            raise MocapError("motioncapture is not installed: pip install 'mracon-repro[fly]'") from exc
+        self.kind, self.hostname, self.clock = kind, hostname, clock
+        self._latest: dict[str, Pose] = {}
+        self._lock = threading.Lock()
+        self._first = threading.Event()
+        self._error: BaseException | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, args=(motioncapture,), daemon=True,
+                                        name=f"mocap-{kind}")
+        self._thread.start()
+        if not self._first.wait(connect_timeout_s):
+            self._stop = True
+            raise MocapError(f"{kind} at {hostname!r}: no frame within {connect_timeout_s:g} s; expected a running, "
+                             "reachable motion-capture server")
+        if self._error is not None:
+            raise MocapError(f"{kind} at {hostname!r}: {self._error}") from self._error
+
+    def _run(self, motioncapture) -> None:
+        try:
+            mc = motioncapture.connect(self.kind, {"hostname": self.hostname})
+            while not self._stop:
+                mc.waitForNextFrame()
+                t = self.clock.now()
+                frame = {name: Pose(t, np.array(body.position, float),
+                                    np.array([body.rotation.w, body.rotation.x, body.rotation.y, body.rotation.z]))
+                         for name, body in mc.rigidBodies.items()}
+                with self._lock:
+                    self._latest.update(frame)
+                self._first.set()
+        except Exception as exc:  # reported on the next read, in the caller's thread
+            self._error = exc
+            self._first.set()
+
+    def read(self) -> dict[str, Pose]:
+        if self._error is not None:
+            raise MocapError(f"{self.kind} at {self.hostname!r}: stopped delivering frames ({self._error})")
+        with self._lock:
+            return dict(self._latest)
+
+    def close(self) -> None:
+        self._stop = True  # the thread is a daemon: a blocked library call cannot hold the process
+
+
+class ReplaySource:
+    """A Vicon CSV streamed as a live source on ``clock``.
+
+    At clock time t the source gives, for each subject, the log's latest sample at or before
+    ``t_first + t`` (stamped with that sample's time on the clock's axis); missing samples of the log
+    are missing bodies. Past the end of the log every body is missing (stale).
+    """
+
+    def __init__(self, path, clock, *, rotation: str = "helical"):
+        from repro.vicon import read_vicon
+
+        log = read_vicon(path, rotation=rotation)
+        self.clock = clock
+        self.rate_hz = float(log.rate_hz)
+        f = log.frames
+        self.subjects = list(log.subjects)
+        first = f["time_s"].min()
+        self._t = {}
+        self._pq = {}
+        for name in self.subjects:
+            rows = f[f["subject"] == name]
+            self._t[name] = rows["time_s"].to_numpy() - first
+            self._pq[name] = rows[["x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]].to_numpy(float)
+
+    def read(self) -> dict[str, Pose]:
+        now = self.clock.now()
+        out = {}
+        for name in self.subjects:
+            t = self._t[name]
+            k = int(np.searchsorted(t, now + 1e-9, side="right")) - 1
+            if k < 0 or k >= len(t) - 1 and now - t[-1] > 1.0 / self.rate_hz:
+                continue
+            row = self._pq[name][k]
+            if np.isnan(row).any():
+                continue  # occluded in the log
+            out[name] = Pose(float(t[k]), row[:3].copy(), row[3:].copy())
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+class EmulatedSource:
+    """Poses of emulated Crazyflies (subject name -> :class:`~repro.fly.emulator.EmulatedCrazyflie`),
+    each stepped to ``clock.now()`` before it is read."""
+
+    def __init__(self, firmwares: dict, clock):
+        self.firmwares = dict(firmwares)
+        self.clock = clock
+
+    def read(self) -> dict[str, Pose]:
+        now = self.clock.now()
+        out = {}
+        for name, fw in self.firmwares.items():
+            fw.advance_to(now)
+            p, q = fw.pose()
+            out[name] = Pose(now, p, q)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass
+class PoseFaults:
+    """Faults to inject into a pose stream (times on the flight clock [s]).
+
+    ``dropouts``: (subject, t_start, t_end) -- the body is missing over [t_start, t_end);
+    ``nans``: (subject, t_start, t_end) -- its pose is NaN over the interval;
+    ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m].
+    """
+
+    dropouts: list = field(default_factory=list)
+    nans: list = field(default_factory=list)
+    jumps: list = field(default_factory=list)
+
+
+class FaultyPoses:
+    """``source`` with :class:`PoseFaults` applied on ``clock``'s time."""
+
+    def __init__(self, source, faults: PoseFaults, clock):
+        self.source, self.faults, self.clock = source, faults, clock
+
+    def read(self) -> dict[str, Pose]:
+        now = self.clock.now()
+        out = self.source.read()
+        for name, t0, t1 in self.faults.dropouts:
+            if t0 <= now < t1:
+                out.pop(name, None)
+        for name, t0, t1 in self.faults.nans:
+            if t0 <= now < t1 and name in out:
+                out[name] = Pose(out[name].t, np.full(3, np.nan), np.full(4, np.nan))
+        for name, t0, t1, dp in self.faults.jumps:
+            if t0 <= now < t1 and name in out:
+                out[name] = Pose(out[name].t, out[name].p + np.asarray(dp, float), out[name].q)
+        return out
+
+    def close(self) -> None:
+        self.source.close()
