@@ -54,6 +54,7 @@ LOG_VARIABLES = (("pm", "vbat", "float"), ("stabilizer", "roll", "float"), ("sta
 #: parameter TOC: (group, name, type, read-only, default)
 PARAMETERS = (("emu", "mass", "float", True, 0.034), ("commander", "enHighLevel", "uint8_t", False, 0))
 
+_WAKE = object()
 _FIRMWARES: dict[str, EmulatedCrazyflie] = {}
 _registry_lock = threading.Lock()
 
@@ -337,9 +338,10 @@ def _driver_class():
                     self._error_cb(f"{self.uri}: emulated link lost")
                 return None
             try:
-                return self.fw.outbox.get(timeout=None if wait < 0 else wait) if wait else self.fw.outbox.get_nowait()
+                pk = self.fw.outbox.get(timeout=None if wait < 0 else wait) if wait else self.fw.outbox.get_nowait()
             except queue.Empty:
                 return None
+            return None if pk is _WAKE else pk
 
         def get_status(self):
             return "emulated"
@@ -352,6 +354,6 @@ def _driver_class():
                 return [[uri, ""] for uri in _FIRMWARES]
 
         def close(self):
-            pass
+            self.fw.outbox.put(_WAKE)  # cflib's receiving thread waits in receive_packet: let it see the close
 
     return EmuDriver

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 from repro.errors import ReproError
 from repro.fly.setpoint import Setpoint
@@ -25,6 +26,7 @@ class LinkError(ReproError, RuntimeError):
 
 
 _drivers_ready = False
+START_LOG_TIMEOUT_S = 2.0
 
 
 def _init_cflib():
@@ -94,6 +96,12 @@ class SwarmLink:
 
         conf.data_received_cb.add_callback(store)
         conf.start()
+        deadline = time.monotonic() + START_LOG_TIMEOUT_S  # cflib starts the block from its own thread
+        while not conf.started and time.monotonic() < deadline:
+            time.sleep(0.002)
+        if not conf.started:
+            raise LinkError(f"{self.uris[i]}: log block {list(variables)} not started within {START_LOG_TIMEOUT_S:g} s; "
+                            "expected these variables in the firmware's log TOC")
 
     def value(self, i: int, name: str) -> float | None:
         """Latest logged value of ``name`` from vehicle i (None before the first log packet)."""
