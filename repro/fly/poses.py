@@ -5,8 +5,8 @@ quaternion (w, x, y, z)). As in ``motioncapture``, an occluded body is simply mi
 old (the supervisor, not the source, decides what is stale). Three sources:
 
 - :class:`MocapSource` -- a real system through ``motioncapture`` (vicon, optitrack, qualisys, vrpn),
-  read in a background thread: with no server, vicon and optitrack block forever inside the
-  library, so the connection gets a deadline and ``read`` never waits on the network;
+  read in a child process: with no server, vicon and optitrack block forever inside the library
+  (holding the interpreter lock), so the connection gets a deadline and ``read`` never waits;
 - :class:`ReplaySource` -- a Vicon CSV (:func:`repro.vicon.read_vicon`) streamed as if live: at clock
   time t it gives the log's sample at ``t_first + t``;
 - :class:`EmulatedSource` -- the poses of emulated Crazyflies (:mod:`repro.fly.emulator`), which it
@@ -18,6 +18,7 @@ and jumps (a position offset for one sample), to test the supervisor on a stream
 
 from __future__ import annotations
 
+import sys
 import threading
 from dataclasses import dataclass, field
 
@@ -39,55 +40,88 @@ class Pose:
     q: np.ndarray
 
 
+def _mocap_worker(kind: str, hostname: str) -> int:
+    """Child process (``python -m repro.fly.poses KIND HOST``): one JSON line per frame on stdout,
+    ``{name: [x, y, z, qw, qx, qy, qz]}``, or ``{"error": message}`` before exiting."""
+    import json
+
+    try:
+        import motioncapture
+
+        mc = motioncapture.connect(kind, {"hostname": hostname})
+        while True:
+            mc.waitForNextFrame()
+            frame = {name: [float(v) for v in body.position] + [float(body.rotation.w), float(body.rotation.x),
+                                                                float(body.rotation.y), float(body.rotation.z)]
+                     for name, body in mc.rigidBodies.items()}
+            sys.stdout.write(json.dumps(frame) + "\n")
+            sys.stdout.flush()
+    except (BrokenPipeError, KeyboardInterrupt):
+        return 0
+    except Exception as exc:
+        sys.stdout.write(json.dumps({"error": f"{type(exc).__name__}: {exc}"}) + "\n")
+        sys.stdout.flush()
+        return 1
+
+
 class MocapSource:
     """A motion-capture system through ``motioncapture.connect(kind, {"hostname": host})``.
+
+    The library runs in a child process: with no server, its vicon and optitrack backends block
+    inside C++ *holding the interpreter lock*, so a thread with a deadline would hang the flight
+    too. The child writes one JSON line per frame (data only); a receiving thread stamps each frame
+    with ``clock.now()`` on arrival, and ``read`` never waits.
 
     Parameters
     ----------
     kind : {"vicon", "optitrack", "qualisys", "vrpn"}
     hostname : str
     clock
-        The flight clock (poses are stamped with ``clock.now()`` on arrival).
+        The flight clock.
     connect_timeout_s : float
-        Deadline for the first frame [s]; past it, :class:`MocapError`.
+        Deadline for the first frame [s]; past it the child is killed and :class:`MocapError` raised.
     """
 
     def __init__(self, kind: str, hostname: str, clock, *, connect_timeout_s: float = 5.0):
-        try:
-            import motioncapture
-        except ImportError as exc:
-            raise MocapError("motioncapture is not installed: pip install 'mracon-repro[fly]'") from exc
+        import importlib.util
+        import subprocess
+
+        if importlib.util.find_spec("motioncapture") is None:
+            raise MocapError("motioncapture is not installed: pip install 'mracon-repro[fly]'")
         self.kind, self.hostname, self.clock = kind, hostname, clock
         self._latest: dict[str, Pose] = {}
         self._lock = threading.Lock()
+        self._error: str | None = None
         self._first = threading.Event()
-        self._error: BaseException | None = None
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, args=(motioncapture,), daemon=True,
-                                        name=f"mocap-{kind}")
+        self._proc = subprocess.Popen([sys.executable, "-m", "repro.fly.poses", kind, hostname],
+                                      stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+        self._thread = threading.Thread(target=self._receive, daemon=True, name=f"mocap-{kind}")
         self._thread.start()
+        where = f"{kind} at {hostname!r}"
         if not self._first.wait(connect_timeout_s):
-            self._stop = True
-            raise MocapError(f"{kind} at {hostname!r}: no frame within {connect_timeout_s:g} s; expected a running, "
-                             "reachable motion-capture server")
+            self.close()
+            raise MocapError(f"{where}: no frame within {connect_timeout_s:g} s; expected a running, reachable "
+                             "motion-capture server")
         if self._error is not None:
-            raise MocapError(f"{kind} at {hostname!r}: {self._error}") from self._error
+            self.close()
+            raise MocapError(f"{where}: {self._error}")
 
-    def _run(self, motioncapture) -> None:
-        try:
-            mc = motioncapture.connect(self.kind, {"hostname": self.hostname})
-            while not self._stop:
-                mc.waitForNextFrame()
-                t = self.clock.now()
-                frame = {name: Pose(t, np.array(body.position, float),
-                                    np.array([body.rotation.w, body.rotation.x, body.rotation.y, body.rotation.z]))
-                         for name, body in mc.rigidBodies.items()}
-                with self._lock:
-                    self._latest.update(frame)
-                self._first.set()
-        except Exception as exc:  # reported on the next read, in the caller's thread
-            self._error = exc
+    def _receive(self) -> None:
+        import json
+
+        for line in self._proc.stdout:
+            msg = json.loads(line)
+            if "error" in msg and isinstance(msg["error"], str):
+                self._error = msg["error"]
+                break
+            t = self.clock.now()
+            poses = {name: Pose(t, np.array(v[:3], float), np.array(v[3:], float)) for name, v in msg.items()}
+            with self._lock:
+                self._latest.update(poses)
             self._first.set()
+        if self._error is None:
+            self._error = "the motion-capture reader stopped"
+        self._first.set()
 
     def read(self) -> dict[str, Pose]:
         if self._error is not None:
@@ -96,7 +130,9 @@ class MocapSource:
             return dict(self._latest)
 
     def close(self) -> None:
-        self._stop = True  # the thread is a daemon: a blocked library call cannot hold the process
+        if self._proc.poll() is None:
+            self._proc.kill()
+        self._proc.wait(timeout=5.0)
 
 
 class ReplaySource:
@@ -198,3 +234,7 @@ class FaultyPoses:
 
     def close(self) -> None:
         self.source.close()
+
+
+if __name__ == "__main__":
+    sys.exit(_mocap_worker(sys.argv[1], sys.argv[2]))
