@@ -23,7 +23,8 @@ def add_parser(sub):
                    help="props off: command each axis in turn and print stabilizer.* and ctrltarget.* read back")
     p.add_argument("--fast", action="store_true", help="emulated vehicles on a virtual clock (no waiting)")
     p.add_argument("--takeoff-s", type=float, default=3.0, help="take-off duration [s]")
-    p.add_argument("--out", required=True, help="flight directory (created; must not hold a flight log)")
+    p.add_argument("--out", help="flight directory (created; must not hold a flight log); required unless "
+                   "--check-signs")
     p.set_defaults(func=run)
 
 
@@ -42,6 +43,10 @@ def run(args) -> int:
         for line in check_signs(s, opts):
             print(line)
         return 0
+    if not args.out:
+        from repro.errors import ConfigError
+
+        raise ConfigError("--out: expected the flight directory to write the log to")
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:

@@ -139,10 +139,12 @@ class EmulatedCrazyflie:
             while self.t + self.h <= t + 1e-9:
                 u, _ = self._input()
                 on_ground = self.x[2] <= 1e-9 and u[0] <= self.params.g
+                psi = self.x[8]
                 x = self._plant.step(u[None, :], self.t)[0]
-                if x[2] < 0.0 or on_ground:  # the floor: no penetration, no sliding, level
+                if x[2] < 0.0 or on_ground:  # the floor: no penetration, no sliding, level, no turning
                     x[2] = max(x[2], 0.0)
                     x[3:8] = 0.0
+                    x[8] = psi
                     self._plant.reset(x[None, :])
                 self.x = x
                 self.t += self.h

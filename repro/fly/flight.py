@@ -123,7 +123,10 @@ def _pose_source(opts: FlightOptions, robots, fws, clock):
             raise ConfigError("--mocap sim: the emulated vehicles' poses need --link sim")
         src = EmulatedSource({r.name: fw for r, fw in zip(robots, fws, strict=True)}, clock)
     elif kind.startswith("replay:"):
-        src = ReplaySource(kind.split(":", 1)[1], clock)
+        path = Path(kind.split(":", 1)[1])
+        if not path.is_file():
+            raise ConfigError(f"--mocap replay:{path}: expected an existing Vicon CSV export, got no such file")
+        src = ReplaySource(path, clock)
         if missing := sorted({r.name for r in robots} - set(src.subjects)):
             raise ConfigError(f"--mocap {kind}: expected a subject for every robot, got none for {missing} "
                               f"(the log has {src.subjects})")

@@ -45,7 +45,7 @@ class SwarmLink:
     """cflib connections to the vehicles at ``uris`` (index i is UAV i + 1)."""
 
     def __init__(self, uris: list[str], *, connect_timeout_s: float = 10.0,
-                 log_variables: tuple[str, ...] = ("pm.vbat",), log_period_ms: int = 100):
+                 log_blocks: tuple[tuple[str, ...], ...] = (("pm.vbat",),), log_period_ms: int = 100):
         _init_cflib()
         from cflib.crazyflie import Crazyflie
 
@@ -72,7 +72,8 @@ class SwarmLink:
                 if failed[i] is not None:
                     raise LinkError(f"{uri}: connection failed: {failed[i]}")
             for i in range(len(self.uris)):
-                self._start_log(i, log_variables, log_period_ms)
+                for variables in log_blocks:  # a block carries at most 26 bytes of data: 6 floats
+                    self._start_log(i, variables, log_period_ms)
         except BaseException:
             self.close()
             raise

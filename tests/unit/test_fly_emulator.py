@@ -23,7 +23,7 @@ def vehicle(request):
     x0[2] = 1.0
     fw = emulator.EmulatedCrazyflie(f"emu://t{request.node.name}", PARAMS, H, x0)
     emulator.register(fw)
-    link = SwarmLink([fw.uri], log_variables=("pm.vbat", "stabilizer.roll"), log_period_ms=50)
+    link = SwarmLink([fw.uri], log_blocks=(("pm.vbat", "stabilizer.roll"),), log_period_ms=50)
     yield fw, link
     link.close()
     emulator.unregister(fw)

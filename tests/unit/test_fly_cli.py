@@ -1,0 +1,74 @@
+"""`repro fly` from the command line: a flight, the sign check, and one-line errors with exit status 2."""
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("cflib")
+
+from repro.cli import main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+TRIANGLE = str(ROOT / "configs/scenarios/fly_triangle.toml")
+
+
+def one_line_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("repro fly: error: ") and "\n" not in err and "Traceback" not in err
+    return err
+
+
+def test_emulated_flight_from_the_cli(tmp_path, capsys):
+    out = tmp_path / "flight"
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(f'extends = "{TRIANGLE}"\n[scenario]\nsnapshot_times = [0.0]\n[sim]\nduration = 2.0\n')
+    assert main(["fly", str(cfg), "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", "1",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fly_triangle: flew 40 ticks" in text and '"min_dij"' in text
+    for name in ("poses.csv", "commands.csv", "ticks.csv", "events.csv", "meta.json", "replay.toml", "run/run.npz"):
+        assert (out / name).is_file(), name
+    # the same directory again: refused, nothing overwritten
+    before = (out / "poses.csv").read_bytes()
+    assert "already holds a flight log" in one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "sim", "--link", "sim",
+                                                                   "--fast", "--out", str(out)])
+    assert (out / "poses.csv").read_bytes() == before
+
+
+def test_check_signs_reads_back_every_axis(capsys):
+    from repro.config import load_scenario
+    from repro.fly.flight import FlightOptions
+    from repro.fly.signs import check_signs
+
+    lines = check_signs(load_scenario(TRIANGLE), FlightOptions(), hold_s=0.15)
+    assert len(lines) == 9 and all("(agrees)" in ln for ln in lines), lines
+
+
+def test_bad_robots_file(tmp_path, capsys):
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[[robot]]\nname = "cf1"\nuav = 1\nuri = "radio://0/80/2M/E7E7E7E701"\nhover_trim = 70000\n')
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "vicon", "--link", "radio",
+                                  "--out", str(tmp_path / "o")])
+    assert f"{robots}: robot[0].hover_trim: expected a motor command, an integer in 1000..60000, got 70000" in err
+    robots.write_text("\n".join(f'[[robot]]\nname = "cf{i}"\nuav = {i}\nuri = "emu://{i}"' for i in (1, 2, 3)))
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "vicon", "--link", "radio",
+                                  "--out", str(tmp_path / "o")])
+    assert "robot[0].uri: --link radio expects a radio:// URI, got 'emu://1'" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--mocap", "sim", "--link", "radio"], "--robots: --link radio needs a robots file"),
+    (["--mocap", "kinect", "--link", "sim"], "--mocap: expected one of"),
+    (["--mocap", "vicon", "--link", "sim", "--fast"], "--fast: a virtual clock is for emulated vehicles only"),
+    (["--mocap", "replay:/nonexistent/log.csv", "--link", "sim"], "/nonexistent/log.csv"),
+])
+def test_impossible_options(tmp_path, capsys, argv, message):
+    assert message in one_line_error(capsys, ["fly", TRIANGLE, *argv, "--out", str(tmp_path / "o")])
+
+
+def test_simulated_faults_are_refused(tmp_path, capsys):
+    cfg = tmp_path / "noisy.toml"
+    cfg.write_text(f'extends = "{TRIANGLE}"\n[faults]\nposition_noise_std = 0.01\n')
+    err = one_line_error(capsys, ["fly", str(cfg), "--mocap", "sim", "--link", "sim", "--out", str(tmp_path / "o")])
+    assert "faults.position_noise_std: a flight takes no simulated faults" in err
