@@ -14,7 +14,7 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
-    p.add_argument("which", choices=["nmpc", "scale", "all", "render"],
+    p.add_argument("which", choices=["nmpc", "scale", "fly", "all", "render"],
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
@@ -111,6 +111,10 @@ def render_markdown(result: dict) -> str:
                           f"(<= 20 ms): {met}. Log-log slope of time against n: "
                           f"{_fmt(result['scale'].get('loglog_slope'), 2)}. Plot: `figures/bench_scale.png`."]
         lines.append("")
+    if "fly" in result:
+        from repro import bench_fly
+
+        lines.append(bench_fly.render_markdown(result["fly"]))
     return "\n".join(lines) + "\n"
 
 
@@ -144,6 +148,10 @@ def run(args) -> int:
             ns = (7, 25) if args.quick else (7, 25, 50, 100)
             result["scale"] = scale.scale_benchmark(ns=ns)
             scale.plot_scale(result["scale"], args.figures)
+    if args.which in ("fly", "all"):
+        from repro import bench_fly
+
+        result["fly"] = bench_fly.fly_benchmark(quick=args.quick)
     if args.which == "all":
         from repro import bench_suite
 

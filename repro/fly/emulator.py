@@ -32,6 +32,7 @@ import threading
 import numpy as np
 
 from repro.dynamics import QuadrotorParams
+from repro.fly.attitude import quaternion_from_euler
 from repro.fly.setpoint import THRUST_CLAMP, THRUST_DEAD, ThrustMap
 from repro.plant import ModelPlant
 
@@ -152,10 +153,8 @@ class EmulatedCrazyflie:
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) [m] and quaternion (w, x, y, z) of the vehicle now."""
-        from repro.replay import euler_zyx_to_quaternion
-
         with self._lock:
-            return self.x[:3].copy(), euler_zyx_to_quaternion(self.x[6:9])
+            return self.x[:3].copy(), quaternion_from_euler(self.x[6:9])
 
     def _log_value(self, name: str) -> float:
         roll, pitch, yawrate, c = self.wire

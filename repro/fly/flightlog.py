@@ -9,9 +9,10 @@ Files in the flight directory (all CSV, one header row unless stated):
 - ``commands.csv`` -- ``t_s, uav, mode, T_mps2, phi_ref_rad, theta_ref_rad, psi_dot_ref_rad_s, roll_deg,
   pitch_deg, yawrate_dps, thrust``: the model input each vehicle was given (after the supervisor) and
   the setpoint sent for it (thrust 0 under ``--dry-run``). This is the input log for identification.
-- ``ticks.csv`` -- ``k, t_s, period_s, compute_s, late``: the loop's timing: tick start on the flight
-  clock, time since the previous tick start, controller time (pose read to command), and whether the
-  commands left after the next tick's start (a missed deadline).
+- ``ticks.csv`` -- ``k, t_s, period_s, compute_s, compute_cpu_s, late``: the loop's timing: tick start
+  on the flight clock, time since the previous tick start, controller time (pose read to command) in
+  wall time and in the loop thread's CPU time (their gap is time lost to other threads and processes),
+  and whether the commands left after the next tick's start (a missed deadline).
 - ``events.csv`` -- ``t_s, uav, kind, detail``: every supervisor decision (uav 0: all vehicles).
 
 Lines are flushed to the OS at every write (a crash of the process loses nothing; a power cut may
@@ -30,7 +31,7 @@ from repro.fly.supervisor import Event
 
 COMMAND_COLUMNS = ("t_s", "uav", "mode", "T_mps2", "phi_ref_rad", "theta_ref_rad", "psi_dot_ref_rad_s",
                    "roll_deg", "pitch_deg", "yawrate_dps", "thrust")
-TICK_COLUMNS = ("k", "t_s", "period_s", "compute_s", "late")
+TICK_COLUMNS = ("k", "t_s", "period_s", "compute_s", "compute_cpu_s", "late")
 EVENT_COLUMNS = ("t_s", "uav", "kind", "detail")
 
 
@@ -99,8 +100,8 @@ class FlightLog:
         self._commands.row([_g(t), uav, mode] + [_g(float(v)) for v in u]
                            + [_g(sp.roll_deg), _g(sp.pitch_deg), _g(sp.yawrate_dps), sp.thrust])
 
-    def tick_row(self, k: int, t: float, period: float, compute: float, late: bool) -> None:
-        self._ticks.row([k, _g(t), _g(period), _g(compute), int(late)])
+    def tick_row(self, k: int, t: float, period: float, compute: float, compute_cpu: float, late: bool) -> None:
+        self._ticks.row([k, _g(t), _g(period), _g(compute), _g(compute_cpu), int(late)])
 
     def events(self, events: list[Event]) -> None:
         for e in events:
@@ -119,3 +120,18 @@ def read_commands(path) -> dict[str, np.ndarray]:
 
     df = pd.read_csv(path)
     return {c: df[c].to_numpy() for c in COMMAND_COLUMNS}
+
+
+def hover_trim(commands_path, uav: int, *, t_from: float, t_to: float | None = None) -> tuple[int, int]:
+    """Measured hover trim of ``uav`` from a hover flight's ``commands.csv``: the median motor command it
+    was sent in mode FLY over [t_from, t_to] [s] (a steady hover needs F(c) = m g whatever the assumed
+    thrust map, so the command itself is the trim). Returns (trim, number of samples)."""
+    c = read_commands(commands_path)
+    sel = (c["uav"] == uav) & (c["mode"] == "FLY") & (c["t_s"] >= t_from)
+    if t_to is not None:
+        sel &= c["t_s"] <= t_to
+    if not sel.any():
+        from repro.errors import DataFormatError
+
+        raise DataFormatError(f"{commands_path}: no FLY command of UAV {uav} in [{t_from}, {t_to}] s")
+    return int(round(float(np.median(c["thrust"][sel])))), int(sel.sum())

@@ -22,6 +22,7 @@ import numpy as np
 from repro import faults
 from repro.dynamics import QuadrotorParams
 from repro.errors import ReproError
+from repro.fly.attitude import euler_from_quaternion
 from repro.fly.flightlog import FlightLog
 from repro.fly.setpoint import Limits, Setpoint, to_setpoint
 from repro.fly.supervisor import Mode, Supervisor, battery_check
@@ -89,13 +90,12 @@ class CrazyfliePlant:
         self._tick_start = 0.0
         self._actual_start = 0.0
         self._read_wall = time.perf_counter()
+        self._read_cpu = time.thread_time()
         self._estopped: set[int] = set()
 
     # ---------------------------------------------------------------- measurement
     def _read(self) -> np.ndarray:
         """Poses -> supervisor -> measured state (n, 9); logs the tick's poses and events."""
-        from repro.replay import quaternion_to_euler_zyx
-
         t = self.clock.now()
         got = self.poses.read()
         events = self.sup.update(t, [got.get(r.name) for r in self.robots], self.link.link_ok())
@@ -117,11 +117,12 @@ class CrazyfliePlant:
             elif prev is None:
                 self._prev[i] = pose
             self._x[i, :3] = pose.p
-            self._x[i, 6:9] = quaternion_to_euler_zyx(pose.q)
+            self._x[i, 6:9] = euler_from_quaternion(pose.q)
             if self.extpose and fresh[i] is not None:
                 self.link.send_extpose(i, pose.p, pose.q)
         self.log.pose_row(self.k, fresh)
         self._read_wall = time.perf_counter()
+        self._read_cpu = time.thread_time()
         return self._x.copy()
 
     # ---------------------------------------------------------------- commands
@@ -150,13 +151,14 @@ class CrazyfliePlant:
         """Send ``inputs`` (n, 4) for tick k, log the timing, wait for tick k + 1, measure."""
         t = self._actual_start
         compute = time.perf_counter() - self._read_wall
+        compute_cpu = time.thread_time() - self._read_cpu
         for i in range(self.n_agents):
             self._command(i, inputs[i], t)
         deadline = self._tick_start + self.h
         late = self.clock.now() > deadline
         self.clock.sleep_until(deadline)
         now = self.clock.now()
-        self.log.tick_row(self.k, self._actual_start, now - self._actual_start, compute, late)
+        self.log.tick_row(self.k, self._actual_start, now - self._actual_start, compute, compute_cpu, late)
         self._actual_start = now
         self._tick_start = max(deadline, now) if late else deadline
         self.k += 1

@@ -81,8 +81,8 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
     assert ev.kind.iloc[-1] == "notify_stop"
 
 
-def test_flight_log_replays_to_the_same_metrics(triangle_flight):
-    s, out, res = triangle_flight
+def assert_log_replays_to_the_run(s, out, res):
+    """``repro replay`` of the flight's poses.csv gives the run's states and metrics."""
     r = replay.replay(out / "poses.csv", out / "replay.toml", controller=False)
     K = len(res.result.t)
     st = r.states
@@ -90,7 +90,7 @@ def test_flight_log_replays_to_the_same_metrics(triangle_flight):
     # positions: written with 10 significant digits in mm (|p| < 2 m -> < 2e-10 m), no interpolation on the grid
     np.testing.assert_allclose(st.x[:K, :, :3], res.result.x[:, :, :3], atol=1e-8)
     mf = analysis.run_metrics(s, res.result.t, res.result.x, None, None, res.result.phase)
-    for name in ("min_dij", "eps_f", "eps_f_per_edge", "max_pair_offset_error"):
+    for name in ("min_dij", "min_dim", "eps_f", "eps_f_per_edge", "max_pair_offset_error"):
         np.testing.assert_allclose(getattr(r.metrics, name)[:K], getattr(mf, name), atol=1e-8, err_msg=name)
     # velocities: the flight differences the last two poses, the replay fits a 0.25 s Savitzky-Golay window.
     # Both estimate v inside that window, so they differ by at most the velocity's own change over it
@@ -100,6 +100,27 @@ def test_flight_log_replays_to_the_same_metrics(triangle_flight):
     assert np.abs(st.x[:K, :, 3:6] - v).max() <= swing
     for name in ("eps_v", "speed"):
         assert np.abs(getattr(r.metrics, name)[:K] - getattr(mf, name)).max() <= 2 * swing, name
+
+
+def test_flight_log_replays_to_the_same_metrics(triangle_flight):
+    assert_log_replays_to_the_run(*triangle_flight)
+
+
+@pytest.mark.slow
+def test_seven_uav_hexagon_flight_end_to_end_and_replayed(tmp_path):
+    """The paper's hardware flight (7 Crazyflies, 0.8 m hexagon past a pole, 30 s), emulated (~1 min)."""
+    s = load_scenario(ROOT / "configs/scenarios/hardware.toml")
+    out = tmp_path / "hexagon"
+    res = fly(s, out, FlightOptions(fast=True))
+    assert res.completed, res.message
+    summary = analysis.summarize(s, res.result)
+    assert summary["min_dij"] > 1.0 and summary["min_dim"] > 0.0  # no pair inside an ellipsoid, the pole missed
+    assert summary["final_eps_f_per_edge"] < 0.01 and summary["failed_solves"] == 0
+    f = pose_frames(out)
+    p = np.stack([f[f.subject == f"cf{i}"][["x_m", "y_m", "z_m"]].to_numpy() for i in range(1, 8)], axis=1)
+    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+    assert np.nanmin(d[:, *np.triu_indices(7, 1)]) > 2 * s.scenario.r_uav
+    assert_log_replays_to_the_run(s, out, res)
 
 
 def test_stale_mocap_descends_that_vehicle_and_the_others_fly_on(tmp_path):
