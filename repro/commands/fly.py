@@ -11,7 +11,7 @@ from __future__ import annotations
 
 def add_parser(sub):
     p = sub.add_parser("fly", help="fly a scenario on Crazyflies (real, or emulated with --link sim)")
-    p.add_argument("scenario", help="scenario TOML file (e.g. configs/scenarios/fly_triangle.toml)")
+    p.add_argument("scenario", help="scenario TOML file (e.g. configs/fly/triangle.toml)")
     p.add_argument("--robots", help="ROBOTS.toml: subject name, UAV id, cflib URI and thrust map per vehicle "
                    "(default with --link sim: one emulated vehicle per UAV)")
     p.add_argument("--mocap", required=True, help="pose source: vicon, optitrack, qualisys, vrpn, replay:LOG.csv "

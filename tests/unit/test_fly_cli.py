@@ -9,7 +9,7 @@ pytest.importorskip("cflib")
 from repro.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-TRIANGLE = str(ROOT / "configs/scenarios/fly_triangle.toml")
+TRIANGLE = str(ROOT / "configs/fly/triangle.toml")
 
 
 def one_line_error(capsys, argv):

@@ -21,7 +21,7 @@ from repro.fly.supervisor import SafetyLimits  # noqa: E402
 from repro.vicon import read_vicon, write_vicon  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-TRIANGLE = ROOT / "configs/scenarios/fly_triangle.toml"
+TRIANGLE = ROOT / "configs/fly/triangle.toml"
 
 
 def short(duration=3.0):
@@ -66,7 +66,7 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
     K = int(round(s.sim.duration / s.nmpc.h))
     assert res.result.x.shape == (K + 1, 3, 9)
     # every setpoint went through cflib's Commander into the fake firmware's decoder
-    assert all(fw.setpoints >= K for fw in res.emulators)
+    assert all(fw.setpoints >= K and fw.extposes >= K for fw in res.emulators)  # and mocap reached the estimator
     # no collision: independent check on the logged poses (every frame, take-off and landing included)
     f = pose_frames(out)
     p = np.stack([f[f.subject == n][["x_m", "y_m", "z_m"]].to_numpy() for n in ("cf1", "cf2", "cf3")], axis=1)

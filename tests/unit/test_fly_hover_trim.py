@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_hover_trim_from_a_hover_flight(tmp_path):
-    s = load_scenario(ROOT / "configs/scenarios/fly_hover.toml", overrides=["sim.duration=6.0",
+    s = load_scenario(ROOT / "configs/fly/hover.toml", overrides=["sim.duration=6.0",
                                                                          "scenario.snapshot_times=[0.0]"])
     assumed = ThrustMap()
     strong = ThrustMap(coeffs=(0.0, 0.0, assumed.coeffs[2] * 1.1))
