@@ -90,7 +90,8 @@ def safety_limits(s: Scenario) -> SafetyLimits:
     return SafetyLimits(geofence_min=(float(lo[0]), float(lo[1]), -0.1), geofence_max=tuple(float(v) for v in hi))
 
 
-def _robots(s: Scenario, opts: FlightOptions) -> list[Robot]:
+def robots_for(s: Scenario, opts: FlightOptions) -> list[Robot]:
+    """The robots of a flight: the robots file, or with ``--link sim`` one emulated vehicle per UAV."""
     if opts.link not in LINKS:
         raise ConfigError(f"--link: expected one of {list(LINKS)}, got {opts.link!r}")
     if opts.robots is not None:
@@ -100,7 +101,9 @@ def _robots(s: Scenario, opts: FlightOptions) -> list[Robot]:
     return emulated_robots(s.n_agents)
 
 
-def _emulators(s: Scenario, robots: list[Robot], em: Emulation):
+def make_emulators(s: Scenario, robots: list[Robot], em: Emulation) -> list:
+    """One registered :class:`~repro.fly.emulator.EmulatedCrazyflie` per robot, at (or below) its UAV's
+    initial position; the caller unregisters them."""
     from repro.fly import emulator
 
     fws = []
@@ -172,7 +175,7 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
     from repro.simulate import simulate
 
     _check_scenario(s)
-    robots = _robots(s, opts)
+    robots = robots_for(s, opts)
     if opts.fast and (opts.link != "sim" or opts.mocap in MOCAP_KINDS):
         raise ConfigError("--fast: a virtual clock is for emulated vehicles only; expected --link sim and "
                           "--mocap sim or replay:LOG")
@@ -181,7 +184,7 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
     if (out / "poses.csv").exists():
         raise ConfigError(f"{out}: already holds a flight log (poses.csv); expected a new directory")
     clock = VirtualClock() if opts.fast else WallClock()
-    fws = _emulators(s, robots, opts.emulation) if opts.link == "sim" else []
+    fws = make_emulators(s, robots, opts.emulation) if opts.link == "sim" else []
     link = poses = log = None
     try:
         poses = _pose_source(opts, robots, fws, clock)

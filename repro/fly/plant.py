@@ -31,6 +31,8 @@ from repro.fly.supervisor import Mode, Supervisor, battery_check
 #: after the take-off ramp, hold the initial positions until within this distance [m] (at most TAKEOFF_SETTLE_S)
 TAKEOFF_TOLERANCE_M = 0.05
 TAKEOFF_SETTLE_S = 5.0
+#: wall-time poll period while the pre-flight waits for battery readings and poses [s]
+PREFLIGHT_POLL_S = 0.02
 
 
 class TakeoffRefused(ReproError, RuntimeError):
@@ -92,12 +94,20 @@ class CrazyfliePlant:
         self._read_wall = time.perf_counter()
         self._read_cpu = time.thread_time()
         self._estopped: set[int] = set()
+        self._mocap_lost = False
+        self._aborting = False
 
     # ---------------------------------------------------------------- measurement
     def _read(self) -> np.ndarray:
         """Poses -> supervisor -> measured state (n, 9); logs the tick's poses and events."""
         t = self.clock.now()
-        got = self.poses.read()
+        try:
+            got = self.poses.read()
+        except ReproError as exc:  # the motion-capture system died: no poses, so every vehicle goes stale
+            if not self._mocap_lost:
+                self._mocap_lost = True
+                self.log.events([_event(t, "mocap_lost", str(exc))])
+            got = {}
         events = self.sup.update(t, [got.get(r.name) for r in self.robots], self.link.link_ok())
         self.log.events(events)
         for e in events:
@@ -191,16 +201,21 @@ class CrazyfliePlant:
     def _preflight(self) -> None:
         """Unlock thrust, wait for every vehicle's battery reading and pose; refuse take-off if not."""
         wall_deadline = time.perf_counter() + self.battery_wait_s
+        for i in range(self.n_agents):
+            self.link.unlock(i)
+        self.clock.sleep_until(self.clock.now() + self.h)  # one tick: the firmwares' log blocks report
         while True:
-            for i in range(self.n_agents):
-                self.link.unlock(i)
-            self.clock.sleep_until(self.clock.now() + self.h)
             got = self.poses.read()
             volts = [self.link.value(i, "pm.vbat") for i in range(self.n_agents)]
             missing = [r.name for r in self.robots if r.name not in got]
             if (all(v is not None for v in volts) and not missing) or time.perf_counter() > wall_deadline:
                 break
-            time.sleep(0.005)  # give cflib's receiving thread the processor
+            # wait in wall time for cflib's receiving threads (a virtual clock does not move meanwhile, so an
+            # emulated flight starts at the same flight time whatever the machine's load), and keep the
+            # firmwares' setpoint watchdog fed with zero-thrust setpoints
+            time.sleep(PREFLIGHT_POLL_S)
+            for i in range(self.n_agents):
+                self.link.unlock(i)
         refused = battery_check(volts, [r.min_battery_v for r in self.robots])
         if missing:
             refused.append(_event(0.0, "takeoff_refused", f"no pose for {missing}"))
@@ -221,8 +236,7 @@ class CrazyfliePlant:
 
     def freeze(self, i: int, x: np.ndarray) -> None:
         """A real vehicle cannot be frozen: it lands instead (the loop's dropout fault)."""
-        self.sup._set(i, Mode.LAND, self.clock.now(), "land", "dropout fault", events := [])
-        self.log.events(events)
+        self.log.events(self.sup.land(i, self.clock.now(), "dropout fault"))
 
     def close(self) -> None:
         """Land what still flies (short descent), notify-stop every firmware, close link and log."""
@@ -234,13 +248,11 @@ class CrazyfliePlant:
             if exc is not None and not isinstance(exc, FlightEnded):
                 why = "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
                 self.log.events(self.sup.abort(self.clock.now(), why))
+                self._aborting = True
             else:
                 # the scenario's end: whatever still flies lands
-                ev = []
                 for i in range(self.n_agents):
-                    if self.sup.modes[i] == Mode.FLY:
-                        self.sup._set(i, Mode.LAND, self.clock.now(), "land", "end of the scenario", ev)
-                self.log.events(ev)
+                    self.log.events(self.sup.land(i, self.clock.now(), "end of the scenario"))
             self._wind_down()
         finally:
             for i in range(self.n_agents):
@@ -256,7 +268,7 @@ class CrazyfliePlant:
         budget = max(lim.abort_descent_s, max(self._x[:, 2].max(), 0.0) / lim.land_speed_mps + 3.0)
         end = self.clock.now() + budget
         while not self.sup.done and self.clock.now() < end:
-            if any(m == Mode.DESCEND for m in self.sup.modes) and all(
+            if self._aborting and all(
                     m in (Mode.DESCEND, Mode.STOP, Mode.LOST) for m in self.sup.modes) and \
                     self.clock.now() - max(self.sup.since) >= lim.abort_descent_s:
                 break  # the short descent of an abort is over

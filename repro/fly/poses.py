@@ -94,7 +94,8 @@ class MocapSource:
         self._error: str | None = None
         self._first = threading.Event()
         self._proc = subprocess.Popen([sys.executable, "-m", "repro.fly.poses", kind, hostname],
-                                      stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+                                      stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      text=True)  # errors come back as JSON; a killed child only prints noise
         self._thread = threading.Thread(target=self._receive, daemon=True, name=f"mocap-{kind}")
         self._thread.start()
         where = f"{kind} at {hostname!r}"

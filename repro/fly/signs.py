@@ -27,11 +27,11 @@ HOLD_S = 1.0
 def check_signs(s: Scenario, opts, *, hold_s: float = HOLD_S) -> list[str]:
     """Command each axis of each vehicle for ``hold_s`` seconds [wall]; one report line per axis."""
     from repro.fly import emulator
-    from repro.fly.flight import _emulators, _robots
+    from repro.fly.flight import make_emulators, robots_for
     from repro.fly.link import SwarmLink
 
-    robots = _robots(s, opts)
-    fws = _emulators(s, robots, opts.emulation) if opts.link == "sim" else []
+    robots = robots_for(s, opts)
+    fws = make_emulators(s, robots, opts.emulation) if opts.link == "sim" else []
     g = s.model.params().g
     lines = []
     link = None

@@ -176,6 +176,13 @@ class Supervisor:
         z = max(p0[2] - self.limits.land_speed_mps * (t - self.since[i]), 0.0)
         return np.array([p0[0], p0[1], z])
 
+    def land(self, i: int, t: float, reason: str) -> list[Event]:
+        """Vehicle ``i`` lands (if it still flies): the end of the scenario, a dropout fault."""
+        events: list[Event] = []
+        if self.modes[i] == Mode.FLY:
+            self._set(i, Mode.LAND, t, "land", reason, events)
+        return events
+
     def abort(self, t: float, reason: str) -> list[Event]:
         """Every vehicle still flying or landing descends briefly (Ctrl-C, an exception)."""
         events = [Event(t, 0, "abort", reason)]

@@ -153,6 +153,25 @@ def test_nan_and_jumping_poses_are_rejected_and_the_flight_goes_on(tmp_path):
     assert np.isfinite(cf3[~faulty]).all()
 
 
+def test_motion_capture_dying_mid_flight_descends_everything(tmp_path, monkeypatch):
+    from repro.fly import poses
+
+    real = poses.EmulatedSource.read
+
+    def dying(self):
+        if self.clock.now() >= 1.0:
+            raise poses.MocapError("vicon at 'host': stopped delivering frames (test)")
+        return real(self)
+
+    monkeypatch.setattr(poses.EmulatedSource, "read", dying)
+    out = tmp_path / "mocap"
+    res = fly(short(), out, in_air())
+    ev = events(out)
+    assert list(ev[ev.kind == "mocap_lost"].detail) == ["vicon at 'host': stopped delivering frames (test)"]
+    assert sorted(ev[ev.kind == "descend"].uav) == [1, 2, 3] and sorted(ev[ev.kind == "stop"].uav) == [1, 2, 3]
+    assert ev.kind.iloc[-1] == "notify_stop"
+
+
 def test_leaving_the_geofence_stops_it_and_lands_the_others(tmp_path):
     out = tmp_path / "fence"
     s = short(6.0)

@@ -95,7 +95,7 @@ def test_lost_link_lands_the_others():
 def test_landing_ends_below_the_landed_height():
     sup = Supervisor(1, LIM)
     run(sup, 0.0, [pose(0.0, [0, 0, 1])])
-    sup._set(0, Mode.LAND, 0.0, "land", "test", [])
+    assert kinds(sup.land(0, 0.0, "test")) == [(1, "land")]
     for k, z in enumerate(np.linspace(1.0, 0.06, 20)):
         assert run(sup, 0.05 * k, [pose(0.05 * k, [0, 0, z])]) == []
     ev = run(sup, 1.0, [pose(1.0, [0, 0, 0.04])])
