@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("cflib")
 
-from repro import analysis, replay  # noqa: E402
+from repro import analysis  # noqa: E402
 from repro.config import load_scenario  # noqa: E402
 from repro.fly import emulator  # noqa: E402
 from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
@@ -18,6 +18,7 @@ from repro.fly.plant import TakeoffRefused  # noqa: E402
 from repro.fly.poses import PoseFaults, ReplaySource  # noqa: E402
 from repro.fly.clock import VirtualClock  # noqa: E402
 from repro.fly.supervisor import SafetyLimits  # noqa: E402
+from repro.replay import replay as replay_log  # noqa: E402
 from repro.vicon import read_vicon, write_vicon  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,7 +84,7 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
 
 def assert_log_replays_to_the_run(s, out, res):
     """``repro replay`` of the flight's poses.csv gives the run's states and metrics."""
-    r = replay.replay(out / "poses.csv", out / "replay.toml", controller=False)
+    r = replay_log(out / "poses.csv", out / "replay.toml", controller=False)
     K = len(res.result.t)
     st = r.states
     np.testing.assert_allclose(st.t[:K], res.result.t, atol=1e-9)
