@@ -1,0 +1,19 @@
+"""`repro bench fly`: the statistics are those of the loop's own tick record (structure only, never timing)."""
+
+import pytest
+
+pytest.importorskip("cflib")
+
+from repro.bench_fly import fly_benchmark, render_markdown  # noqa: E402
+
+
+def test_quick_fly_benchmark_reports_every_formation_tick(repo_root, monkeypatch):
+    monkeypatch.chdir(repo_root)
+    r = fly_benchmark(quick=True)
+    assert (r["n_agents"], r["rate_hz"], r["ticks"]) == (7, 20.0, 40)
+    assert 0 <= r["missed_deadlines"] <= r["ticks"]
+    for q in ("period", "jitter", "compute", "compute_cpu"):
+        assert 0.0 <= r[f"{q}_p50_ms"] <= r[f"{q}_p95_ms"] <= r[f"{q}_max_ms"]
+    assert r["period_max_ms"] >= 50.0 - 1e-6  # the fixed-rate loop never starts a tick early (wall clock)
+    text = render_markdown(r)
+    assert text.startswith("## Flight loop timing (`repro bench fly`)") and f"of {r['ticks']}." in text
