@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import queue
+import socket
 import struct
 import threading
 
@@ -290,6 +291,57 @@ class EmulatedCrazyflie:
         """Emulate a lost radio link: nothing goes through any more (the driver reports the error)."""
         with self._lock:
             self.link_up = False
+
+
+class UdpFirmwareServer:
+    """Serves one :class:`EmulatedCrazyflie` to cflib's own UDP driver on 127.0.0.1 (loopback only).
+
+    A datagram is one CRTP packet, header byte then payload, both ways (cflib's ``UdpDriver``); the
+    vehicle's URI is :attr:`uri`, ``udp://127.0.0.1:<port>`` with a free port chosen by the OS.
+    """
+
+    def __init__(self, fw: EmulatedCrazyflie, port: int = 0):
+        self.fw = fw
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(("127.0.0.1", port))
+        self._sock.settimeout(0.05)
+        self.port = self._sock.getsockname()[1]
+        self.uri = f"udp://127.0.0.1:{self.port}"
+        self._peer = None
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=f, daemon=True, name=f"emu-udp-{self.port}")
+                         for f in (self._receive, self._send)]
+        for t in self._threads:
+            t.start()
+
+    def _receive(self) -> None:
+        from cflib.crtp.crtpstack import CRTPPacket
+
+        while not self._stop.is_set():
+            try:
+                data, self._peer = self._sock.recvfrom(64)
+            except (TimeoutError, OSError):
+                continue
+            if data:
+                self.fw.handle(CRTPPacket(data[0], data[1:]))
+
+    def _send(self) -> None:
+        while not self._stop.is_set():
+            try:
+                pk = self.fw.outbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if pk is not _WAKE and self._peer is not None:
+                try:
+                    self._sock.sendto(bytes([pk.header]) + bytes(pk.data), self._peer)
+                except OSError:
+                    pass  # the client went away; cflib sees silence, as with a real vehicle
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self._sock.close()
 
 
 def register(fw: EmulatedCrazyflie) -> None:

@@ -39,13 +39,15 @@ class Emulation:
 
     ``thrust``: their true motor map (default: the robot's assumed one); ``battery_v`` [V]; ``yaw_sign``:
     the emulated firmware's yaw-rate convention; ``on_ground``: start on the floor below the initial
-    positions (then the flight takes off) or at them.
+    positions (then the flight takes off) or at them; ``transport``: ``"driver"`` (cflib's driver list,
+    ``emu://``) or ``"udp"`` (cflib's own UDP driver to the firmwares served on 127.0.0.1).
     """
 
     thrust: ThrustMap | None = None
     battery_v: float = 4.1
     yaw_sign: float = -1.0
     on_ground: bool = True
+    transport: str = "driver"
 
 
 @dataclass
@@ -184,11 +186,19 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
     if (out / "poses.csv").exists():
         raise ConfigError(f"{out}: already holds a flight log (poses.csv); expected a new directory")
     clock = VirtualClock() if opts.fast else WallClock()
+    if opts.emulation.transport not in ("driver", "udp"):
+        raise ConfigError(f"emulation.transport: expected 'driver' or 'udp', got {opts.emulation.transport!r}")
     fws = make_emulators(s, robots, opts.emulation) if opts.link == "sim" else []
+    servers = []
+    if fws and opts.emulation.transport == "udp":
+        from repro.fly.emulator import UdpFirmwareServer
+
+        servers = [UdpFirmwareServer(fw) for fw in fws]
+    uris = [srv.uri for srv in servers] if servers else [r.uri for r in robots]
     link = poses = log = None
     try:
         poses = _pose_source(opts, robots, fws, clock)
-        link = SwarmLink([r.uri for r in robots])
+        link = SwarmLink(uris)
         h = s.nmpc.h
         results.atomic_write_json(out / "meta.json", {
             "scenario": s.name, "source": str(s.source), "config": s.to_dict(), "seed": s.scenario.seed,
@@ -223,3 +233,5 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
 
         for fw in fws:
             emulator.unregister(fw)
+        for srv in servers:
+            srv.close()

@@ -29,9 +29,9 @@ def short(duration=3.0):
     return load_scenario(TRIANGLE, overrides=[f"sim.duration={duration}", "scenario.snapshot_times=[0.0]"])
 
 
-def in_air(**kw):
+def in_air(transport="driver", **kw):
     """Emulated vehicles that start hovering at the initial positions (no take-off: short tests)."""
-    return FlightOptions(fast=True, takeoff_s=0.0, emulation=Emulation(on_ground=False), **kw)
+    return FlightOptions(fast=True, takeoff_s=0.0, emulation=Emulation(on_ground=False, transport=transport), **kw)
 
 
 def events(out):
@@ -122,6 +122,19 @@ def test_seven_uav_hexagon_flight_end_to_end_and_replayed(tmp_path):
     d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
     assert np.nanmin(d[:, *np.triu_indices(7, 1)]) > 2 * s.scenario.r_uav
     assert_log_replays_to_the_run(s, out, res)
+
+
+def test_the_same_flight_through_cflibs_udp_driver_on_loopback(tmp_path):
+    """cflib's own UdpDriver (real sockets, 127.0.0.1) to the emulated firmwares flies the same formation as
+    the in-process driver. Not bit for bit: on the virtual clock a datagram often reaches the firmware after
+    the physics step it was meant for (from the unlock on: the vehicle then falls for a tick), so the two
+    flights differ by centimetres (1-10 cm seen over 2 s)."""
+    s = short(2.0)
+    runs = [fly(s, tmp_path / t, in_air(transport=t)) for t in ("driver", "udp")]
+    assert all(r.completed for r in runs)
+    assert all(fw.setpoints >= 40 for fw in runs[1].emulators)
+    assert np.abs(runs[1].result.x[:, :, :3] - runs[0].result.x[:, :, :3]).max() < 0.25
+    assert analysis.summarize(s, runs[1].result)["min_dij"] > 1.0
 
 
 def test_stale_mocap_descends_that_vehicle_and_the_others_fly_on(tmp_path):
