@@ -44,8 +44,10 @@ def fly_benchmark(quick: bool = False, config: str = HARDWARE) -> dict:
     jitter = np.abs(period - h)
     return {"scenario": s.name, "n_agents": s.n_agents, "h_s": h, "rate_hz": 1.0 / h, "ticks": int(len(t)),
             "completed": bool(res.completed),
-            "period_p50_ms": _pct(period, 50), "period_p95_ms": _pct(period, 95), "period_max_ms": float(period.max()) * 1e3,
-            "jitter_p50_ms": _pct(jitter, 50), "jitter_p95_ms": _pct(jitter, 95), "jitter_max_ms": float(jitter.max()) * 1e3,
+            "period_p50_ms": _pct(period, 50), "period_p95_ms": _pct(period, 95),
+            "period_max_ms": float(period.max()) * 1e3,
+            "jitter_p50_ms": _pct(jitter, 50), "jitter_p95_ms": _pct(jitter, 95),
+            "jitter_max_ms": float(jitter.max()) * 1e3,
             "compute_p50_ms": _pct(t.compute_s, 50), "compute_p95_ms": _pct(t.compute_s, 95),
             "compute_max_ms": float(t.compute_s.max()) * 1e3,
             "compute_cpu_p50_ms": _pct(t.compute_cpu_s, 50), "compute_cpu_p95_ms": _pct(t.compute_cpu_s, 95),

@@ -80,7 +80,8 @@ class FlightResult:
 
 def _check_scenario(s: Scenario) -> None:
     default = type(s.faults)()
-    if changed := [f.name for f in dataclasses.fields(default) if getattr(s.faults, f.name) != getattr(default, f.name)]:
+    changed = [f.name for f in dataclasses.fields(default) if getattr(s.faults, f.name) != getattr(default, f.name)]
+    if changed:
         raise ConfigError(f"{s.source}: faults.{changed[0]}: a flight takes no simulated faults (real ones are the "
                           f"supervisor's), got {getattr(s.faults, changed[0])!r}; expected the default")
 

@@ -101,7 +101,8 @@ class SwarmLink:
         while not conf.started and time.monotonic() < deadline:
             time.sleep(0.002)
         if not conf.started:
-            raise LinkError(f"{self.uris[i]}: log block {list(variables)} not started within {START_LOG_TIMEOUT_S:g} s; "
+            raise LinkError(f"{self.uris[i]}: log block {list(variables)} not started within "
+                            f"{START_LOG_TIMEOUT_S:g} s; "
                             "expected these variables in the firmware's log TOC")
 
     def value(self, i: int, name: str) -> float | None:

@@ -52,7 +52,8 @@ def check_signs(s: Scenario, opts, *, hold_s: float = HOLD_S) -> list[str]:
                     time.sleep(0.02)
                 got = link.value(i, target)
                 want = (sp.roll_deg, sp.pitch_deg, sp.yawrate_dps)[AXES.index((label, u, target))]
-                stab = ", ".join(f"{k} {link.value(i, f'stabilizer.{k}') or 0.0:+.1f}" for k in ("roll", "pitch", "yaw"))
+                stab = ", ".join(f"{k} {link.value(i, f'stabilizer.{k}') or 0.0:+.1f}"
+                                 for k in ("roll", "pitch", "yaw"))
                 verdict = ("no reading" if got is None else
                            "agrees" if math.copysign(1, got) == math.copysign(1, want) and abs(got) > 1e-6
                            else "OPPOSITE SIGN")

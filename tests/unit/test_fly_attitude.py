@@ -17,5 +17,6 @@ def test_matches_the_closed_form_conversions(phi, theta, psi):
     # both are canonical (w >= 0); at w = 0 the sign is free, so compare up to sign
     ref = euler_zyx_to_quaternion(a)
     assert min(np.abs(q - ref).max(), np.abs(q + ref).max()) < 1e-12  # double rounding of a few trig calls
-    np.testing.assert_allclose(euler_from_quaternion(q), quaternion_to_euler_zyx(q), atol=1e-9)  # arcsin near |theta| = 1.5
+    # 1e-9: arcsin loses digits near |theta| = 1.5 rad
+    np.testing.assert_allclose(euler_from_quaternion(q), quaternion_to_euler_zyx(q), atol=1e-9)
     np.testing.assert_allclose(euler_from_quaternion(q), a, atol=1e-9)

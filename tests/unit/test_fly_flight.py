@@ -13,10 +13,10 @@ pytest.importorskip("cflib")
 from repro import analysis  # noqa: E402
 from repro.config import load_scenario  # noqa: E402
 from repro.fly import emulator  # noqa: E402
+from repro.fly.clock import VirtualClock  # noqa: E402
 from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
 from repro.fly.plant import TakeoffRefused  # noqa: E402
 from repro.fly.poses import PoseFaults, ReplaySource  # noqa: E402
-from repro.fly.clock import VirtualClock  # noqa: E402
 from repro.fly.supervisor import SafetyLimits  # noqa: E402
 from repro.replay import replay as replay_log  # noqa: E402
 from repro.vicon import read_vicon, write_vicon  # noqa: E402
