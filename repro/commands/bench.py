@@ -15,7 +15,7 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
-    p.add_argument("which", choices=["nmpc", "scale", "all", "render"],
+    p.add_argument("which", choices=["nmpc", "scale", "fly", "all", "render"],
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
@@ -187,6 +187,10 @@ def render_markdown(result: dict) -> str:
                           f"{_fmt(sc.get('loglog_slope'), 2)} (1 = linear)."
                           + (" Plot: `figures/bench_scale.png`." if key == "scale" else "")]
         lines.append("")
+    if "fly" in result:
+        from repro import bench_fly
+
+        lines.append(bench_fly.render_markdown(result["fly"]))
     return "\n".join(lines) + "\n"
 
 
@@ -221,6 +225,10 @@ def run(args) -> int:
             result["scale"] = scale.scale_benchmark(ns=ns, backend="daqp")
             result["scale_osqp"] = scale.scale_benchmark(ns=ns, backend="osqp")
             scale.plot_scale(result["scale"], args.figures)
+    if args.which in ("fly", "all"):
+        from repro import bench_fly
+
+        result["fly"] = bench_fly.fly_benchmark(quick=args.quick)
     if args.which == "all":
         from repro import bench_suite
 
