@@ -12,7 +12,6 @@ import numpy as np
 
 from repro import metrics
 from repro.config import Scenario
-from repro.topology import Digraph
 
 
 @dataclass
@@ -35,22 +34,19 @@ class RunMetrics:
         return dict(self.__dict__)
 
 
-def phase_arrays(s: Scenario, phase: np.ndarray):
-    """Per-sample offsets (K+1, n, 3), adjacency (K+1, n, n) and edge counts (K+1,) of the active phase."""
-    n = s.n_agents
-    offs = np.stack([ph.offsets_array() for ph in s.phases])
-    adj = np.stack([Digraph.from_edges(n, ph.edges).adjacency for ph in s.phases])
-    n_edges = np.array([len(ph.edges) for ph in s.phases], dtype=float)
-    return offs[phase], adj[phase], n_edges[phase]
-
-
 def run_metrics(s: Scenario, t, x, z, z_v, phase) -> RunMetrics:
     """Metrics of states ``x`` (K+1, n, 9) with reference states ``z``, ``z_v`` (K+1, n, 3) or None."""
     p, v = x[..., :3], x[..., 3:6]
     theta = np.asarray(s.nmpc.theta, float)
     obs = s.obstacles_array()
-    offs, adj, n_edges = phase_arrays(s, np.asarray(phase))
-    eps_f = metrics.formation_error(p, offs, adj)
+    phase = np.asarray(phase)
+    offs = np.stack([ph.offsets_array() for ph in s.phases])[phase]
+    n_edges = np.array([len(ph.edges) for ph in s.phases], dtype=float)[phase]
+    eps_f = np.zeros(len(t))
+    for k, ph in enumerate(s.phases):  # edge lists per phase: no (K+1, n, n) adjacency
+        at = phase == k
+        if at.any() and ph.edges:
+            eps_f[at] = metrics.formation_error_edges(p[at], ph.offsets_array(), ph.edges)
     if z is None:
         tp = tv = np.full(p.shape[:2], np.nan)
     else:
@@ -71,9 +67,46 @@ def run_metrics(s: Scenario, t, x, z, z_v, phase) -> RunMetrics:
     )
 
 
+MAX_LISTED = 20
+"""Colliding pairs / (UAV, cylinder) listed in a summary (all are counted)."""
+
+
 def _finite(x) -> float | None:
     """A JSON-safe number: None where the metric is undefined (no pairs, no obstacles)."""
     return float(x) if np.isfinite(x) else None
+
+
+def _agg(fn, a, empty=0.0) -> float:
+    """``fn(a)`` as a float, ``empty`` for an empty array (a run aborted before its first control step)."""
+    a = np.asarray(a)
+    return float(fn(a)) if a.size else empty
+
+
+def healthy_metrics(s: Scenario, result, m: RunMetrics) -> dict:
+    """Final metrics of the UAVs that did not stop and of the edges between them (a stop-fault run).
+
+    ``stopped_uav`` (1-based) comes from ``result.info``; empty dict when no UAV stopped. In hover mode the
+    stopped UAV is still heard by its graph followers (``held_back_by_stopped``: the healthy UAVs that
+    receive from it), so they are pulled towards the hold point; in dropout mode nobody listens to it.
+    """
+    sid = result.info.get("stopped_uav")
+    if not sid:
+        return {}
+    i = int(sid) - 1
+    ph = s.phases[int(result.phase[-1])]
+    edges = [(a - 1, b - 1) for a, b in ph.edges if i not in (a - 1, b - 1)]
+    q = result.x[-1, :, :3] - ph.offsets_array()
+    err = [float(np.linalg.norm(q[b] - q[a])) for a, b in edges]
+    healthy = np.delete(np.arange(s.n_agents), i)
+    followers = sorted({b + 1 for a, b in ph.edges if a == sid and b + 1 != sid})
+    if result.info.get("stop_mode") == "dropout":
+        followers = []
+    return {
+        "stopped_uav": int(sid),
+        "healthy_final_eps_f_per_edge": float(np.sum(err) / max(len(edges), 1)),
+        "healthy_final_max_eps_v": _agg(np.max, m.eps_v[-1, healthy]),
+        "held_back_by_stopped": followers,
+    }
 
 
 def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
@@ -92,7 +125,9 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
     -------
     dict
         JSON-safe numbers: ``min_dij`` (scaled pair distance, safe above 1), ``min_dim`` [m] (to the
-        inflated cylinders, safe above 0), final formation and velocity errors, solver counts and timings.
+        inflated cylinders, safe above 0), final formation and velocity errors, solver counts and timings;
+        ``aborted`` / ``abort_reason`` say whether the run stopped early (:func:`repro.simulate.blow_up`), the
+        numbers then describing the steps before it; a stop-fault run adds :func:`healthy_metrics`.
     """
     m = m or run_metrics(s, result.t, result.x, result.z, result.z_v, result.phase)
     info = s.scenario
@@ -100,7 +135,7 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
     p = result.x[..., :3]
     umin, umax = s.model.params().u_min, s.model.params().u_max
     solved = result.status == 0
-    return {
+    out = {
         "steps": int(u.shape[0]),
         "n_agents": int(s.n_agents),
         "min_dij": _finite(np.min(m.min_dij)),
@@ -120,20 +155,27 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
         "max_speed": float(np.max(m.speed)),
         "v_max": float(info.v_max),
         "box_violation_m": float(max(np.max(np.asarray(info.p_min) - p), np.max(p - np.asarray(info.p_max)), 0.0)),
-        "input_box_violation": float(max(np.max(umin - u), np.max(u - umax), 0.0)),
+        "input_box_violation": max(_agg(np.max, umin - u), _agg(np.max, u - umax), 0.0),
         "failed_solves": int(np.sum(result.failed)),
         "inaccurate_solves": int(np.sum(result.status == 1)),
         "fallback_solves": int(np.sum(result.fallback)),
         "solves": int(result.failed.size),
-        "solved_fraction": float(np.mean(solved)),
-        "max_slack": float(np.max(result.max_slack)),
+        "solved_fraction": _agg(np.mean, solved, 1.0),
+        "max_slack": _agg(np.max, result.max_slack),
         "slack_steps": int(np.sum(result.max_slack > 1e-4)),
-        "mean_reciprocal_per_qp": float(np.mean(result.n_reciprocal)),
-        "max_reciprocal_per_qp": int(np.max(result.n_reciprocal)),
-        "median_step_ms": float(1e3 * np.median(result.step_time_s)),
-        "p95_step_ms": float(1e3 * np.percentile(result.step_time_s, 95)),
-        "median_solve_ms": float(1e3 * np.median(result.solve_time_s)),
-        "p95_solve_ms": float(1e3 * np.percentile(result.solve_time_s, 95)),
-        "median_osqp_iterations": float(np.median(result.iterations)),
-        "p95_osqp_iterations": float(np.percentile(result.iterations, 95)),
+        "mean_reciprocal_per_qp": _agg(np.mean, result.n_reciprocal),
+        "max_reciprocal_per_qp": int(_agg(np.max, result.n_reciprocal)),
+        "median_step_ms": 1e3 * _agg(np.median, result.step_time_s),
+        "p95_step_ms": 1e3 * _agg(lambda a: np.percentile(a, 95), result.step_time_s),
+        "median_solve_ms": 1e3 * _agg(np.median, result.solve_time_s),
+        "p95_solve_ms": 1e3 * _agg(lambda a: np.percentile(a, 95), result.solve_time_s),
+        "median_osqp_iterations": _agg(np.median, result.iterations),
+        "p95_osqp_iterations": _agg(lambda a: np.percentile(a, 95), result.iterations),
     }
+    pairs = metrics.colliding_pairs(p, s.nmpc.theta)
+    hits = metrics.colliding_obstacles(p, s.obstacles_array(), info.r_uav) if out["collisions_obstacle"] else []
+    out.update(collision_pairs=[[i + 1, j + 1] for i, j in pairs[:MAX_LISTED]], n_collision_pairs=len(pairs),
+               collision_obstacles=[[i + 1, m_ + 1] for i, m_ in hits[:MAX_LISTED]], n_collision_obstacles=len(hits))
+    out.update(healthy_metrics(s, result, m))
+    out.update(aborted=bool(result.info.get("aborted", False)), abort_reason=result.info.get("abort_reason"))
+    return out

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from repro.errors import ConfigError, GraphError
+from repro.errors import ConfigError
 from repro.paths import input_file
 
 
@@ -85,12 +85,12 @@ class NMPCConfig:
     """The tracking NMPC of each UAV (eq. 18)."""
 
     h: float = _f(0.05, gt=0, doc="control period [s]")
-    horizon: int = _f(10, ge=1, doc="prediction horizon N [steps]")
+    horizon: int = _f(10, ge=1, le=200, doc="prediction horizon N [steps]; at most 200 (13 N QP variables per UAV)")
     m_r: int = _f(2, ge=0, doc="error-ball saturation step M_r")
     q_diag: tuple[float, ...] = _f(
-        (100, 100, 300, 100, 100, 100, 10, 10, 10), shape=(9,), ge=0, doc="state weight Q (diagonal)"
+        (100, 100, 300, 100, 100, 100, 10, 10, 10), shape=(9,), ge=0, le=1e8, doc="state weight Q (diagonal)"
     )
-    qu_diag: tuple[float, ...] = _f((1, 1, 1, 1), shape=(4,), gt=0, doc="input weight Q_u (diagonal)")
+    qu_diag: tuple[float, ...] = _f((1, 1, 1, 1), shape=(4,), ge=1e-6, le=1e8, doc="input weight Q_u (diagonal)")
     theta: tuple[float, ...] = _f((0.6, 0.6, 0.72), shape=(3,), gt=0, doc="safety ellipsoid semi-axes [m]")
     thrust_ref: Literal["g", "flat"] = _f("g", doc="A4: thrust reference g (paper) or flat T_r")
     reciprocal_mode: Literal["first", "all", "horizon"] = _f(
@@ -100,12 +100,12 @@ class NMPCConfig:
     obstacle_sensing_radius: float = _f(6.0, gt=0, doc="cylinders within this horizontal range [m]")
     obstacle_margin: float = _f(0.03, ge=0, doc="extra radius in the obstacle constraint only [m]")
     speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]")
-    slack_l1: float = _f(1e4, gt=0, doc="exact-penalty weight per unit of violation [1/m or s/m]")
-    slack_l2: float = _f(10.0, ge=0, doc="quadratic weight per unit² of violation")
-    slack_scale: float = _f(100.0, gt=0, doc="slack variable = scale x violation: the solver's unit only, "
+    slack_l1: float = _f(1e4, gt=0, le=1e10, doc="exact-penalty weight per unit of violation [1/m or s/m]")
+    slack_l2: float = _f(10.0, ge=0, le=1e10, doc="quadratic weight per unit² of violation")
+    slack_scale: float = _f(100.0, ge=1e-6, le=1e6, doc="slack variable = scale x violation: the solver's unit only, "
                             "chosen so that slack costs and multipliers sit beside the tracking cost")
     slack_weights: tuple[float, ...] = _f(
-        (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0,
+        (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0, le=1e6,
         doc="relative slack penalty per family (area, speed, obstacle, reciprocal): a static cylinder "
             "outranks a neighbour that avoids too")
 
@@ -116,21 +116,21 @@ class SolverConfig:
 
     backend: Literal["osqp", "daqp"] = _f(
         "osqp", doc="sparse QP by OSQP (ADMM), or the input-condensed QP by DAQP (dual active set)")
-    eps_abs: float = _f(1e-6, gt=0, doc="OSQP absolute tolerance (1e-5 left 1e-4 m violations on *single*)")
-    eps_rel: float = _f(1e-6, gt=0)
-    max_iter: int = _f(100, ge=1, doc="OSQP iterations before the fallback takes over (the ADMM tail goes to "
+    eps_abs: float = _f(1e-6, ge=1e-12, le=1.0, doc="OSQP absolute tolerance (1e-5 left 1e-4 m violations on *single*)")
+    eps_rel: float = _f(1e-6, ge=1e-12, le=1.0)
+    max_iter: int = _f(100, ge=1, le=10**6, doc="OSQP iterations before the fallback takes over (the ADMM tail goes to "
                                      "the exact condensed solve)")
     check_dualgap: bool = _f(True, doc="OSQP 1.x: also require a small duality gap to stop")
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)
-    check_termination: int = _f(5, ge=1)
-    adaptive_rho_interval: int = _f(25, ge=0)
-    scaling: int = _f(2, ge=0)
-    rho: float = _f(0.1, gt=0)
-    sigma: float = _f(1e-6, gt=0)
+    check_termination: int = _f(5, ge=1, le=10**6)
+    adaptive_rho_interval: int = _f(25, ge=0, le=10**6)
+    scaling: int = _f(2, ge=0, le=100)
+    rho: float = _f(0.1, ge=1e-6, le=1e6)
+    sigma: float = _f(1e-6, ge=1e-12, le=1.0)
     mode: Literal["rti", "sqp"] = _f("rti", doc="one QP per step (rti) or iterate to convergence (sqp)")
-    sqp_max_iter: int = _f(30, ge=1)
-    sqp_tol: float = _f(1e-6, gt=0, doc="SQP stops when max |step| < tol")
+    sqp_max_iter: int = _f(30, ge=1, le=1000)
+    sqp_tol: float = _f(1e-6, ge=1e-14, le=1.0, doc="SQP stops when max |step| < tol")
     on_failure: Literal["hold_last", "raise"] = _f("hold_last", doc="policy for a failed QP")
     fallback: Literal["daqp", "clarabel", "none"] = _f(
         "daqp", doc="solver of a QP that OSQP leaves unsolved after max_iter: the condensed QP by DAQP, "
@@ -143,7 +143,7 @@ class SimConfig:
 
     duration: float = _f(40.0, gt=0, doc="simulated time [s]")
     plant: Literal["rk4", "euler"] = _f("rk4", doc="RK4 with ZOH (default) or the paper's Euler model")
-    substeps: int = _f(5, ge=1, doc="RK4 sub-steps per control period")
+    substeps: int = _f(5, ge=1, le=1000, doc="RK4 sub-steps per control period")
     batched: bool = _f(True, doc="vectorised linearisation of all UAVs (same controls as per-UAV)")
 
 
@@ -151,16 +151,16 @@ class SimConfig:
 class FaultConfig:
     """Fault and realism hooks; all off in the paper scenarios."""
 
-    position_noise_std: float = _f(0.0, ge=0, doc="measurement noise on p [m]")
-    velocity_noise_std: float = _f(0.0, ge=0, doc="measurement noise on v [m/s]")
-    delay_steps: int = _f(0, ge=0, doc="measurement delay [control steps]")
+    position_noise_std: float = _f(0.0, ge=0, le=100, doc="measurement noise on p [m]")
+    velocity_noise_std: float = _f(0.0, ge=0, le=100, doc="measurement noise on v [m/s]")
+    delay_steps: int = _f(0, ge=0, le=10**4, doc="measurement delay [control steps]")
     drop_probability: float = _f(0.0, ge=0, le=1, doc="probability a neighbour measurement is lost (the UAV "
                                  "keeps its last estimate and ages it by constant-velocity prediction)")
     delay_compensation: bool = _f(False, doc="predict delayed measurements forward: own state by the model with "
                                   "the inputs applied since, others by constant velocity")
-    mismatch_tau: float = _f(0.0, gt=-1, doc="plant tau = model tau x (1 + mismatch)")
-    mismatch_k: float = _f(0.0, gt=-1, doc="plant K = model K x (1 + mismatch)")
-    mismatch_drag: float = _f(0.0, gt=-1, doc="plant drag = model drag x (1 + mismatch)")
+    mismatch_tau: float = _f(0.0, gt=-1, le=100, doc="plant tau = model tau x (1 + mismatch)")
+    mismatch_k: float = _f(0.0, gt=-1, le=100, doc="plant K = model K x (1 + mismatch)")
+    mismatch_drag: float = _f(0.0, gt=-1, le=100, doc="plant drag = model drag x (1 + mismatch)")
     stop_uav: int = _f(0, ge=0, doc="UAV (1-based id) that fails at stop_time; 0 = none")
     stop_time: float = _f(0.0, ge=0, doc="time the UAV fails [s]")
     stop_mode: Literal["hover", "dropout"] = _f(
@@ -563,7 +563,8 @@ def validate(s: Scenario) -> None:
     p0 = np.asarray(info.initial_positions)
     if np.any(p0 < np.asarray(info.p_min)) or np.any(p0 > np.asarray(info.p_max)):
         k = int(np.argmax(np.any((p0 < info.p_min) | (p0 > info.p_max), axis=1)))
-        raise ConfigError(f"scenario.initial_positions[{k}]: {info.initial_positions[k]} lies outside the position box")
+        raise ConfigError(f"scenario.initial_positions[{k}]: impossible start: UAV {k + 1} at {info.initial_positions[k]} "
+                          f"lies outside the position box {info.p_min} .. {info.p_max}")
     if info.v_max <= float(np.linalg.norm(info.v_star)):
         raise ConfigError(f"scenario.v_max: expected > |v_star| = {np.linalg.norm(info.v_star):.3g}, got {info.v_max}")
     if s.nmpc.speed_margin >= info.v_max:
@@ -577,6 +578,10 @@ def validate(s: Scenario) -> None:
                           f"{2 * min(m.tau_phi, m.tau_theta):.4g} s, got {s.nmpc.h}")
     if s.sim.duration < s.nmpc.h:
         raise ConfigError(f"sim.duration: expected at least one control period ({s.nmpc.h} s), got {s.sim.duration}")
+    _stable_drag(s)
+    from repro import preflight
+
+    preflight.require_feasible_size(s)
     if s.phases[0].t_start != 0.0:
         raise ConfigError(f"phases[0].t_start: the first phase must start at 0, got {s.phases[0].t_start}")
     for k, ph in enumerate(s.phases):
@@ -594,15 +599,13 @@ def validate(s: Scenario) -> None:
             bad = [u for u in line if not 1 <= u <= n]
             if bad:
                 raise ConfigError(f"{where}.polylines: UAV {bad[0]} does not exist; ids are 1..{n}")
-        from repro.topology import Digraph
-
-        try:
-            Digraph.from_edges(n, ph.edges).require_spanning_tree(f"{where}.edges")
-        except GraphError as exc:
-            raise ConfigError(str(exc)) from None
+        # A graph without a spanning tree is valid data (repro check reports it); flying it is refused by
+        # repro.preflight.divergence_problem unless allow_divergent is given.
     obs = s.obstacles_array()
     if obs.size and np.any(obs[:, 2] <= 0):
         raise ConfigError("scenario.obstacles: expected every cylinder radius > 0")
+    if problem := preflight.start_problem(p0, s.nmpc.theta, obs, info.r_uav):
+        raise ConfigError(f"scenario.initial_positions: impossible start: {problem}")
     f = s.faults
     if f.stop_uav and f.stop_time > s.sim.duration:
         raise ConfigError(f"faults.stop_time: {f.stop_time} s is after the end of the run ({s.sim.duration} s)")
@@ -613,6 +616,21 @@ def validate(s: Scenario) -> None:
     for t in info.snapshot_times:
         if t > s.sim.duration:
             raise ConfigError(f"scenario.snapshot_times: {t} s is after the end of the run ({s.sim.duration} s)")
+
+
+def _stable_drag(s: Scenario) -> None:
+    """Linear drag -d v must be stable under the integrators: d h < 2 for the NMPC's Euler prediction (and
+    the Euler plant), d h / substeps < 2.78 for RK4 (its real-axis stability limit is 2.785)."""
+    m, f, h = s.model, s.faults, s.nmpc.h
+    d_model = max(m.drag)
+    d_plant = d_model * (1 + f.mismatch_drag)
+    if d_model * h >= 2.0:
+        raise ConfigError(f"model.drag: the NMPC's Euler prediction needs drag x h < 2, got {d_model:g} x {h:g} = "
+                          f"{d_model * h:.4g}; use drag < {2.0 / h:.4g} 1/s")
+    limit, dt = (2.0, h) if s.sim.plant == "euler" else (2.78, h / s.sim.substeps)
+    if d_plant * dt >= limit:
+        raise ConfigError(f"model.drag x (1 + faults.mismatch_drag) = {d_plant:g} 1/s: the {s.sim.plant} plant "
+                          f"step {dt:g} s needs drag x step < {limit}; lower the drag or raise sim.substeps")
 
 
 def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None = None) -> Scenario:

@@ -30,5 +30,9 @@ class SolverFailure(ReproError, RuntimeError):
     """A QP or NLP solve failed and the configured policy is to raise."""
 
 
+class PlantDiverged(ReproError, RuntimeError):
+    """The plant returned an unusable state before any control step could be recorded."""
+
+
 class ReproWarning(UserWarning):
     """A warning issued by the toolkit; the test suite escalates it to an error."""

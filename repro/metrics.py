@@ -8,12 +8,17 @@ vectorised over time. The same functions serve simulated runs and replayed motio
 - formation error ``eps_f = sum_i sum_j a_ij ||p_i - p_j - delta*_ij||``, ``delta*_ij = delta_i - delta_j``;
 - velocity error ``eps_v^i = ||v_i - v*||``.
 
-Numerical core: imports only numpy.
+Pair metrics use a KD-tree (and max offset errors the convex hull) per time step, never a (T, n, n) array.
+
+Numerical core: imports only numpy and scipy.spatial.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy.spatial import ConvexHull, cKDTree
 
 from repro.errors import ShapeError
 
@@ -21,11 +26,14 @@ __all__ = [
     "pairwise_ellipsoidal_distance",
     "min_pair_distance",
     "closest_pair",
+    "colliding_pairs",
+    "colliding_obstacles",
     "obstacle_distance",
     "obstacle_clearance",
     "min_obstacle_distance",
     "min_obstacle_clearance",
     "formation_error",
+    "formation_error_edges",
     "max_pair_offset_error",
     "velocity_error",
     "tracking_errors",
@@ -90,8 +98,36 @@ def pairwise_ellipsoidal_distance(p, theta) -> np.ndarray:
     return d
 
 
+def _nearest_pairs(p, theta) -> tuple[np.ndarray, np.ndarray]:
+    """Per time step the nearest pair in the scaled metric: distances (T,) and 0-based (i, j), i < j, (T, 2).
+
+    One KD-tree per step, O(T n log n): never the (T, n, n) distance array. A step with a missing
+    (non-finite) position gives NaN and the pair (-1, -1), as the all-pairs minimum would give NaN.
+    """
+    scaled = p / np.asarray(theta, dtype=float)
+    dmin = np.full(scaled.shape[0], np.nan)
+    pairs = np.full((scaled.shape[0], 2), -1, dtype=np.int64)
+    for k, q in enumerate(scaled):
+        if not np.all(np.isfinite(q)):
+            continue
+        dist, idx = cKDTree(q).query(q, k=2)
+        i = int(np.argmin(dist[:, 1]))
+        j = int(idx[i, 1]) if idx[i, 1] != i else int(idx[i, 0])  # coincident points: self may come second
+        dmin[k], pairs[k] = dist[i, 1], (min(i, j), max(i, j))
+    return dmin, pairs
+
+
+def _theta(theta, where: str) -> np.ndarray:
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (3,):
+        raise ShapeError(f"metrics.{where}: theta expected shape (3,), got {theta.shape}")
+    return theta
+
+
 def min_pair_distance(p, theta) -> np.ndarray:
     """Minimum ellipsoidal distance over all pairs i < j, per time step (`fig:safe_distance`).
+
+    A KD-tree on ``Theta^-1 p`` per step (O(n log n)), so large swarms need no n x n array.
 
     Parameters
     ----------
@@ -105,7 +141,7 @@ def min_pair_distance(p, theta) -> np.ndarray:
     ndarray, shape (T,)
     """
     p = _traj(p, "p", "min_pair_distance", min_agents=2)
-    return pairwise_ellipsoidal_distance(p, theta).min(axis=(1, 2))
+    return _nearest_pairs(p, _theta(theta, "min_pair_distance"))[0]
 
 
 def closest_pair(p, theta) -> np.ndarray:
@@ -123,11 +159,48 @@ def closest_pair(p, theta) -> np.ndarray:
     ndarray of int, shape (T, 2)
     """
     p = _traj(p, "p", "closest_pair", min_agents=2)
-    d = pairwise_ellipsoidal_distance(p, theta)
-    n = p.shape[1]
-    flat = d.reshape(d.shape[0], n * n).argmin(axis=1)
-    i, j = np.divmod(flat, n)
-    return np.stack([np.minimum(i, j), np.maximum(i, j)], axis=-1)
+    return _nearest_pairs(p, _theta(theta, "closest_pair"))[1]
+
+
+def colliding_pairs(p, theta) -> list[tuple[int, int]]:
+    """Distinct 0-based pairs ``(i, j)``, i < j, with ``d_ij <= 1`` at some time step (sorted).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    theta : array_like, shape (3,)
+        Semi-axes [m].
+    """
+    p = _traj(p, "p", "colliding_pairs")
+    scaled = p / _theta(theta, "colliding_pairs")
+    found: set[tuple[int, int]] = set()
+    if p.shape[1] < 2:
+        return []
+    for k in np.flatnonzero(_nearest_pairs(p, theta)[0] <= 1.0):
+        found |= {(int(i), int(j)) for i, j in cKDTree(scaled[k]).query_pairs(1.0)}
+    return sorted(found)
+
+
+def colliding_obstacles(p, obstacles, r_uav: float) -> list[tuple[int, int]]:
+    """Distinct 0-based ``(uav, cylinder)`` with ``d_im <= 0`` at some time step (sorted).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    obstacles : array_like, shape (m, 3)
+        Rows ``(x_o, y_o, R_cyl)`` [m].
+    r_uav : float
+        UAV radius [m].
+    """
+    p = _traj(p, "p", "colliding_obstacles")
+    obs = _obstacles(obstacles, "colliding_obstacles")
+    found: set[tuple[int, int]] = set()
+    for k in range(p.shape[0]):  # one step at a time: (n, m) memory, not (T, n, m)
+        i, m = np.nonzero(obstacle_distance(p[k : k + 1], obs, r_uav)[0] <= 0.0)
+        found |= {(int(a), int(b)) for a, b in zip(i, m, strict=True)}
+    return sorted(found)
 
 
 def obstacle_clearance(p, obstacles) -> np.ndarray:
@@ -237,10 +310,43 @@ def formation_error(p, offsets, adjacency) -> np.ndarray:
     n_steps, n = p.shape[:2]
     delta = _per_time(offsets, (n, 3), n_steps, "offsets", "formation_error")
     adj = _per_time(adjacency, (n, n), n_steps, "adjacency", "formation_error")
-    # p_i - p_j - (delta_i - delta_j) = (p_i - delta_i) - (p_j - delta_j)
+    # p_i - p_j - (delta_i - delta_j) = (p_i - delta_i) - (p_j - delta_j), summed over the edges only
     q = p - delta
-    err = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=-1)
-    return np.sum(adj * err, axis=(1, 2))
+    a = np.asarray(adjacency, dtype=float)
+    if a.ndim == 2:  # one graph: its edges once
+        i, j = np.nonzero(a)
+        return np.linalg.norm(q[:, i] - q[:, j], axis=-1) @ a[i, j]
+    out = np.empty(n_steps)
+    for k in range(n_steps):
+        i, j = np.nonzero(adj[k])
+        out[k] = np.sum(adj[k, i, j] * np.linalg.norm(q[k, i] - q[k, j], axis=-1))
+    return out
+
+
+def formation_error_edges(p, offsets, edges, weights=None) -> np.ndarray:
+    """:func:`formation_error` from an edge list, without an (n, n) adjacency (large swarms).
+
+    Parameters
+    ----------
+    p : array_like, shape (T, n, 3)
+        Positions [m].
+    offsets : array_like, shape (n, 3)
+        Offsets ``delta_i`` [m].
+    edges : array_like of int, shape (E, 2)
+        1-based ``(src, dst)``: dst receives from src (``a[dst, src] = w``).
+    weights : array_like, shape (E,), optional
+        Edge weights (1 by default).
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        [m].
+    """
+    p = _traj(p, "p", "formation_error_edges")
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2) - 1
+    w = np.ones(len(e)) if weights is None else np.asarray(weights, dtype=float)
+    q = p - _per_time(offsets, p.shape[1:], p.shape[0], "offsets", "formation_error_edges")
+    return np.linalg.norm(q[:, e[:, 1]] - q[:, e[:, 0]], axis=-1) @ w
 
 
 def max_pair_offset_error(p, offsets) -> np.ndarray:
@@ -263,7 +369,24 @@ def max_pair_offset_error(p, offsets) -> np.ndarray:
     p = _traj(p, "p", "max_pair_offset_error", min_agents=2)
     n_steps, n = p.shape[:2]
     q = p - _per_time(offsets, (n, 3), n_steps, "offsets", "max_pair_offset_error")
-    return np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=-1).max(axis=(1, 2))
+    return np.array([_diameter(qk) for qk in q])
+
+
+_DENSE_DIAMETER_MAX_N = 64
+"""Up to this many points the diameter is the max of the n x n distances; beyond it, of the hull vertices."""
+
+
+def _diameter(q: np.ndarray) -> float:
+    """Largest distance between two of the points ``q`` (n, 3): attained by two vertices of their convex hull.
+
+    ``QJ`` joggles degenerate (coplanar, collinear) sets so that qhull accepts them; the joggle (relative size
+    about 1e-11) can only swap near-ties, so the result is exact to that relative size.
+    """
+    if not np.all(np.isfinite(q)):
+        return math.nan  # a missing position: undefined, as the all-pairs maximum
+    if q.shape[0] > _DENSE_DIAMETER_MAX_N:
+        q = q[ConvexHull(q, qhull_options="QJ").vertices]
+    return float(np.max(np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1)))
 
 
 def velocity_error(v, v_star) -> np.ndarray:

@@ -20,9 +20,12 @@ def default_backend():
 
 
 def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progress: bool = True,
-                 steps: int | None = None, batched: bool | None = None) -> tuple[Path, bool]:
+                 steps: int | None = None, batched: bool | None = None,
+                 allow_divergent: bool = False) -> tuple[Path, bool]:
     """Simulate ``s`` into ``run_dir`` unless a finished run of the same config is there.
 
+    ``allow_divergent`` flies a scenario whose reference model does not converge (see
+    :func:`repro.simulate.simulate`). An aborted run is saved too, its summary marked ``aborted``.
     Returns ``(run_dir, reused)``.
     """
     run_dir = Path(run_dir)
@@ -38,7 +41,8 @@ def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progr
         callback = lambda k, K: bar.update(1)  # noqa: E731
     t0 = time.perf_counter()
     try:
-        res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback)
+        res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback,
+                       allow_divergent=allow_divergent)
     finally:
         if bar is not None:
             bar.close()

@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro import agent, faults, reference
+from repro import agent, faults, preflight, reference
 from repro.config import Scenario
 from repro.dynamics import QuadrotorParams
+from repro.errors import ConfigError, PlantDiverged
 from repro.plant import ModelPlant, Plant
 from repro.rti import RTIController
 from repro.solvers.status import STATUS_CODES
@@ -35,6 +36,11 @@ from repro.topology import Digraph
 #: largest number of obstacle / neighbour slots in one QP (nearest first beyond that)
 MAX_OBSTACLE_SLOTS = 8
 MAX_NEIGHBOUR_SLOTS = 8
+
+FAR_OUTSIDE_MIN_M = 10.0
+"""A UAV is "far outside the box" when it is farther from the position box than the box's diagonal, and at
+least this far [m]: a controlled UAV that leaves the box by a whole box size has lost control (the plant
+blew up, or a disturbance beat the thrust), and the run stops there (:func:`blow_up`)."""
 
 
 @dataclass
@@ -188,9 +194,31 @@ def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Gener
     return x
 
 
+def blow_up(x: np.ndarray, u: np.ndarray | None, p_min, p_max) -> tuple[int, str] | None:
+    """The first UAV (0-based) whose state ``x`` (n, 9) is non-finite or far outside the box, with the cause.
+
+    "Far" is :data:`FAR_OUTSIDE_MIN_M` or the box diagonal, whichever is larger. ``u`` (n, 4), the input
+    that led to ``x``, is checked for non-finite entries too (a controller that returned NaN).
+    """
+    lo, hi = np.asarray(p_min, float), np.asarray(p_max, float)
+    bad_u = np.zeros(x.shape[0], bool) if u is None else ~np.all(np.isfinite(u), axis=1)
+    bad_x = ~np.all(np.isfinite(x), axis=1)
+    if bad_u.any() or bad_x.any():
+        i = int(np.argmax(bad_u | bad_x))
+        what = "input" if bad_u[i] else "state"
+        return i, f"non-finite {what} {np.array2string(u[i] if bad_u[i] else x[i], precision=3)}"
+    far = max(FAR_OUTSIDE_MIN_M, float(np.linalg.norm(hi - lo)))
+    outside = np.linalg.norm(np.maximum(lo - x[:, :3], 0.0) + np.maximum(x[:, :3] - hi, 0.0), axis=1)
+    if outside.max() > far:
+        i = int(np.argmax(outside))
+        return i, (f"position {np.array2string(x[i, :3], precision=4)} m is {outside[i]:.4g} m outside the box "
+                   f"(far = {far:.4g} m)")
+    return None
+
+
 def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int | None = None,
              batched: bool | None = None, progress: Callable[[int, int], None] | None = None,
-             plant: Plant | None = None) -> SimResult:
+             plant: Plant | None = None, allow_divergent: bool = False) -> SimResult:
     """Run the closed loop of scenario ``s``.
 
     Parameters
@@ -209,12 +237,26 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     plant : Plant, optional
         The vehicles (:class:`repro.plant.Plant`); default :func:`make_plant` of ``s``. The loop
         resets it to the scenario's initial state and closes it at the end.
+    allow_divergent : bool
+        Fly a scenario whose reference model provably does not converge (a demonstration); refused by
+        default with the reason of :func:`repro.preflight.divergence_problem`.
 
     Returns
     -------
     SimResult
-        ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units.
+        ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units. The loop stops at
+        the first state the plant returns that is non-finite or far outside the box (:func:`blow_up`); the
+        result then holds the steps before it and ``info["aborted"] = True`` with ``info["abort_reason"]``
+        naming the UAV, the time and the cause.
+
+    Raises
+    ------
+    ConfigError
+        When the reference model diverges and ``allow_divergent`` is False.
     """
+    if not allow_divergent and (why := preflight.divergence_problem(s)):
+        raise ConfigError(f"{s.source or s.name}: {why}; refused (pass --allow-divergent, or allow_divergent = "
+                          f"true in a sweep, to fly it anyway)")
     if backend_factory is None:
         from repro.solvers import make_backend as backend_factory
     h, n = s.nmpc.h, s.n_agents
@@ -243,11 +285,22 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     stop = faults.StopFault.from_scenario(s)
     x[0] = plant.reset(x[0])
     hist = [x[0]]
+    abort = None if (bad := blow_up(x[0], None, s.scenario.p_min, s.scenario.p_max)) is None else (0, *bad)
     try:
-        _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress)
+        if abort is None:
+            abort = _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress)
     finally:
         plant.close()
-    info = {"batched": swarm.batched}
+    info = {"batched": swarm.batched, "aborted": abort is not None}
+    if abort is not None:
+        k, i, cause = abort
+        info["abort_reason"] = f"plant blew up at t = {t[k]:.4g} s (step {k}): UAV {i + 1}: {cause}"
+        if k == 0:
+            raise PlantDiverged(f"the plant's initial state is unusable: {info['abort_reason']}")
+        # the state of step k is the first bad one: keep the samples 0..k-1 and the inputs between them
+        x, z, z_v, t, phase = x[:k], z[:k], z_v[:k], t[:k], phase[:k]
+        u, u_f = u[:k - 1], u_f[:k - 1]
+        stat = {name: a[:k - 1] for name, a in stat.items()}
     if drops is not None:
         info.update(drops.info())
     if stop is not None:
@@ -255,8 +308,12 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, **stat)
 
 
-def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress) -> None:
-    """The K control steps of :func:`simulate`, writing into its preallocated arrays."""
+def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist,
+          progress) -> tuple[int, int, str] | None:
+    """The K control steps of :func:`simulate`, writing into its preallocated arrays.
+
+    Returns None, or ``(k, uav, cause)`` when the state of step k is the first bad one (:func:`blow_up`).
+    """
     h = s.nmpc.h
     n = s.n_agents
     compensate = bool(faults.fault_setting(s.faults, "delay_compensation")) and s.faults.delay_steps > 0
@@ -285,9 +342,12 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
         if hold is not None:
             _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
         x[k + 1] = plant.step(u[k], t[k])
+        if bad := blow_up(x[k + 1], u[k], s.scenario.p_min, s.scenario.p_max):
+            return k + 1, *bad
         hist.append(x[k + 1])
         if progress is not None:
             progress(k + 1, K)
+    return None
 
 
 def _stopped_uav(stop, hold: np.ndarray, k: int, xm: np.ndarray, u, z, z_v, stat: dict, model) -> None:

@@ -39,6 +39,7 @@ __all__ = [
     "xi_graph",
     "SpectralReport",
     "check",
+    "convergence_problem",
     "exact_gamma_min",
     "xi_left_eigenvector",
     "xi_limit_error",
@@ -340,6 +341,41 @@ def _converges_mu(mu: np.ndarray, n_sources: int, gamma: float, h: float) -> boo
     if n_sources != 1 or gamma * h >= 1.0:
         return False
     return _slem(_lambda_pairs(mu, gamma, h).ravel(), 1) < 1.0 - UNIT_CIRCLE_TOL
+
+
+def convergence_problem(adjacency, gamma, h) -> str | None:
+    """Why the reference model provably does not converge (one line, 1-based ids), or None when it converges.
+
+    The exact criterion of :func:`check` (``converges``), cheap enough to run before every simulation:
+
+    1. a directed spanning tree (eigenvalue 1 of Xi simple), else the graph's problem is named;
+    2. ``gamma h < 1`` (mu = 0 gives lambda = 1 - 2 gamma h, on or outside the unit circle otherwise);
+    3. every other ``|lambda(mu)| < 1``. Theorem 3.1's hypotheses ``sqrt(Delta) <= gamma < 1/h`` are
+       sufficient, so the spectrum (per strongly connected component of L) is computed only when they fail.
+
+    Parameters
+    ----------
+    adjacency : Digraph or array_like, shape (n, n)
+    gamma : float
+        Damping gain [1/s], > 0.
+    h : float
+        Step [s], > 0.
+    """
+    g, hh = _params(gamma, h, "convergence_problem")
+    graph = adjacency if isinstance(adjacency, Digraph) else Digraph.from_adjacency(adjacency)
+    if not graph.has_spanning_tree:
+        return graph.spanning_tree_problem("graph")
+    if g * hh >= 1.0:
+        return (f"gamma h = {g:g} x {hh:g} = {g * hh:.4g} >= 1, so Xi has the eigenvalue 1 - 2 gamma h = "
+                f"{1 - 2 * g * hh:.4g} on or outside the unit circle; use gamma < 1/h = {1 / hh:.4g}")
+    if g >= math.sqrt(graph.max_in_degree) * (1.0 - ENTRY_TOL):
+        return None  # Theorem 3.1
+    lam = exact_eigenvalues(graph, g, hh)
+    slem = _slem(lam, 1)
+    if slem < 1.0 - UNIT_CIRCLE_TOL:
+        return None
+    return (f"an eigenvalue of Xi other than the simple 1 has |lambda| = {slem:.6g} >= 1 (gamma = {g:g} below "
+            f"sqrt(Delta) = {math.sqrt(graph.max_in_degree):.4g}); raise gamma (repro check gives gamma_min)")
 
 
 def exact_gamma_min(adjacency, h, *, rtol: float = 1e-10, grid: int = 400) -> float:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from repro.analysis import phase_arrays, run_metrics, summarize
+from repro.analysis import run_metrics, summarize
 from repro.config import load_scenario, scenario_from_dict
 from repro.simulate import SimResult
 
@@ -105,15 +105,6 @@ def test_formation_at_its_offsets_has_zero_error_in_every_phase():
     np.testing.assert_allclose(wrong.eps_f_per_edge, wrong.eps_f / np.array([16, 16, 14, 14]), rtol=1e-15)
 
 
-def test_phase_arrays_pick_the_active_phase():
-    s = load_scenario(ROOT / "configs" / "scenarios" / "letters.toml")
-    offs, adj, n_edges = phase_arrays(s, np.array([2, 0, 1]))
-    np.testing.assert_array_equal(offs[0], s.phases[2].offsets_array())
-    np.testing.assert_array_equal(offs[1], s.phases[0].offsets_array())
-    assert adj[2][0, 1] == 1.0 and adj[0][0, 1] == 0.0  # the A top bar (2, 1) exists only in phase A
-    np.testing.assert_array_equal(n_edges, [14, 14, 16])
-
-
 # --------------------------------------------------------------------------------------------------
 # summarize
 
@@ -126,7 +117,8 @@ SUMMARY_KEYS = {
     "solves",
     "solved_fraction", "max_slack", "slack_steps", "mean_reciprocal_per_qp", "max_reciprocal_per_qp",
     "median_step_ms", "p95_step_ms", "median_solve_ms", "p95_solve_ms", "median_osqp_iterations",
-    "p95_osqp_iterations",
+    "p95_osqp_iterations", "collision_pairs", "n_collision_pairs", "collision_obstacles", "n_collision_obstacles",
+    "aborted", "abort_reason",
 }
 
 

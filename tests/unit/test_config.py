@@ -149,8 +149,6 @@ BAD = {
                               ["scenario.initial_positions", "expected 9", "got 8"]),
     "edge naming UAV 10 of 9": (dict(phases__0__edges=[[5, k] for k in range(1, 10) if k != 5] + [[5, 10]]),
                                 ["phases[0].edges[8]", "UAV 10", "1..9"]),
-    "no spanning tree": (dict(phases__0__edges=[[5, k] for k in range(1, 9) if k != 5]),  # nobody tells UAV 9
-                         ["phases[0].edges", "spanning tree", "9"]),
     "phases out of order": (dict(phases=[nine_uav_scenario()["phases"][0],
                                          {**nine_uav_scenario()["phases"][0], "name": "b", "t_start": 3.0},
                                          {**nine_uav_scenario()["phases"][0], "name": "c", "t_start": 2.0}]),
