@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro import metrics
+from repro.verdict import SLACK_TOL
 from repro.config import Scenario
 
 
@@ -162,7 +163,7 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
         "solves": int(result.failed.size),
         "solved_fraction": _agg(np.mean, solved, 1.0),
         "max_slack": _agg(np.max, result.max_slack),
-        "slack_steps": int(np.sum(result.max_slack > 1e-4)),
+        "slack_steps": int(np.sum(result.max_slack > SLACK_TOL)),
         "mean_reciprocal_per_qp": _agg(np.mean, result.n_reciprocal),
         "max_reciprocal_per_qp": int(_agg(np.max, result.n_reciprocal)),
         "median_step_ms": 1e3 * _agg(np.median, result.step_time_s),

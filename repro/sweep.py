@@ -54,6 +54,7 @@ from repro import generators, results
 from repro.config import Scenario, apply_overrides, load_scenario, read_toml, scenario_from_dict
 from repro.errors import ConfigError, ReproError
 from repro.paths import contained
+from repro.verdict import verdict
 from repro.workers import guarded_pool
 
 __all__ = [
@@ -94,7 +95,9 @@ CONVERGED_EPS_V = 0.05
 SUMMARY_COLUMNS = (
     "collisions", "collisions_uav", "collisions_obstacle", "min_dij", "min_dim", "min_clearance",
     "final_eps_f", "final_eps_f_per_edge", "final_max_eps_v", "failed_solves", "fallback_solves",
-    "max_slack", "slack_steps", "safe", "converged", "success", "wall_time_s",
+    "max_slack", "slack_steps", "safe", "converged", "success", "verdict", "aborted", "all_qps_failed",
+    "collision_pairs", "collision_obstacles", "box_violation_m", "healthy_final_eps_f_per_edge",
+    "healthy_final_max_eps_v", "wall_time_s",
 )
 """Metric columns of ``summary.csv`` (after ``index``, ``key``, the parameters, n_agents, n_obstacles)."""
 TIMING_COLUMNS = ("wall_time_s",)
@@ -103,7 +106,7 @@ TIMING_COLUMNS = ("wall_time_s",)
 MODES = ("grid", "random", "oat")
 """Sweep modes: every combination, random samples, or one axis at a time around the baseline."""
 
-_TOP_KEYS = {"name", "description", "base", "mode", "samples", "seed", "set", "axes", "generate"}
+_TOP_KEYS = {"name", "description", "base", "mode", "samples", "seed", "set", "axes", "generate", "allow_divergent"}
 _GENERATE_KEYS = {"n", "positions", "obstacles", "formation", "fit_box"}
 _AXIS_KEYS = {"low", "high", "log", "num", "choices"}
 
@@ -168,6 +171,8 @@ class SweepSpec:
     fixed: dict = field(default_factory=dict)
     generate: dict = field(default_factory=dict)
     description: str = ""
+    allow_divergent: bool = False
+    """``allow_divergent = true`` in the sweep file: fly runs whose reference model does not converge."""
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -263,6 +268,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     seed = raw.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{where}: seed: expected an integer >= 0, got {seed!r}")
+    allow_divergent = raw.get("allow_divergent", False)
+    if not isinstance(allow_divergent, bool):
+        raise ConfigError(f"{where}: allow_divergent: expected true or false, got {allow_divergent!r}")
     for key in ("set", "axes", "generate"):
         if not isinstance(raw.get(key, {}), dict):
             raise ConfigError(f"{where}: [{key}] expected a table, got {raw[key]!r}")
@@ -276,7 +284,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
                               f"{'|'.join(sorted(_GENERATE_KEYS))}>...")
     return SweepSpec(path=path.resolve(), name=str(raw.get("name", path.stem)), base=base, mode=mode,
                      samples=samples, seed=seed, axes=axes, fixed=_plain(raw.get("set", {})),
-                     generate=_plain(gen), description=str(raw.get("description", "")))
+                     generate=_plain(gen), description=str(raw.get("description", "")),
+                     allow_divergent=allow_divergent)
 
 
 def _param_sets(spec: SweepSpec) -> list[dict]:
@@ -374,7 +383,7 @@ def execute_run(task: dict) -> str:
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(f"{os.getpid()}\n")  # a marker only: never read for results, so no atomic write
     try:
-        run_scenario(s, run_dir, progress=False)
+        run_scenario(s, run_dir, progress=False, allow_divergent=task.get("allow_divergent", False))
     finally:
         marker.unlink(missing_ok=True)
     return key
@@ -496,8 +505,8 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, *, workers: int
         stale.unlink(missing_ok=True)
     _write_manifest(out, spec, runs, dup)
     pending = [r for r in runs if not results.is_complete(out / RUNS_DIR / r.key, r.scenario)]
-    tasks = [{"key": r.key, "config": r.scenario.to_dict(), "source": r.scenario.source, "out": str(out)}
-             for r in pending]
+    tasks = [{"key": r.key, "config": r.scenario.to_dict(), "source": r.scenario.source, "out": str(out),
+              "allow_divergent": spec.allow_divergent} for r in pending]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -578,6 +587,10 @@ def _row(run: RunSpec, meta: dict) -> dict:
         "safe": coll == 0,
         "converged": converged,
         "success": coll == 0 and converged,
+        **verdict(m).columns(),
+        # a stop-fault run: the UAVs that kept flying and the edges between them (nan without a stop)
+        "healthy_final_eps_f_per_edge": m.get("healthy_final_eps_f_per_edge", np.nan),
+        "healthy_final_max_eps_v": m.get("healthy_final_max_eps_v", np.nan),
         "wall_time_s": m.get("wall_time_s", np.nan),
     })
     return row
@@ -693,7 +706,22 @@ def fault_report(df, axes=None, baseline: dict | None = None) -> str:
         for label, mask in _levels(df[name][alone]):
             if mask.any():
                 text += line(f"`{name}`", label, df[alone][mask])
-    return text
+    return text + stopped_uav_note(df)
+
+
+def stopped_uav_note(df) -> str:
+    """Markdown lines on runs with a stopped UAV: the healthy UAVs' metrics apart from the stopped one's."""
+    if "healthy_final_eps_f_per_edge" not in df.columns:
+        return ""
+    stop = df[df["healthy_final_eps_f_per_edge"].notna()]
+    if not len(stop):
+        return ""
+    return (f"\nRuns with a stopped UAV ({len(stop)}): the UAVs that kept flying end at median eps_f/\\|E\\| "
+            f"{_fmt(stop['healthy_final_eps_f_per_edge'].median())} m over the edges between them and max eps_v "
+            f"{_fmt(stop['healthy_final_max_eps_v'].median())} m/s; counting the stopped UAV gives "
+            f"{_fmt(stop['final_eps_f_per_edge'].median())} m and {_fmt(stop['final_max_eps_v'].median())} m/s. "
+            f"A stopped UAV still heard over an edge (stop_mode = 'hover') holds its followers back: they keep "
+            f"their offset to its hold point instead of flying on with the others.\n")
 
 
 def _equal(column, value) -> np.ndarray:

@@ -229,6 +229,20 @@ class SpectralReport:
     """Exact eigenvalues of Xi (:func:`exact_eigenvalues`)."""
     statespace_poles_match: bool | None = None
     """python-control cross-check (:func:`statespace_poles_match`), when requested."""
+    xi_min_index: tuple[int, int] = (0, 0)
+    """0-based (row, column) of Xi's smallest entry ``xi_min_entry``."""
+
+    def xi_negative_entry(self) -> str | None:
+        """Where Xi >= 0 fails (one line, 1-based indices and the state each names), None when it holds."""
+        if self.xi_nonnegative:
+            return None
+        r, c = self.xi_min_index
+
+        def state(k: int) -> str:
+            return f"{'z~' if k % 2 == 0 else 'y~'} of UAV {k // 2 + 1}"
+
+        return (f"Xi >= 0 fails: Xi[{r + 1}, {c + 1}] = {self.xi_min_entry:.6g} (row {state(r)}, column "
+                f"{state(c)}; 1-based)")
 
     def to_json_dict(self) -> dict:
         """JSON-ready dict with the keys of ``repro check --json`` (roots 1-based; inf -> null)."""
@@ -249,6 +263,7 @@ class SpectralReport:
             "xi_graph_spanning_tree": self.xi_graph_spanning_tree,
             "nonnegative": self.xi_nonnegative,
             "min_entry": self.xi_min_entry,
+            "min_entry_index": [k + 1 for k in self.xi_min_index],
             "positive_diagonal": self.xi_positive_diagonal,
             "row_sums_one": self.xi_row_sums_one,
             "row_sum_error": self.xi_row_sum_error,
@@ -333,6 +348,7 @@ def check(adjacency, gamma, h, *, statespace: bool = False) -> SpectralReport:
         converges=bool(mult == 1 and others_inside),
         eigenvalues=tuple(complex(x) for x in lam),
         statespace_poles_match=statespace_poles_match(a, g, hh) if statespace else None,
+        xi_min_index=tuple(int(k) for k in np.unravel_index(int(np.argmin(xi)), xi.shape)),
     )
     return report
 

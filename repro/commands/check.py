@@ -232,6 +232,8 @@ def _verdict(r: SpectralReport) -> list[str]:
     lines = []
     if r.spanning_tree_problem:
         lines.append(r.spanning_tree_problem)
+    if negative := r.xi_negative_entry():
+        lines.append(negative)
     lines.append(
         "Theorem 3.1 hypotheses " + ("hold" if r.theorem_hypotheses_hold else "do not hold")
         + f" (spanning tree: {_yes(r.digraph_spanning_tree)}, sqrt(Delta) = {r.gamma_min_bound:.4g} <= "

@@ -51,9 +51,11 @@ def run(args) -> int:
                               progress=not args.no_progress, figures=not args.no_figures)
     df = sweep.summary_table(outcome.out_dir, spec, outcome.runs)
     n_coll = int((df["collisions"] > 0).sum()) if len(df) else 0
+    verdicts = df["verdict"].value_counts().to_dict() if len(df) else {}
     print(f"sweep {spec.name}: {len(outcome.runs)} runs ({outcome.n_reused} already finished, "
           f"{outcome.n_run} run now) in {outcome.wall_time_s:.1f} s; runs with a collision: {n_coll}; "
-          f"failed solves: {int(df['failed_solves'].sum()) if len(df) else 0}")
+          f"failed solves: {int(df['failed_solves'].sum()) if len(df) else 0}; verdicts: "
+          + ", ".join(f"{verdicts.get(k, 0)} {k}" for k in ("safe", "UNSAFE", "FAILED")))
     print(f"summary: {outcome.summary_path}")
     for path in outcome.figure_paths:
         if path.suffix == ".png":
