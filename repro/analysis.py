@@ -99,7 +99,7 @@ def healthy_metrics(s: Scenario, result, m: RunMetrics) -> dict:
     q = result.x[-1, :, :3] - ph.offsets_array()
     err = [float(np.linalg.norm(q[b] - q[a])) for a, b in edges]
     healthy = np.delete(np.arange(s.n_agents), i)
-    followers = sorted({b + 1 for a, b in ph.edges if a == sid and b + 1 != sid})
+    followers = sorted({b for a, b in ph.edges if a == sid})  # 1-based (src, dst): dst hears src
     if result.info.get("stop_mode") == "dropout":
         followers = []
     return {

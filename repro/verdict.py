@@ -63,6 +63,23 @@ class Verdict:
     def label(self) -> str:
         return "FAILED" if self.failed else "UNSAFE" if self.unsafe else "safe"
 
+    def problems(self) -> list[str]:
+        """What makes the verdict failed or unsafe (empty when safe)."""
+        out = []
+        if self.aborted:
+            out.append(f"aborted: {self.abort_reason}")
+        if self.all_qps_failed:
+            out.append(f"every QP failed ({self.failed_qps}/{self.solves})")
+        elif self.failed_qps:
+            out.append(f"{self.failed_qps} failed QPs")
+        if self.collision_samples_uav:
+            out.append(f"{self.collision_pairs} colliding UAV pairs (d_ij <= 1)")
+        if self.collision_samples_obstacle:
+            out.append(f"{self.collision_obstacles} UAV-cylinder collisions (d_im <= 0)")
+        if self.box_violation_m > BOX_TOL_M:
+            out.append(f"box violation {self.box_violation_m:.3g} m")
+        return out
+
     def line(self) -> str:
         """The one-line verdict ``repro simulate`` prints."""
         parts = [

@@ -46,10 +46,13 @@ def run(args) -> int:
             "wall_time_s")
     print(f"{s.name}: {'reused finished run in' if reused else 'wrote'} {run_dir}")
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
+    if summary.get("held_back_by_stopped"):
+        print(f"note: UAV {summary['stopped_uav']} stopped and is still heard over graph edges by UAVs "
+              f"{summary['held_back_by_stopped']}: they hold back towards its hold point; healthy_* exclude the "
+              f"stopped UAV and its edges")
     v = verdict(summary)
     print(v.line())
     code = v.exit_code(args.strict)
     if code:
-        why = v.abort_reason if v.aborted else ("every QP failed" if v.all_qps_failed else v.line())
-        print(f"repro simulate: {v.label}: {why} (run saved in {run_dir})", file=sys.stderr)
+        print(f"repro simulate: {v.label}: {'; '.join(v.problems())} (run saved in {run_dir})", file=sys.stderr)
     return code
