@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro import metrics
-from repro.verdict import SLACK_TOL
 from repro.config import Scenario
+from repro.verdict import SLACK_TOL
 
 
 @dataclass

@@ -563,8 +563,8 @@ def validate(s: Scenario) -> None:
     p0 = np.asarray(info.initial_positions)
     if np.any(p0 < np.asarray(info.p_min)) or np.any(p0 > np.asarray(info.p_max)):
         k = int(np.argmax(np.any((p0 < info.p_min) | (p0 > info.p_max), axis=1)))
-        raise ConfigError(f"scenario.initial_positions[{k}]: impossible start: UAV {k + 1} at {info.initial_positions[k]} "
-                          f"lies outside the position box {info.p_min} .. {info.p_max}")
+        raise ConfigError(f"scenario.initial_positions[{k}]: impossible start: UAV {k + 1} at "
+                          f"{info.initial_positions[k]} lies outside the position box {info.p_min} .. {info.p_max}")
     if info.v_max <= float(np.linalg.norm(info.v_star)):
         raise ConfigError(f"scenario.v_max: expected > |v_star| = {np.linalg.norm(info.v_star):.3g}, got {info.v_max}")
     if s.nmpc.speed_margin >= info.v_max:
