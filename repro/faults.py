@@ -267,7 +267,9 @@ class StopFault:
             for k, ph in enumerate(s.phases):
                 if k + 1 < len(s.phases) and s.phases[k + 1].t_start <= t_stop:
                     continue  # this phase is over before the UAV drops out
-                sub = Digraph.from_adjacency(ph.adjacency(s.n_agents)[np.ix_(rest, rest)])
+                new_id = {old + 1: k + 1 for k, old in enumerate(rest)}  # 1-based ids without the stopped UAV
+                sub = Digraph.from_edges(len(rest), [(new_id[a], new_id[b]) for a, b in ph.edges
+                                                     if a != uid and b != uid])
                 if not sub.has_spanning_tree:
                     raise ConfigError(
                         f"faults.stop_mode = 'dropout': without UAV {uid} the graph of phases[{k}] "

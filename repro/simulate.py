@@ -137,10 +137,9 @@ class Swarm:
         self.v_star = np.asarray(info.v_star, float)
 
     def _set_graphs(self, graphs: list[Digraph]) -> None:
-        """The phases' graphs, and each UAV's N_i with its a_ij, found once (not per UAV and step)."""
+        """The phases' graphs, and each UAV's N_i with its a_ij, found once from the edge lists (no (n, n) array)."""
         self.graphs = graphs
-        self.neighbour_sets = [[(g.neighbours(i), g.adjacency[i, g.neighbours(i)]) for i in range(g.n)]
-                               for g in graphs]
+        self.neighbour_sets = [_neighbour_lists(g) for g in graphs]
 
     def remove_from_formation(self, idx: int) -> None:
         """Nobody listens to UAV ``idx`` (0-based) any more, in every phase (the dropout fault)."""
@@ -181,6 +180,16 @@ class Swarm:
         wall = time.perf_counter() - t0
         u = np.concatenate([o.u for o in outs])
         return u, u_f, [o.stats for o in outs], wall
+
+
+def _neighbour_lists(g: Digraph) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per UAV i (0-based): the 0-based j it hears, ascending, and the weights a_ij; O(E log E)."""
+    e = np.asarray(g.edges, dtype=np.int64).reshape(-1, 2) - 1
+    w = np.asarray(g.weights, dtype=float)
+    order = np.lexsort((e[:, 0], e[:, 1]))  # by receiver, then sender
+    src, dst, w = e[order, 0], e[order, 1], w[order]
+    cut = np.searchsorted(dst, np.arange(g.n + 1))
+    return [(src[a:b], w[a:b]) for a, b in zip(cut[:-1], cut[1:], strict=True)]
 
 
 def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Generator) -> np.ndarray:

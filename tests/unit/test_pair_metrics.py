@@ -87,3 +87,21 @@ def test_colliding_obstacles_lists_each_uav_cylinder_pair_once():
     p[2, 0, :2] = [2.2, 0.0]  # and again
     obs = np.array([[2.5, 0.0, 0.5], [10.0, 0.7, 0.3]])  # UAV 2 at d_im = 0.7 - 0.6 = 0.1: no hit
     assert metrics.colliding_obstacles(p, obs, 0.3) == [(0, 0)]
+
+
+@settings(max_examples=50, deadline=None)
+@given(n=st.integers(1, 9), seed=st.integers(0, 2**31 - 1))
+def test_swarm_neighbour_lists_from_edges_equal_the_adjacency_rows(n, seed):
+    """Each UAV's N_i and a_ij, built from the edge list without an (n, n) array, as row i of the adjacency."""
+    from repro.simulate import _neighbour_lists
+    from repro.topology import Digraph
+
+    rng = np.random.default_rng(seed)
+    edges = [(a, b) for a in range(1, n + 1) for b in range(1, n + 1) if a != b and rng.random() < 0.4]
+    w = rng.uniform(0.5, 2.0, len(edges))
+    a = np.zeros((n, n))
+    for (s, d), wk in zip(edges, w, strict=True):
+        a[d - 1, s - 1] = wk
+    for i, (nb, wi) in enumerate(_neighbour_lists(Digraph.from_edges(n, edges, w))):
+        np.testing.assert_array_equal(nb, np.flatnonzero(a[i]))
+        np.testing.assert_array_equal(wi, a[i, np.flatnonzero(a[i])])
