@@ -20,6 +20,7 @@ import pytest
 
 from repro import results, sweep
 from repro.errors import ConfigError
+from repro.verdict import verdict
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "configs" / "sweeps" / "smoke.toml"
@@ -163,9 +164,10 @@ def test_pool_sweep_writes_one_row_and_one_run_directory_per_run(pool_run):
                 *sweep.SUMMARY_COLUMNS):
         assert col in df.columns
     assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(keys)
-    for r in outcome.runs:
+    for r, label in zip(outcome.runs, df["verdict"], strict=True):
         meta = results.read_meta(out / "runs" / r.key)
         assert meta["digest"] == r.key and meta["config"]["scenario"]["seed"] == r.params["seed"]
+        assert label == verdict(meta["summary"]).label  # the table records each run's own verdict
     manifest = json.loads((out / "sweep.json").read_text())
     assert [r["key"] for r in manifest["runs"]] == keys
     names = {p.name for p in (out / "figures").iterdir()}
@@ -259,3 +261,22 @@ def test_fault_report_groups_runs_by_fault_level():
     delay = [ln for ln in lines if ln.startswith("| `faults.delay_steps`")]
     assert [ln.split("|")[2].strip() for ln in delay] == ["0", "1", "2"]
     assert "| `faults.delay_steps` | 1 | 10 | 1 |" in text  # run 7 has delay 1
+
+
+def test_fault_report_states_the_healthy_uavs_of_stop_runs_apart():
+    df = pd.DataFrame({"collisions": [0, 0], "min_dij": [1.3, 1.4], "min_dim": [0.1, 0.2],
+                       "final_eps_f_per_edge": [6.96, 0.01], "final_max_eps_v": [1.0, 0.02], "failed_solves": [0, 0],
+                       "healthy_final_eps_f_per_edge": [0.003, np.nan], "healthy_final_max_eps_v": [0.01, np.nan]})
+    text = sweep.fault_report(df)
+    assert "Runs with a stopped UAV (1)" in text and "0.003 m" in text and "6.96 m" in text
+    assert "holds its followers back" in text
+    assert "stopped UAV" not in sweep.fault_report(df.iloc[1:])
+
+
+def test_allow_divergent_is_a_sweep_file_setting(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\nallow_divergent = true\n')
+    assert sweep.load_sweep(path).allow_divergent is True
+    path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\nallow_divergent = 1\n')
+    with pytest.raises(ConfigError, match="allow_divergent: expected true or false"):
+        sweep.load_sweep(path)
