@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from repro import generators, results
+from repro import generators, preflight, results
 from repro.config import Scenario, apply_overrides, load_scenario, read_toml, scenario_from_dict
 from repro.errors import ConfigError, ReproError
 from repro.paths import contained
@@ -351,6 +351,9 @@ def expand(spec: SweepSpec) -> tuple[list[RunSpec], int]:
     dup = 0
     for k, params in enumerate(_param_sets(spec)):
         s = resolve(spec, params, k)
+        if not spec.allow_divergent and (why := preflight.divergence_problem(s)):
+            raise ConfigError(f"{spec.path}: run {k}: {why}; refused before any run (allow_divergent = true in "
+                              f"the sweep file flies it)")
         key = s.digest()
         if key in seen:
             dup += 1

@@ -277,6 +277,11 @@ def test_allow_divergent_is_a_sweep_file_setting(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\nallow_divergent = true\n')
     assert sweep.load_sweep(path).allow_divergent is True
+    path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\n[axes]\n"law.gamma" = [2.0, 20.0]\n')
+    with pytest.raises(ConfigError, match=r"run 1: .*gamma h = 20 x 0.05 = 1 >= 1.*allow_divergent = true"):
+        sweep.expand(sweep.load_sweep(path))
+    path.write_text(path.read_text().replace("[axes]", "allow_divergent = true\n[axes]"))
+    assert len(sweep.expand(sweep.load_sweep(path))[0]) == 2
     path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\nallow_divergent = 1\n')
     with pytest.raises(ConfigError, match="allow_divergent: expected true or false"):
         sweep.load_sweep(path)
