@@ -275,9 +275,10 @@ def test_fault_report_states_the_healthy_uavs_of_stop_runs_apart():
 
 def test_allow_divergent_is_a_sweep_file_setting(tmp_path):
     path = tmp_path / "s.toml"
+    base = f'base = "{SHORT.as_posix()}"\n'
     path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\nallow_divergent = true\n')
     assert sweep.load_sweep(path).allow_divergent is True
-    path.write_text(f'base = "{(ROOT / "configs" / "hexagon_short.toml").as_posix()}"\n[axes]\n"law.gamma" = [2.0, 20.0]\n')
+    path.write_text(base + '[axes]\n"law.gamma" = [2.0, 20.0]\n')
     with pytest.raises(ConfigError, match=r"run 1: .*gamma h = 20 x 0.05 = 1 >= 1.*allow_divergent = true"):
         sweep.expand(sweep.load_sweep(path))
     path.write_text(path.read_text().replace("[axes]", "allow_divergent = true\n[axes]"))
