@@ -303,7 +303,7 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     info = {"batched": swarm.batched, "aborted": abort is not None}
     if abort is not None:
         k, i, cause = abort
-        info["abort_reason"] = f"plant blew up at t = {t[k]:.4g} s (step {k}): UAV {i + 1}: {cause}"
+        info["abort_reason"] = f"run stopped at t = {t[k]:.4g} s (step {k}): UAV {i + 1}: {cause}"
         if k == 0:
             raise PlantDiverged(f"the plant's initial state is unusable: {info['abort_reason']}")
         # the state of step k is the first bad one: keep the samples 0..k-1 and the inputs between them

@@ -2,8 +2,9 @@
 
 A run's verdict has three levels, each with an exit status of ``repro simulate``:
 
-- ``failed`` (exit :data:`EXIT_FAILED`, always): the run was aborted (the plant blew up,
-  :func:`repro.simulate.blow_up`) or every QP failed, so no number of the run describes a controlled flight;
+- ``failed`` (exit :data:`EXIT_FAILED`, always): the run was aborted (the plant blew up or a UAV left the
+  box far behind, :func:`repro.simulate.blow_up`) or every QP failed, so no number of the run describes a
+  controlled flight;
 - ``unsafe`` (exit :data:`EXIT_UNSAFE` with ``--strict``, else 0): a collision between UAVs (``d_ij <= 1``)
   or with a cylinder (``d_im <= 0``), a position outside the box by more than :data:`BOX_TOL_M`, or a
   failed QP (its step flew the held input);

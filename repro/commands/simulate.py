@@ -3,7 +3,7 @@
 The output ends with the run's verdict line (:mod:`repro.verdict`). Exit status: 0 when the run finished
 (whatever its verdict, unless ``--strict``); 2 on bad input or a refused run (divergent reference model,
 impossible start, size beyond the limits); 3 with ``--strict`` when the verdict is unsafe; 4 when the run
-aborted (the plant blew up; the partial run is saved) or every QP failed.
+aborted (the plant blew up or a UAV left the box far behind; the partial run is saved) or every QP failed.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from repro import config
@@ -89,9 +89,18 @@ def near_default(draw):
 mutations = st.lists(st.one_of(st.tuples(st.sampled_from(KEYS), values), near_default()), min_size=1, max_size=3)
 
 
+def few_steps(muts) -> bool:
+    """At most 20 control steps when sim.duration and nmpc.h stay numbers (the bound of this test's time)."""
+    last = {"sim.duration": 0.15, "nmpc.h": 0.05} | {k: v for k, v in muts if k in ("sim.duration", "nmpc.h")}
+    d, h = last["sim.duration"], last["nmpc.h"]
+    numeric = all(isinstance(x, int | float) and not isinstance(x, bool) for x in (d, h))
+    return not numeric or not (h > 0 and d / h > 20)
+
+
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(muts=mutations)
 def test_mutated_configs_end_in_success_or_one_line(muts):
+    assume(few_steps(muts))
     argv = [a for key, v in muts for a in ("--set", f"{key}={toml_value(v)}")]
     with tempfile.TemporaryDirectory() as tmp:
         out_dir = Path(tmp) / "run"

@@ -132,7 +132,7 @@ def test_gust_of_1e6_is_aborted_saved_and_exits_4(capsys, tmp_path):
     code, out, err = run_cli(capsys, tmp_path, "--set", "faults.gust_accel=[1e6, 0, 0]",
                              "--set", "faults.gust_duration=0.5")
     assert code == EXIT_FAILED
-    assert err.count("\n") == 1 and "FAILED: aborted: plant blew up at t = " in err and "UAV " in err
+    assert err.count("\n") == 1 and "FAILED: aborted: run stopped at t = " in err and "UAV " in err
     assert out.strip().splitlines()[-1].startswith("verdict: FAILED") and "aborted: yes" in out
     meta = json.loads((tmp_path / "run" / "meta.json").read_text())
     assert meta["summary"]["aborted"] is True and "outside the box" in meta["summary"]["abort_reason"]
