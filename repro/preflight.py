@@ -54,15 +54,23 @@ scale`` for n = 100 (34 ms per step). The estimate scales it linearly in n and i
 variables and OSQP's work per iteration is linear in its nonzeros); it is an order of magnitude, not a
 promise."""
 
+COLD_START_S_PER_UAV = 0.04
+"""Extra controller time per UAV of the first control steps at N = 10 [s]: OSQP starts cold (770 iterations on
+average at step 1, 17 from step 15 on). Measured with ``scale_scenario(100)`` over 30 steps on this 2-core
+machine under load (the first ten steps took 39 ms per UAV more than ten steady ones); a 3000-UAV run of 10
+steps took 194 s of wall time at ~40 % of a core (estimate: 130 s of compute)."""
+
 SECONDS_PER_PLANT_SUBSTEP = 2e-6
 """Plant time per UAV and RK4 sub-step [s] (four vectorised right-hand sides of the 9-state model)."""
 
 _BYTES_PER_UAV_STEP = 8 * (9 + 3 + 3 + 4 + 3 + 10 + 4)
 """Recorded arrays per UAV and step: x, z, z_v, u, u_f, ten solver statistics, four metric series."""
 
-_BYTES_PER_UAV_STAGE = 16 * 2**10
-"""Controller memory per UAV and horizon stage: the QP's sparse matrices, OSQP's factorisation and the
-linearisation buffers (order of magnitude)."""
+_BYTES_PER_UAV_STAGE = 32 * 2**10
+"""Controller memory per UAV and horizon stage: the QP's sparse matrices, OSQP's workspace and the
+linearisation buffers. Measured: a 3000-UAV run (N = 10, 10 steps) peaked at 1.26 GiB resident."""
+_BYTES_BASE = 200 * 2**20
+"""The interpreter with numpy, scipy and OSQP loaded."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +85,8 @@ class SizeEstimate:
         Recorded arrays + controllers + the dense n x n graph matrices that remain (one per phase) +
         the per-UAV neighbour views when measurement drops are on.
     work_s : float
-        Compute on one core [s] (:data:`SECONDS_PER_UAV_STEP`, :data:`SECONDS_PER_PLANT_SUBSTEP`).
+        Compute on one core [s] (:data:`COLD_START_S_PER_UAV`, :data:`SECONDS_PER_UAV_STEP`,
+        :data:`SECONDS_PER_PLANT_SUBSTEP`).
     """
 
     steps: float
@@ -108,8 +117,10 @@ def estimate(n: int, horizon: int, duration: float, h: float, substeps: int, n_p
     dense = 8.0 * nf * nf * (n_phases + 1)  # adjacency per phase + the Laplacian of the convergence check
     if drops:
         dense += 8.0 * nf * nf * 3 * 3  # p, v views and the view distances
-    memory = (steps + 1.0) * nf * _BYTES_PER_UAV_STEP + nf * hf * _BYTES_PER_UAV_STAGE + dense
-    work = steps * nf * (SECONDS_PER_UAV_STEP * max(hf, 1.0) / 10.0 + SECONDS_PER_PLANT_SUBSTEP * sf)
+    memory = _BYTES_BASE + (steps + 1.0) * nf * _BYTES_PER_UAV_STEP + nf * hf * _BYTES_PER_UAV_STAGE + dense
+    per_stage = max(hf, 1.0) / 10.0
+    work = nf * (COLD_START_S_PER_UAV * per_stage
+                 + steps * (SECONDS_PER_UAV_STEP * per_stage + SECONDS_PER_PLANT_SUBSTEP * sf))
     return SizeEstimate(steps=steps, memory_bytes=memory, work_s=work)
 
 

@@ -183,10 +183,10 @@ def test_estimate_is_linear_in_steps_and_uavs():
     base = preflight.estimate(10, 10, 10.0, 0.05, 5)
     twice = preflight.estimate(10, 10, 20.0, 0.05, 5)
     assert twice.steps == 2 * base.steps == 400
-    assert twice.work_s == pytest.approx(2 * base.work_s, rel=1e-12)
-    # work per UAV-step at N = 10 is the measured controller time plus 5 plant sub-steps
-    assert base.work_s == pytest.approx(200 * 10 * (preflight.SECONDS_PER_UAV_STEP
-                                                    + 5 * preflight.SECONDS_PER_PLANT_SUBSTEP), rel=1e-12)
+    # work at N = 10: a cold start per UAV, then the measured controller time plus 5 plant sub-steps per step
+    per_step = 10 * (preflight.SECONDS_PER_UAV_STEP + 5 * preflight.SECONDS_PER_PLANT_SUBSTEP)
+    assert twice.work_s - base.work_s == pytest.approx(200 * per_step, rel=1e-12)
+    assert base.work_s == pytest.approx(10 * preflight.COLD_START_S_PER_UAV + 200 * per_step, rel=1e-12)
 
 
 def test_large_swarms_are_estimated_and_refused_beyond_the_limit():
