@@ -5,6 +5,8 @@ Each subcommand lives in ``repro.commands.<name>`` and exposes ``add_parser(subp
 matplotlib. Any :class:`~repro.errors.ReproError` becomes a one-line message and exit status 2
 (``--debug`` shows the traceback); so do, as a last resort, an ``OSError``, ``RecursionError`` or
 ``MemoryError`` that a command did not turn into a ReproError itself.
+``repro simulate`` also returns 3 (``--strict``, unsafe verdict) and 4 (aborted run, or every QP
+failed): :mod:`repro.verdict`.
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ counted from the edge list, brute-force assignment, the SPEC §3.3 config files,
 """
 
 import contextlib
+import dataclasses
 import io
 import itertools
 import json
@@ -262,7 +263,9 @@ def test_random_scenario_refuses_colliding_or_impossible_requests():
         gen.random_scenario(base(), np.random.default_rng(0), positions={"kind": "line", "min_spacing": 0.5})
     with pytest.raises(ConfigError, match="in collision when formed"):
         gen.random_scenario(base(), np.random.default_rng(0), formation={"kind": "ring", "spacing": 0.5})
-    on_start = load_scenario(HEXAGON, {"scenario.obstacles": [[0.3, 0.0, 0.4]]})  # on UAV 4's start
+    hexagon = load_scenario(HEXAGON)  # a cylinder on UAV 4's start: not loadable, so set on the validated base
+    on_start = dataclasses.replace(hexagon, scenario=dataclasses.replace(hexagon.scenario,
+                                                                         obstacles=((0.3, 0.0, 0.4),)))
     with pytest.raises(ConfigError, match="UAV 4 starts inside inflated cylinder 1"):
         gen.random_scenario(on_start, np.random.default_rng(0), positions="line")
     with pytest.raises(GraphError, match="Assumption 3.1"):
