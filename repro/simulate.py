@@ -27,7 +27,7 @@ import numpy as np
 from repro import agent, faults, preflight, reference
 from repro.config import Scenario
 from repro.dynamics import QuadrotorParams
-from repro.errors import ConfigError, PlantDiverged
+from repro.errors import ConfigError, PlantDiverged, ShapeError
 from repro.plant import ModelPlant, Plant
 from repro.rti import RTIController
 from repro.solvers.status import STATUS_CODES
@@ -203,6 +203,15 @@ def _measure(x_hist: list[np.ndarray], k: int, s: Scenario, rng: np.random.Gener
     return x
 
 
+def _plant_state(x, n: int, call: str) -> np.ndarray:
+    """The state a plant returned, checked against the protocol's (n, 9) (any plant may be passed in)."""
+    x = np.asarray(x, dtype=float)
+    if x.shape != (n, 9):
+        raise ShapeError(f"plant.{call}: expected states of shape ({n}, 9) = [p, v, phi, theta, psi] per UAV, "
+                         f"got {x.shape}")
+    return x
+
+
 def blow_up(x: np.ndarray, u: np.ndarray | None, p_min, p_max) -> tuple[int, str] | None:
     """The first UAV (0-based) whose state ``x`` (n, 9) is non-finite or far outside the box, with the cause.
 
@@ -256,7 +265,8 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units. The loop stops at
         the first state the plant returns that is non-finite or far outside the box (:func:`blow_up`); the
         result then holds the steps before it and ``info["aborted"] = True`` with ``info["abort_reason"]``
-        naming the UAV, the time and the cause.
+        naming the UAV, the time and the cause. A plant state of another
+        shape than (n, 9) raises :class:`~repro.errors.ShapeError`.
 
     Raises
     ------
@@ -292,7 +302,7 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         drops = faults.NeighbourEstimator(n, h, s.faults.drop_probability,
                                           np.random.default_rng([s.scenario.seed, faults.DROP_STREAM]))
     stop = faults.StopFault.from_scenario(s)
-    x[0] = plant.reset(x[0])
+    x[0] = _plant_state(plant.reset(x[0]), n, "reset")
     hist = [x[0]]
     abort = None if (bad := blow_up(x[0], None, s.scenario.p_min, s.scenario.p_max)) is None else (0, *bad)
     try:
@@ -350,7 +360,7 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
         z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only
         if hold is not None:
             _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
-        x[k + 1] = plant.step(u[k], t[k])
+        x[k + 1] = _plant_state(plant.step(u[k], t[k]), n, "step")
         if bad := blow_up(x[k + 1], u[k], s.scenario.p_min, s.scenario.p_max):
             return k + 1, *bad
         hist.append(x[k + 1])

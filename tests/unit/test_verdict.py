@@ -13,7 +13,7 @@ import pytest
 from repro import analysis
 from repro.cli import main
 from repro.config import load_scenario
-from repro.errors import PlantDiverged
+from repro.errors import PlantDiverged, ShapeError
 from repro.plant import ModelPlant
 from repro.simulate import FAR_OUTSIDE_MIN_M, blow_up, make_plant, simulate
 from repro.solvers.osqp_backend import make_backend
@@ -116,6 +116,14 @@ def test_any_plant_that_blows_up_stops_the_loop(hexagon, bad, cause):
     assert np.all(np.isfinite(res.x))
     s = analysis.summarize(hexagon, res)
     assert s["aborted"] is True and s["steps"] == 3
+
+
+def test_a_plant_state_of_the_wrong_shape_is_an_error(hexagon):
+    plant = BadPlant(make_plant(hexagon), lambda x: x)
+    plant.step = lambda u, t: np.zeros((hexagon.n_agents, 8))
+    with pytest.raises(ShapeError, match=r"plant.step: expected states of shape \(7, 9\).*got \(7, 8\)"):
+        simulate(hexagon, make_backend, steps=3, plant=plant)
+    assert plant.closed
 
 
 def test_a_plant_that_starts_bad_is_an_error(hexagon):
