@@ -263,10 +263,18 @@ def min_obstacle_distance(p, obstacles, r_uav: float) -> np.ndarray:
     ndarray, shape (T,)
         ``inf`` at every step when there are no obstacles.
     """
-    d = obstacle_distance(p, obstacles, r_uav)
-    if d.shape[2] == 0:
-        return np.full(d.shape[0], np.inf)
-    return d.min(axis=(1, 2))
+    p = _traj(p, "p", "min_obstacle_distance")
+    obs = _obstacles(obstacles, "min_obstacle_distance")
+    if obs.shape[0] == 0:
+        return np.full(p.shape[0], np.inf)
+    # chunks of time steps keep the (chunk, n, m) distances small for large swarms and long runs
+    chunk = max(1, _CHUNK_ENTRIES // max(p.shape[1] * obs.shape[0], 1))
+    return np.concatenate([obstacle_distance(p[k:k + chunk], obs, r_uav).min(axis=(1, 2))
+                           for k in range(0, p.shape[0], chunk)])
+
+
+_CHUNK_ENTRIES = 2**22
+"""Entries of one chunk of (time, UAV, cylinder) distances (32 MiB of float64)."""
 
 
 def min_obstacle_clearance(p, obstacles) -> np.ndarray:

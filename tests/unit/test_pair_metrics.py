@@ -105,3 +105,12 @@ def test_swarm_neighbour_lists_from_edges_equal_the_adjacency_rows(n, seed):
     for i, (nb, wi) in enumerate(_neighbour_lists(Digraph.from_edges(n, edges, w))):
         np.testing.assert_array_equal(nb, np.flatnonzero(a[i]))
         np.testing.assert_array_equal(wi, a[i, np.flatnonzero(a[i])])
+
+
+def test_min_obstacle_distance_in_chunks_equals_the_whole_array(monkeypatch):
+    rng = np.random.default_rng(3)
+    p = rng.normal(0, 3, (50, 7, 3))
+    obs = np.c_[rng.normal(0, 3, (4, 2)), rng.uniform(0.2, 0.6, 4)]
+    horiz = np.linalg.norm(p[:, :, None, :2] - obs[None, None, :, :2], axis=-1) - obs[:, 2] - 0.3
+    monkeypatch.setattr(metrics, "_CHUNK_ENTRIES", 7 * 4 * 3)  # chunks of 3 steps, the last one short
+    np.testing.assert_allclose(metrics.min_obstacle_distance(p, obs, 0.3), horiz.min(axis=(1, 2)), rtol=1e-14)
