@@ -43,6 +43,10 @@ def _freeze(value):
     return value
 
 
+MAX_COORD_M = 1e6
+"""Largest magnitude of a position, offset, box corner, cylinder or sensing radius [m]: 1000 km, far beyond any
+flight, small enough that squared distances stay finite."""
+
 # --------------------------------------------------------------------------------------------------
 # Sections
 
@@ -73,7 +77,7 @@ class ModelConfig:
 class LawConfig:
     """Consensus formation law driving the reference model (eq. 4, SPEC §1.5)."""
 
-    gamma: float = _f(2.0, gt=0, doc="velocity damping gain gamma [1/s]")
+    gamma: float = _f(2.0, gt=0, le=1e6, doc="velocity damping gain gamma [1/s]")
     law: Literal["corrected", "printed"] = _f("corrected", doc="E5: corrected sign (default) or as printed")
     source: Literal["measured", "reference"] = _f(
         "measured", doc="A3: u_f from measured p, v (paper) or from the reference states z, z_v (ablation)"
@@ -91,14 +95,14 @@ class NMPCConfig:
         (100, 100, 300, 100, 100, 100, 10, 10, 10), shape=(9,), ge=0, le=1e8, doc="state weight Q (diagonal)"
     )
     qu_diag: tuple[float, ...] = _f((1, 1, 1, 1), shape=(4,), ge=1e-6, le=1e8, doc="input weight Q_u (diagonal)")
-    theta: tuple[float, ...] = _f((0.6, 0.6, 0.72), shape=(3,), gt=0, doc="safety ellipsoid semi-axes [m]")
+    theta: tuple[float, ...] = _f((0.6, 0.6, 0.72), shape=(3,), ge=0.01, le=100, doc="safety ellipsoid semi-axes [m]")
     thrust_ref: Literal["g", "flat"] = _f("g", doc="A4: thrust reference g (paper) or flat T_r")
     reciprocal_mode: Literal["first", "all", "horizon"] = _f(
         "first", doc="A6: first flagged step (paper), all flagged steps, or every step of the horizon")
     check_margin: float = _f(0.0, ge=0, lt=1, doc="flag a step when c_l < 1 + margin (collision check only)")
-    sensing_radius: float = _f(6.0, gt=0, doc="other UAVs within this range are avoided [m]")
-    obstacle_sensing_radius: float = _f(6.0, gt=0, doc="cylinders within this horizontal range [m]")
-    obstacle_margin: float = _f(0.03, ge=0, doc="extra radius in the obstacle constraint only [m]")
+    sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="other UAVs within this range are avoided [m]")
+    obstacle_sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="cylinders within this horizontal range [m]")
+    obstacle_margin: float = _f(0.03, ge=0, le=100, doc="extra radius in the obstacle constraint only [m]")
     speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]")
     slack_l1: float = _f(1e4, gt=0, le=1e10, doc="exact-penalty weight per unit of violation [1/m or s/m]")
     slack_l2: float = _f(10.0, ge=0, le=1e10, doc="quadratic weight per unit² of violation")
@@ -168,8 +172,8 @@ class FaultConfig:
                      "place and removed from the formation graph; both stay visible to the others' sensing")
     gust_start: float = _f(0.0, ge=0, doc="start of the 1 - cos wind gust [s]")
     gust_duration: float = _f(0.0, ge=0, doc="gust duration [s]; 0 = no gust")
-    gust_accel: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), doc="peak additive acceleration on every UAV "
-                                       "[m/s^2]")
+    gust_accel: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), ge=-1e7, le=1e7,
+                                       doc="peak additive acceleration on every UAV [m/s^2]")
 
 
 @dataclass(frozen=True)
@@ -177,7 +181,8 @@ class Phase:
     """One formation phase: offsets and graph, active from ``t_start`` (SPEC §3.3)."""
 
     name: str = _f()
-    offsets: tuple[tuple[float, ...], ...] = _f(shape=(-1, 3), doc="delta_i relative to the root [m]")
+    offsets: tuple[tuple[float, ...], ...] = _f(shape=(-1, 3), ge=-MAX_COORD_M, le=MAX_COORD_M,
+                                                doc="delta_i relative to the root [m]")
     edges: tuple[tuple[int, ...], ...] = _f(shape=(-1, 2), ge=1, doc="(src, dst): dst receives from src")
     t_start: float = _f(0.0, ge=0, doc="start time [s]")
     polylines: tuple[tuple[int, ...], ...] = _f((), doc="UAV ids along the drawn letter strokes")
@@ -198,15 +203,17 @@ class ScenarioInfo:
 
     name: str = _f()
     n_agents: int = _f(ge=1)
-    initial_positions: tuple[tuple[float, ...], ...] = _f(shape=(-1, 3), doc="p_i(0) [m]")
-    v_star: tuple[float, ...] = _f(shape=(3,), doc="desired group velocity [m/s]")
-    v_max: float = _f(gt=0, doc="speed limit [m/s]")
-    p_min: tuple[float, ...] = _f(shape=(3,), doc="position box lower corner [m]")
-    p_max: tuple[float, ...] = _f(shape=(3,), doc="position box upper corner [m]")
+    initial_positions: tuple[tuple[float, ...], ...] = _f(shape=(-1, 3), ge=-MAX_COORD_M, le=MAX_COORD_M,
+                                                          doc="p_i(0) [m]")
+    v_star: tuple[float, ...] = _f(shape=(3,), ge=-100, le=100, doc="desired group velocity [m/s]")
+    v_max: float = _f(gt=0, le=100, doc="speed limit [m/s]")
+    p_min: tuple[float, ...] = _f(shape=(3,), ge=-MAX_COORD_M, le=MAX_COORD_M, doc="position box lower corner [m]")
+    p_max: tuple[float, ...] = _f(shape=(3,), ge=-MAX_COORD_M, le=MAX_COORD_M, doc="position box upper corner [m]")
     description: str = _f("")
     seed: int = _f(0, ge=0)
-    r_uav: float = _f(0.30, ge=0, doc="UAV radius added to cylinder radii (A7) [m]")
-    obstacles: tuple[tuple[float, ...], ...] = _f((), shape=(-1, 3), doc="cylinders (x, y, R_cyl) [m]")
+    r_uav: float = _f(0.30, ge=0, le=100, doc="UAV radius added to cylinder radii (A7) [m]")
+    obstacles: tuple[tuple[float, ...], ...] = _f((), shape=(-1, 3), ge=-MAX_COORD_M, le=MAX_COORD_M,
+                                                  doc="cylinders (x, y, R_cyl) [m]")
     snapshot_times: tuple[float, ...] = _f((), ge=0, doc="times to draw formation snapshots [s]")
 
 

@@ -66,7 +66,7 @@ values = st.one_of(
     st.lists(st.lists(numbers, max_size=4), max_size=3),
 )
 BASE = config.load_scenario(SHORT).to_dict()
-FACTORS = [0.0, 0.5, 0.9, 1.1, 2.0, 10.0, 1e3, -1.0]
+FACTORS = [0.0, 0.5, 0.9, 1.1, 2.0, 10.0, 1e3, -1.0, 1e300, 1e-300]
 
 
 def scaled(value, factor):

@@ -171,6 +171,10 @@ def test_coincident_starts_name_two_different_uavs():
     ("model.drag=[1e6, 1e6, 1e6]", "model.drag"),
     ("solver.eps_abs=1e308", "solver.eps_abs: expected every value <= 1.0"),
     ("nmpc.q_diag=[1e200, 1, 1, 1, 1, 1, 1, 1, 1]", "nmpc.q_diag"),
+    # each was a traceback (KD-tree on non-finite data, OSQP data error, distance overflow)
+    ("nmpc.theta=[1e-310, 1e-310, 1e-310]", "nmpc.theta: expected every value >= 0.01"),
+    ("nmpc.theta=[1e300, 1, 1]", "nmpc.theta: expected every value <= 100"),
+    ("scenario.obstacles=[[1e308, 0, 1]]", "scenario.obstacles: expected every value <= 1000000.0"),
 ])
 def test_impossible_sizes_and_settings_fail_in_one_line(override, fragment, capsys, tmp_path):
     code, _, err = run_cli(capsys, tmp_path, "--set", override)
