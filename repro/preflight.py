@@ -37,6 +37,7 @@ __all__ = [
     "require_feasible_size",
     "start_problem",
     "divergence_problem",
+    "require_convergent",
 ]
 
 MAX_STEPS = 2_000_000
@@ -195,6 +196,13 @@ def divergence_problem(s) -> str | None:
         if why is not None:
             return f"phases[{k}] ({ph.name}): the reference model does not converge: {why}"
     return None
+
+
+def require_convergent(s, allow_divergent: bool = False) -> None:
+    """Raise :class:`ConfigError` with :func:`divergence_problem`'s reason unless ``allow_divergent``."""
+    if not allow_divergent and (why := divergence_problem(s)):
+        raise ConfigError(f"{s.source or s.name}: {why}; refused (pass --allow-divergent, or allow_divergent = "
+                          f"true in a sweep, to fly it anyway)")
 
 
 def _xyz(p) -> str:

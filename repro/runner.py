@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from repro import analysis, results
+from repro import analysis, preflight, results
 from repro.config import Scenario
 from repro.simulate import simulate
 
@@ -29,6 +29,7 @@ def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progr
     Returns ``(run_dir, reused)``.
     """
     run_dir = Path(run_dir)
+    preflight.require_convergent(s, allow_divergent)  # before reuse and the progress bar: one clean line
     if not force and steps is None and results.is_complete(run_dir, s):
         return run_dir, True
     bar = None

@@ -27,7 +27,7 @@ import numpy as np
 from repro import agent, faults, preflight, reference
 from repro.config import Scenario
 from repro.dynamics import QuadrotorParams
-from repro.errors import ConfigError, PlantDiverged, ShapeError
+from repro.errors import PlantDiverged, ShapeError
 from repro.plant import ModelPlant, Plant
 from repro.rti import RTIController
 from repro.solvers.status import STATUS_CODES
@@ -257,7 +257,7 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         resets it to the scenario's initial state and closes it at the end.
     allow_divergent : bool
         Fly a scenario whose reference model provably does not converge (a demonstration); refused by
-        default with the reason of :func:`repro.preflight.divergence_problem`.
+        default with the reason of :func:`repro.preflight.require_convergent`.
 
     Returns
     -------
@@ -265,17 +265,15 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         ``x`` (K+1, n, 9), ``u`` (K, n, 4) and the other arrays of one run, SI units. The loop stops at
         the first state the plant returns that is non-finite or far outside the box (:func:`blow_up`); the
         result then holds the steps before it and ``info["aborted"] = True`` with ``info["abort_reason"]``
-        naming the UAV, the time and the cause. A plant state of another
-        shape than (n, 9) raises :class:`~repro.errors.ShapeError`.
+        naming the UAV, the time and the cause. A plant state of another shape than (n, 9) raises
+        :class:`~repro.errors.ShapeError`.
 
     Raises
     ------
     ConfigError
         When the reference model diverges and ``allow_divergent`` is False.
     """
-    if not allow_divergent and (why := preflight.divergence_problem(s)):
-        raise ConfigError(f"{s.source or s.name}: {why}; refused (pass --allow-divergent, or allow_divergent = "
-                          f"true in a sweep, to fly it anyway)")
+    preflight.require_convergent(s, allow_divergent)
     if backend_factory is None:
         from repro.solvers import make_backend as backend_factory
     h, n = s.nmpc.h, s.n_agents
