@@ -55,10 +55,10 @@ flight, small enough that squared distances stay finite."""
 class ModelConfig:
     """Quadrotor model, Table I of the paper (eq. 1)."""
 
-    tau_phi: float = _f(0.116, gt=0, doc="roll time constant [s]")
-    tau_theta: float = _f(0.116, gt=0, doc="pitch time constant [s]")
-    k_phi: float = _f(1.0, gt=0, doc="roll gain [-]")
-    k_theta: float = _f(1.0, gt=0, doc="pitch gain [-]")
+    tau_phi: float = _f(0.116, ge=1e-3, le=100, doc="roll time constant [s]")
+    tau_theta: float = _f(0.116, ge=1e-3, le=100, doc="pitch time constant [s]")
+    k_phi: float = _f(1.0, ge=0.01, le=100, doc="roll gain [-]")
+    k_theta: float = _f(1.0, ge=0.01, le=100, doc="pitch gain [-]")
     drag: tuple[float, ...] = _f((0.1, 0.1, 0.2), shape=(3,), ge=0, doc="linear drag d_x, d_y, d_z [1/s]")
     g: float = _f(9.81, gt=0, doc="gravity [m/s^2]")
     thrust_min: float = _f(5.0, ge=0, doc="min mass-normalised thrust [m/s^2]")
