@@ -138,7 +138,7 @@ BAD = {
     "bool for an integer": (dict(scenario__n_agents=True), ["scenario.n_agents", "expected an integer"]),
     "number for a bool": (dict(sim__batched=1), ["sim.batched", "expected true or false"]),
     "bad literal": (dict(nmpc__reciprocal_mode="some"), ["nmpc.reciprocal_mode", "'first'", "'all'"]),
-    "out of range": (dict(model__tau_phi=-0.1), ["model.tau_phi", "> 0"]),
+    "out of range": (dict(model__tau_phi=-0.1), ["model.tau_phi", ">= 0.001", "-0.1"]),
     "probability above one": (dict(faults__drop_probability=1.5), ["faults.drop_probability", "<= 1"]),
     "wrong length": (dict(nmpc__theta=[0.6, 0.6]), ["nmpc.theta", "expected 3 entries", "got 2"]),
     "nested wrong length": (dict(scenario__initial_positions=[[0.0, 0.0]] * 9),
