@@ -26,6 +26,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from repro.errors import ConfigError
+from repro.theory import convergence_problem
+from repro.topology import Digraph
 
 __all__ = [
     "MAX_STEPS",
@@ -188,9 +190,6 @@ def start_problem(p0, theta, obstacles, r_uav: float) -> str | None:
 
 def divergence_problem(s) -> str | None:
     """Why the reference model of some phase of ``s`` provably does not converge, or None (first phase found)."""
-    from repro.theory import convergence_problem
-    from repro.topology import Digraph
-
     for k, ph in enumerate(s.phases):
         why = convergence_problem(Digraph.from_edges(s.n_agents, ph.edges), s.law.gamma, s.nmpc.h)
         if why is not None:

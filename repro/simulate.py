@@ -12,6 +12,10 @@ lost neighbour measurements (each UAV then acts on its own aged estimates), a UA
 hold or dropout) and a wind gust on the plant. With every fault off the loop is exactly the
 fault-free one.
 
+Before the loop, a reference model that provably does not converge is refused
+(:func:`repro.preflight.require_convergent`); in the loop, every state the plant returns is checked
+(:func:`blow_up`) and the run stops at the first non-finite one or one far outside the box.
+
 No files, no prints: a progress callback may be passed in by the caller.
 """
 
@@ -52,7 +56,9 @@ class SimResult:
     statistics ``status`` (int codes of :class:`repro.solvers.QPStatus`), ``iterations``,
     ``sqp_iterations``, ``solve_time_s`` (OSQP), ``step_time_s`` (whole controller step divided
     evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed`` and
-    ``fallback`` (solved by the fallback solver after OSQP's max_iter).
+    ``fallback`` (solved by the fallback solver after OSQP's max_iter). ``info["aborted"]`` says whether
+    the loop stopped early (:func:`blow_up`; ``info["abort_reason"]`` then names the UAV, time and cause,
+    and the arrays hold the steps before it).
     """
 
     t: np.ndarray
