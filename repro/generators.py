@@ -461,18 +461,21 @@ def formation_graph(kind: str, n: int, *, gamma: float = 2.0, h: float = 0.05,
     f = formation_shape(kind, n)
     edges = _graph_edges(f, topology)
     g = Digraph.from_edges(f.n, edges)
-    rep = theory.check(g, gamma, h)
-    if not (rep.theorem_hypotheses_hold and rep.converges):
+    # the hypotheses and the exact criterion only: theory.check's direct eig(Xi) is O(n^3) (minutes at n = 3000)
+    delta = g.max_in_degree
+    gamma_ok = gamma >= math.sqrt(delta) * (1 - theory.ENTRY_TOL)
+    not_convergent = theory.convergence_problem(g, gamma, h)
+    if not (g.has_spanning_tree and gamma_ok and gamma * h < 1 and not_convergent is None):
         failed = []
-        if not rep.digraph_spanning_tree:
-            failed.append(f"Assumption 3.1 (a directed spanning tree): {rep.spanning_tree_problem}")
-        if not rep.gamma >= rep.gamma_min_bound * (1 - theory.ENTRY_TOL):
-            failed.append(f"sqrt(Delta) <= gamma: Delta = {rep.delta:g} needs gamma >= "
-                          f"{rep.gamma_min_bound:.4g}, got gamma = {rep.gamma:g}")
-        if not rep.gamma * rep.h < 1:
-            failed.append(f"gamma < 1/h: 1/h = {rep.gamma_max:g}, got gamma = {rep.gamma:g}")
-        if rep.theorem_hypotheses_hold and not rep.converges:
-            failed.append(f"convergence: SLEM = {rep.slem:.6g} is not < 1")
+        if not g.has_spanning_tree:
+            failed.append(f"Assumption 3.1 (a directed spanning tree): {g.spanning_tree_problem('G')}")
+        if not gamma_ok:
+            failed.append(f"sqrt(Delta) <= gamma: Delta = {delta:g} needs gamma >= {math.sqrt(delta):.4g}, got "
+                          f"gamma = {gamma:g}")
+        if not gamma * h < 1:
+            failed.append(f"gamma < 1/h: 1/h = {1 / h:g}, got gamma = {gamma:g}")
+        if not failed:
+            failed.append(f"convergence: {not_convergent}")
         raise GraphError(f"formation_graph({kind!r}, n={n}, topology={topology!r}): the generated graph "
                          f"fails Theorem 3.1: {'; '.join(failed)}. Try topology='star' (Delta = 1) or a "
                          f"larger gamma")
