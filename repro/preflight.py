@@ -61,7 +61,7 @@ COLD_START_S_PER_UAV = 0.04
 """Extra controller time per UAV of the first control steps at N = 10 [s]: OSQP starts cold (770 iterations on
 average at step 1, 17 from step 15 on). Measured with ``scale_scenario(100)`` over 30 steps on this 2-core
 machine under load (the first ten steps took 39 ms per UAV more than ten steady ones); a 3000-UAV run of 10
-steps took 194 s of wall time at ~40 % of a core (estimate: 130 s of compute)."""
+steps took 178-194 s of wall time at ~40 % of a core (estimate: 130 s of compute)."""
 
 SECONDS_PER_PLANT_SUBSTEP = 2e-6
 """Plant time per UAV and RK4 sub-step [s] (four vectorised right-hand sides of the 9-state model)."""
@@ -71,7 +71,7 @@ _BYTES_PER_UAV_STEP = 8 * (9 + 3 + 3 + 4 + 3 + 10 + 4)
 
 _BYTES_PER_UAV_STAGE = 32 * 2**10
 """Controller memory per UAV and horizon stage: the QP's sparse matrices, OSQP's workspace and the
-linearisation buffers. Measured: a 3000-UAV run (N = 10, 10 steps) peaked at 1.26 GiB resident."""
+linearisation buffers. Measured: a 3000-UAV run (N = 10, 10 steps) peaked at 1.05-1.26 GiB resident."""
 _BYTES_BASE = 200 * 2**20
 """The interpreter with numpy, scipy and OSQP loaded."""
 
