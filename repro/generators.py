@@ -20,15 +20,17 @@ Numerical core: numpy and scipy; no files, no prints.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
-from repro import theory
+from repro import preflight, theory
 from repro.errors import ConfigError, GraphError
 from repro.topology import Digraph
 
@@ -533,7 +535,11 @@ def _call(fn, rng, settings: dict, where: str, **fixed):
 
 
 def _min_scaled_distance(p: np.ndarray, theta: np.ndarray) -> float:
-    return float(pdist(p / theta).min()) if p.shape[0] > 1 else math.inf
+    """min_ij ||Theta^-1 (p_i - p_j)|| by a KD-tree (pdist's n^2 / 2 distances would not fit for large n)."""
+    if p.shape[0] < 2:
+        return math.inf
+    q = p / theta
+    return float(cKDTree(q).query(q, k=2)[0][:, 1].min())
 
 
 def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, positions=None, obstacles=None,
@@ -578,6 +584,9 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
     data = json.loads(json.dumps(base.to_dict()))  # a deep copy of plain data
     info = data["scenario"]
     n_new = base.n_agents if n is None else _count(n, f"{where}: n")
+    # refuse an impossible size before generating n positions and a graph (n = 1e6 would hang here)
+    preflight.require_feasible_size(dataclasses.replace(base, scenario=dataclasses.replace(base.scenario,
+                                                                                            n_agents=n_new)))
     theta = np.asarray(base.nmpc.theta, dtype=float)
     pos = _settings(positions, "line", f"{where}: positions")
     form = _settings(formation, None, f"{where}: formation")

@@ -219,3 +219,10 @@ def test_a_30000_uav_scenario_is_refused_with_the_estimate(hexagon):
 def test_feasible_scenarios_pass_unchanged(hexagon):
     e = preflight.require_feasible_size(hexagon)
     assert e.steps == pytest.approx(hexagon.sim.duration / hexagon.nmpc.h)
+
+
+def test_a_generated_swarm_of_a_million_is_refused_before_generation(hexagon):
+    from repro import generators
+
+    with pytest.raises(ConfigError, match=r"run size: .* TiB of memory"):
+        generators.random_scenario(hexagon, np.random.default_rng(0), n=10**6)
