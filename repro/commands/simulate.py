@@ -29,12 +29,14 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from repro import preflight
     from repro.config import load_scenario
     from repro.paths import output_dir
     from repro.runner import run_scenario
     from repro.verdict import verdict
 
     s = load_scenario(args.config, overrides=args.set)
+    preflight.require_convergent(s, args.allow_divergent)  # a refused run creates no directory
     output_dir(args.out, "--out")
     run_dir, reused = run_scenario(s, args.out, force=args.force, progress=not args.no_progress,
                                    batched=False if args.per_uav else None, allow_divergent=args.allow_divergent)

@@ -111,6 +111,7 @@ def test_a_graph_without_spanning_tree_loads_but_is_refused_in_flight(hexagon, c
 def test_cli_refuses_gamma_h_at_least_one_and_flies_it_when_allowed(capsys, tmp_path):
     code, _, err = run_cli(capsys, tmp_path, "--set", "law.gamma=20")
     assert code == 2 and err.count("\n") == 1 and "gamma h = 20 x 0.05 = 1 >= 1" in err
+    assert not (tmp_path / "run").exists()  # refused before anything is written
     code, out, err = run_cli(capsys, tmp_path, "--set", "law.gamma=20", "--allow-divergent")
     assert code == 0 and out.strip().splitlines()[-1].startswith("verdict: ")
 
