@@ -20,15 +20,17 @@ Numerical core: numpy and scipy; no files, no prints.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
-from repro import theory
+from repro import preflight, theory
 from repro.errors import ConfigError, GraphError
 from repro.topology import Digraph
 
@@ -461,18 +463,21 @@ def formation_graph(kind: str, n: int, *, gamma: float = 2.0, h: float = 0.05,
     f = formation_shape(kind, n)
     edges = _graph_edges(f, topology)
     g = Digraph.from_edges(f.n, edges)
-    rep = theory.check(g, gamma, h)
-    if not (rep.theorem_hypotheses_hold and rep.converges):
+    # the hypotheses and the exact criterion only: theory.check's direct eig(Xi) is O(n^3) (minutes at n = 3000)
+    delta = g.max_in_degree
+    gamma_ok = gamma >= math.sqrt(delta) * (1 - theory.ENTRY_TOL)
+    not_convergent = theory.convergence_problem(g, gamma, h)
+    if not (g.has_spanning_tree and gamma_ok and gamma * h < 1 and not_convergent is None):
         failed = []
-        if not rep.digraph_spanning_tree:
-            failed.append(f"Assumption 3.1 (a directed spanning tree): {rep.spanning_tree_problem}")
-        if not rep.gamma >= rep.gamma_min_bound * (1 - theory.ENTRY_TOL):
-            failed.append(f"sqrt(Delta) <= gamma: Delta = {rep.delta:g} needs gamma >= "
-                          f"{rep.gamma_min_bound:.4g}, got gamma = {rep.gamma:g}")
-        if not rep.gamma * rep.h < 1:
-            failed.append(f"gamma < 1/h: 1/h = {rep.gamma_max:g}, got gamma = {rep.gamma:g}")
-        if rep.theorem_hypotheses_hold and not rep.converges:
-            failed.append(f"convergence: SLEM = {rep.slem:.6g} is not < 1")
+        if not g.has_spanning_tree:
+            failed.append(f"Assumption 3.1 (a directed spanning tree): {g.spanning_tree_problem('G')}")
+        if not gamma_ok:
+            failed.append(f"sqrt(Delta) <= gamma: Delta = {delta:g} needs gamma >= {math.sqrt(delta):.4g}, got "
+                          f"gamma = {gamma:g}")
+        if not gamma * h < 1:
+            failed.append(f"gamma < 1/h: 1/h = {1 / h:g}, got gamma = {gamma:g}")
+        if not failed:
+            failed.append(f"convergence: {not_convergent}")
         raise GraphError(f"formation_graph({kind!r}, n={n}, topology={topology!r}): the generated graph "
                          f"fails Theorem 3.1: {'; '.join(failed)}. Try topology='star' (Delta = 1) or a "
                          f"larger gamma")
@@ -530,7 +535,11 @@ def _call(fn, rng, settings: dict, where: str, **fixed):
 
 
 def _min_scaled_distance(p: np.ndarray, theta: np.ndarray) -> float:
-    return float(pdist(p / theta).min()) if p.shape[0] > 1 else math.inf
+    """min_ij ||Theta^-1 (p_i - p_j)|| by a KD-tree (pdist's n^2 / 2 distances would not fit for large n)."""
+    if p.shape[0] < 2:
+        return math.inf
+    q = p / theta
+    return float(cKDTree(q).query(q, k=2)[0][:, 1].min())
 
 
 def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, positions=None, obstacles=None,
@@ -575,6 +584,9 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
     data = json.loads(json.dumps(base.to_dict()))  # a deep copy of plain data
     info = data["scenario"]
     n_new = base.n_agents if n is None else _count(n, f"{where}: n")
+    # refuse an impossible size before generating n positions and a graph (n = 1e6 would hang here)
+    preflight.require_feasible_size(dataclasses.replace(base, scenario=dataclasses.replace(base.scenario,
+                                                                                            n_agents=n_new)))
     theta = np.asarray(base.nmpc.theta, dtype=float)
     pos = _settings(positions, "line", f"{where}: positions")
     form = _settings(formation, None, f"{where}: formation")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from repro import analysis, results
+from repro import analysis, preflight, results
 from repro.config import Scenario
 from repro.simulate import simulate
 
@@ -20,12 +20,16 @@ def default_backend():
 
 
 def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progress: bool = True,
-                 steps: int | None = None, batched: bool | None = None) -> tuple[Path, bool]:
+                 steps: int | None = None, batched: bool | None = None,
+                 allow_divergent: bool = False) -> tuple[Path, bool]:
     """Simulate ``s`` into ``run_dir`` unless a finished run of the same config is there.
 
+    ``allow_divergent`` flies a scenario whose reference model does not converge (see
+    :func:`repro.simulate.simulate`). An aborted run is saved too, its summary marked ``aborted``.
     Returns ``(run_dir, reused)``.
     """
     run_dir = Path(run_dir)
+    preflight.require_convergent(s, allow_divergent)  # before reuse and the progress bar: one clean line
     if not force and steps is None and results.is_complete(run_dir, s):
         return run_dir, True
     bar = None
@@ -38,7 +42,8 @@ def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progr
         callback = lambda k, K: bar.update(1)  # noqa: E731
     t0 = time.perf_counter()
     try:
-        res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback)
+        res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback,
+                       allow_divergent=allow_divergent)
     finally:
         if bar is not None:
             bar.close()

@@ -39,6 +39,7 @@ __all__ = [
     "xi_graph",
     "SpectralReport",
     "check",
+    "convergence_problem",
     "exact_gamma_min",
     "xi_left_eigenvector",
     "xi_limit_error",
@@ -228,6 +229,20 @@ class SpectralReport:
     """Exact eigenvalues of Xi (:func:`exact_eigenvalues`)."""
     statespace_poles_match: bool | None = None
     """python-control cross-check (:func:`statespace_poles_match`), when requested."""
+    xi_min_index: tuple[int, int] = (0, 0)
+    """0-based (row, column) of Xi's smallest entry ``xi_min_entry``."""
+
+    def xi_negative_entry(self) -> str | None:
+        """Where Xi >= 0 fails (one line, 1-based indices and the state each names), None when it holds."""
+        if self.xi_nonnegative:
+            return None
+        r, c = self.xi_min_index
+
+        def state(k: int) -> str:
+            return f"{'z~' if k % 2 == 0 else 'y~'} of UAV {k // 2 + 1}"
+
+        return (f"Xi >= 0 fails: Xi[{r + 1}, {c + 1}] = {self.xi_min_entry:.6g} (row {state(r)}, column "
+                f"{state(c)}; 1-based)")
 
     def to_json_dict(self) -> dict:
         """JSON-ready dict with the keys of ``repro check --json`` (roots 1-based; inf -> null)."""
@@ -248,6 +263,7 @@ class SpectralReport:
             "xi_graph_spanning_tree": self.xi_graph_spanning_tree,
             "nonnegative": self.xi_nonnegative,
             "min_entry": self.xi_min_entry,
+            "min_entry_index": [k + 1 for k in self.xi_min_index],
             "positive_diagonal": self.xi_positive_diagonal,
             "row_sums_one": self.xi_row_sums_one,
             "row_sum_error": self.xi_row_sum_error,
@@ -332,6 +348,7 @@ def check(adjacency, gamma, h, *, statespace: bool = False) -> SpectralReport:
         converges=bool(mult == 1 and others_inside),
         eigenvalues=tuple(complex(x) for x in lam),
         statespace_poles_match=statespace_poles_match(a, g, hh) if statespace else None,
+        xi_min_index=tuple(int(k) for k in np.unravel_index(int(np.argmin(xi)), xi.shape)),
     )
     return report
 
@@ -340,6 +357,41 @@ def _converges_mu(mu: np.ndarray, n_sources: int, gamma: float, h: float) -> boo
     if n_sources != 1 or gamma * h >= 1.0:
         return False
     return _slem(_lambda_pairs(mu, gamma, h).ravel(), 1) < 1.0 - UNIT_CIRCLE_TOL
+
+
+def convergence_problem(adjacency, gamma, h) -> str | None:
+    """Why the reference model provably does not converge (one line, 1-based ids), or None when it converges.
+
+    The exact criterion of :func:`check` (``converges``), cheap enough to run before every simulation:
+
+    1. a directed spanning tree (eigenvalue 1 of Xi simple), else the graph's problem is named;
+    2. ``gamma h < 1`` (mu = 0 gives lambda = 1 - 2 gamma h, on or outside the unit circle otherwise);
+    3. every other ``|lambda(mu)| < 1``. Theorem 3.1's hypotheses ``sqrt(Delta) <= gamma < 1/h`` are
+       sufficient, so the spectrum (per strongly connected component of L) is computed only when they fail.
+
+    Parameters
+    ----------
+    adjacency : Digraph or array_like, shape (n, n)
+    gamma : float
+        Damping gain [1/s], > 0.
+    h : float
+        Step [s], > 0.
+    """
+    g, hh = _params(gamma, h, "convergence_problem")
+    graph = adjacency if isinstance(adjacency, Digraph) else Digraph.from_adjacency(adjacency)
+    if not graph.has_spanning_tree:
+        return graph.spanning_tree_problem("graph")
+    if g * hh >= 1.0:
+        return (f"gamma h = {g:g} x {hh:g} = {g * hh:.4g} >= 1, so Xi has the eigenvalue 1 - 2 gamma h = "
+                f"{1 - 2 * g * hh:.4g} on or outside the unit circle; use gamma < 1/h = {1 / hh:.4g}")
+    if g >= math.sqrt(graph.max_in_degree) * (1.0 - ENTRY_TOL):
+        return None  # Theorem 3.1
+    lam = exact_eigenvalues(graph, g, hh)
+    slem = _slem(lam, 1)
+    if slem < 1.0 - UNIT_CIRCLE_TOL:
+        return None
+    return (f"an eigenvalue of Xi other than the simple 1 has |lambda| = {slem:.6g} >= 1 (gamma = {g:g} below "
+            f"sqrt(Delta) = {math.sqrt(graph.max_in_degree):.4g}); raise gamma (repro check gives gamma_min)")
 
 
 def exact_gamma_min(adjacency, h, *, rtol: float = 1e-10, grid: int = 400) -> float:
