@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro import dynamics, ellipsoid
+from repro import dynamics, ellipsoid, sqp
 from repro.condense import CondensedLayout, condense, expand, screen
 from repro.dynamics import QuadrotorParams
 from repro.errors import ShapeError, SolverFailure
@@ -265,6 +265,7 @@ class RTIController:
         times = np.zeros(B)
         fallback = np.zeros(B, dtype=bool)
         w_sol = lay.join(x_lin, u_lin)
+        w_qp = w_sol.copy()  # each member's latest QP solution
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
@@ -284,14 +285,43 @@ class RTIController:
                     active[b] = False
                     continue
                 step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
-                w_sol[b] = sol.x
+                w_qp[b] = sol.x
                 if step_size < self.solver.sqp_tol:
                     active[b] = False
+            if n_iter == 1:  # RTI: the QP's solution, as it is
+                w_sol = w_qp
+                break
+            # globalise only far from convergence: near it the full step converges fast, while the
+            # merit's kinks at active soft rows would cut it (the Maratos effect, measured: no
+            # convergence to 1e-9 in 100 iterations with the search always on)
+            took = np.array([b for b, sol in sols if sol.status.usable
+                             and np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0])) > sqp.LOCAL_STEP],
+                            dtype=np.int64)
+            if took.size:
+                w_sol[took] = self._globalised(took, data, vals, q, lo, hi, w_sol, w_qp)
+            rest = np.setdiff1d([b for b, sol in sols if sol.status.usable], took)
+            w_sol[rest] = w_qp[rest]
             if not active.any():
                 break
             x_lin, u_lin, _ = (a.copy() for a in lay.split(w_sol))
         return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
                            solve_time_s=times, fallback=fallback)
+
+    def _globalised(self, members, data: QPData, vals, q, lo, hi, w_lin, w_qp) -> np.ndarray:
+        """Full SQP's next iterates (len(members), n_var): the QP step scaled by :func:`repro.sqp.line_search`.
+
+        The states are the Euler roll-out of the accepted inputs, the slacks their violations
+        (the iterate is consistent, so its merit is the NLP's objective at it).
+        """
+        lay = self.layout
+        sub = _members(data, members)
+        rows = sqp.constraint_rows(lay, vals[members], w_lin[members])
+        dec = sqp.model_decrease(lay, q[members], rows, lo[members], hi[members], w_lin[members], w_qp[members])
+        _, u0, _ = lay.split(w_lin[members])
+        _, u1, _ = lay.split(w_qp[members])
+        _, u_new, x_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params)
+        s_new = lay.weights.slack_scale * sqp.violations(lay, sub, x_new)
+        return lay.join(x_new, u_new, s_new)
 
     def _solve_sparse(self, members, vals, q, lo, hi, w_warm, u_guess, shift: bool):
         """Each member's sparse QP by its backend; unsolved ones go to its dense fallback if it has one."""
@@ -348,3 +378,11 @@ class RTIController:
         return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
                                solve_time_s=sol.solve_time_s))
                 for k, (b, sol) in enumerate(zip(members, sols, strict=True))]
+
+
+def _members(data: QPData, members: np.ndarray) -> QPData:
+    """The rows ``members`` of a batch's QPData (shared fields kept)."""
+    per = {f.name: getattr(data, f.name) for f in dataclasses.fields(data)}
+    for k in ("x0", "x_ref", "u_ref", "p_min", "p_max", "obstacles", "obstacle_used", "neighbours", "rec_active"):
+        per[k] = per[k][members]
+    return QPData(**per)

@@ -1,0 +1,168 @@
+"""Globalisation of full SQP (``solver.mode = "sqp"``): a backtracking line search on a merit function.
+
+An undamped SQP step (the whole QP solution) overshoots at start-up, where the tangent-plane
+models of the norm constraints and the thrust direction are poor far from the iterate, and the
+iteration then cycles between active sets. Each QP step ``d = (du, dx, ds)`` is therefore scaled
+by ``alpha`` in {1, 1/2, 1/4, ...}, chosen on the **single-shooting merit** of the inputs, for a
+batch of B UAVs in the local frame of :mod:`repro.qp`::
+
+    phi(u) = ½ Σ P_xu w² + q_xuᵀ w  +  Σ_{l,f} (q_s s_lf + ½ p_s s_lf²),
+    w = (x(u), u),  x_0 measured,  x_{l+1} = x_l + h f(x_l, u_l)   (the model's Euler roll-out),
+    s_lf = c max(0, violation of the rows of family f at stage l)  (c = slack_scale)
+
+i.e. the objective of the QP of :mod:`repro.qp` with the states eliminated through the *nonlinear*
+dynamics and the slacks at their optimal value for the *nonlinear* constraints (area, speed
+``||v_l|| <= v_lim``, obstacle ``||p_xy - c_m|| >= r_o``, reciprocal ``||Θ̃_l^-1 (p_l - p̂_j)|| >= 1``).
+Because it involves no multipliers, there is no penalty parameter to tune. The QP is the
+Gauss-Newton model of ``phi`` at a dynamically consistent iterate (its objective at d = 0 is
+``phi``; its constraint rows are the first-order models of the constraints), so a QP step that
+lowers the model's objective is a descent direction of ``phi``, and an Armijo condition with the
+model's decrease is well posed. After the search, the states are re-simulated from the accepted
+inputs (the next iterate is consistent). A fixed point (``d = 0``) is a KKT point of the NLP that
+IPOPT solves in :mod:`repro.bench_ipopt`.
+
+Pure numpy: no solver, no I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from repro import dynamics
+from repro.qp import NS, QPData, QPLayout
+
+#: QP steps (max |d| over states and inputs) at most this long are taken in full: the local phase
+LOCAL_STEP = 1e-2
+#: Armijo constant: accepted steps lower phi by at least this fraction of the model's decrease
+ARMIJO = 1e-4
+#: smallest step tried; if none down to it lowers phi enough, the best one tried is taken
+ALPHA_MIN = 2.0**-10
+
+
+def rollout(x0: np.ndarray, u: np.ndarray, h: float, params) -> np.ndarray:
+    """States (B, N+1, 9) of the Euler model from ``x0`` (B, 9) under inputs ``u`` (B, N, 4)."""
+    B, N = u.shape[0], u.shape[1]
+    x = np.empty((B, N + 1, x0.shape[-1]))
+    x[:, 0] = x0
+    for l in range(N):
+        x[:, l + 1] = dynamics.euler_step(x[:, l], u[:, l], h, params)
+    return x
+
+
+def violations(layout: QPLayout, data: QPData, x: np.ndarray) -> np.ndarray:
+    """Largest violation per stage and slack family, (B, N, 4) [m or m/s], of the nonlinear constraints.
+
+    ``x`` (B, N+1, 9) states in the local frame. Stages 1..N (index 0 is stage 1), families in the
+    order of :data:`repro.qp.SLACK_FAMILIES`; the same rows as the QP's (stage-1 positions free, unused
+    slots and unflagged stages ignored).
+    """
+    B, N = x.shape[0], layout.N
+    v = np.zeros((B, N, NS))
+    p = x[:, 2:, :3]  # stages 2..N
+    area = np.maximum(data.p_min[:, None, :] - p, p - data.p_max[:, None, :]).max(axis=-1)
+    v[:, 1:, 0] = area
+    v[:, :, 1] = np.linalg.norm(x[:, 1:, 3:6], axis=-1) - data.v_limit
+    if layout.M:
+        dist = np.linalg.norm(p[:, :, None, :2] - data.obstacles[:, None, :, :2], axis=-1)  # (B, N-1, M)
+        gap = np.where(data.obstacle_used[:, None, :], data.obstacles[:, None, :, 2] - dist, -np.inf)
+        v[:, 1:, 2] = gap.max(axis=-1)
+    if layout.J:
+        pj = np.moveaxis(data.neighbours[:, :, 2:], 1, 2)  # (B, N-1, J, 3)
+        e = np.linalg.norm((p[:, :, None, :] - pj) / data.theta_tilde[2:, None, :], axis=-1)
+        act = np.moveaxis(data.rec_active[:, :, 2:], 1, 2)
+        v[:, 1:, 3] = np.where(act, 1.0 - e, -np.inf).max(axis=-1)
+    return np.maximum(v, 0.0)
+
+
+def merit(layout: QPLayout, data: QPData, q: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """phi (B,) of the module docstring at states ``x`` (B, N+1, 9) and inputs ``u`` (B, N, 4).
+
+    ``q`` (B, n_var) is the QP's linear cost (:func:`repro.qp.linearise_coo`); the constant terms of
+    the tracking cost are left out (they cancel in every comparison).
+    """
+    B = x.shape[0]
+    xu = np.concatenate([x.reshape(B, -1), u.reshape(B, -1)], axis=1)
+    pd = layout.pdiag
+    s = layout.weights.slack_scale * violations(layout, data, x).reshape(B, -1)
+    return (0.5 * np.einsum("bi,i,bi->b", xu, pd[: layout.s0], xu) + np.einsum("bi,bi->b", q[:, : layout.s0], xu)
+            + 0.5 * np.einsum("bi,i,bi->b", s, pd[layout.s0 :], s) + np.einsum("bi,bi->b", q[:, layout.s0 :], s))
+
+
+def model_decrease(layout: QPLayout, q: np.ndarray, rows: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   w_lin: np.ndarray, w_qp: np.ndarray) -> np.ndarray:
+    """Decrease (B,) of the QP's objective from the linearisation point to the QP solution.
+
+    At ``w_lin`` the slacks are set to their smallest feasible value for the QP's own rows
+    (``rows`` (B, n_con) = A w_lin without its slack columns); at ``w_qp`` they are the QP's.
+    """
+    B, pd = w_lin.shape[0], layout.pdiag
+
+    def objective(w):
+        return 0.5 * np.einsum("bi,i,bi->b", w, pd, w) + np.einsum("bi,bi->b", q, w)
+
+    viol = np.maximum(np.nan_to_num(lo - rows, neginf=0.0), np.nan_to_num(rows - hi, neginf=0.0))
+    w0 = w_lin.copy()
+    w0[:, layout.s0 :] = layout.weights.slack_scale * _family_max(layout, viol).reshape(B, -1)
+    return objective(w0) - objective(w_qp)
+
+
+def _family_max(layout: QPLayout, viol: np.ndarray) -> np.ndarray:
+    """(B, N, 4) largest violation per stage and family of the soft rows of ``viol`` (B, n_con)."""
+    B, N, rb = viol.shape[0], layout.N, layout.row_blocks
+    out = np.zeros((B, N, NS))
+    out[..., 0] = viol[:, rb["area"]].reshape(B, N, 6).max(axis=-1)
+    out[..., 1] = viol[:, rb["speed"]]
+    if layout.M:
+        out[..., 2] = viol[:, rb["obstacle"]].reshape(B, N, layout.M).max(axis=-1)
+    if layout.J:
+        out[..., 3] = viol[:, rb["reciprocal"]].reshape(B, N, layout.J).max(axis=-1)
+    return np.maximum(out, 0.0)
+
+
+def line_search(layout: QPLayout, data: QPData, q: np.ndarray, u_lin: np.ndarray, du: np.ndarray,
+                decrease: np.ndarray, h: float, params):
+    """Backtracking Armijo search on phi along ``du`` (B, N, 4) from ``u_lin``; all members at once.
+
+    Inputs stay in their box: it is convex and both ends of the step lie in it. Returns ``alpha``
+    (B,), the accepted inputs (B, N, 4) and their roll-out (B, N+1, 9).
+    """
+    x0 = data.x0
+    phi0 = merit(layout, data, q, rollout(x0, u_lin, h, params), u_lin)
+    need = ARMIJO * np.maximum(decrease, 0.0)
+    alpha = np.ones(u_lin.shape[0])
+    best_alpha, best_phi = alpha.copy(), np.full_like(alpha, np.inf)
+    todo = np.ones(alpha.size, dtype=bool)
+    a = 1.0
+    while todo.any() and a >= ALPHA_MIN:
+        u_try = u_lin + a * du
+        phi = merit(layout, data, q, rollout(x0, u_try, h, params), u_try)
+        better = todo & (phi < best_phi)
+        best_alpha[better], best_phi[better] = a, phi[better]
+        ok = todo & (phi <= phi0 - a * need)
+        alpha[ok] = a
+        todo &= ~ok
+        a *= 0.5
+    alpha[todo] = best_alpha[todo]
+    u_new = u_lin + alpha[:, None, None] * du
+    return alpha, u_new, rollout(x0, u_new, h, params)
+
+
+def constraint_rows(layout: QPLayout, vals: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``A w`` (B, n_con) with the slack columns left out; ``vals`` (B, nnz) in COO order."""
+    r, c = _coo_index(layout)
+    keep = c < layout.s0
+    prod = vals[:, keep] * w[:, c[keep]]
+    out = np.zeros((w.shape[0], layout.n_con))
+    for b in range(w.shape[0]):
+        out[b] = np.bincount(r[keep], weights=prod[b], minlength=layout.n_con)
+    return out
+
+
+def _coo_index(layout: QPLayout):
+    """Row and column of every COO entry of the layout (cached on it)."""
+    cache = layout.__dict__
+    if "_coo_rc" not in cache:
+        from repro.condense import CondensedLayout
+
+        cache["_coo_rc"] = CondensedLayout._coo(layout)
+    return cache["_coo_rc"]
