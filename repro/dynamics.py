@@ -113,7 +113,8 @@ def _check_xu(x, u, where: str) -> tuple[np.ndarray, np.ndarray]:
     if u.ndim < 1 or u.shape[-1] != NU:
         raise ShapeError(f"{where}: input u expected shape (..., {NU}), got {u.shape}")
     try:
-        np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        if x.shape[:-1] != u.shape[:-1]:
+            np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
     except ValueError as e:
         raise ShapeError(
             f"{where}: leading shapes of x {x.shape[:-1]} and u {u.shape[:-1]} do not broadcast"
@@ -164,6 +165,11 @@ def thrust_direction(phi, theta, psi) -> np.ndarray:
         ``[c_psi s_theta c_phi + s_psi s_phi, s_psi s_theta c_phi - c_psi s_phi, c_theta c_phi]``.
     """
     phi, theta, psi = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (phi, theta, psi)))
+    return _thrust_direction(phi, theta, psi)
+
+
+def _thrust_direction(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """:func:`thrust_direction` of float arrays of one shape (no conversion: the hot path of :func:`f`)."""
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
@@ -186,13 +192,15 @@ def f(x, u, params: QuadrotorParams) -> np.ndarray:
     ndarray, shape broadcast(x[..., 0], u[..., 0]) + (9,)
     """
     x, u = _check_xu(x, u, "dynamics.f")
-    lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    x = np.broadcast_to(x, lead + (NX,))
-    u = np.broadcast_to(u, lead + (NU,))
+    lead = x.shape[:-1]
+    if u.shape[:-1] != lead:  # (the common equal-shape case skips the broadcasting: ~10 µs of 50 per call)
+        lead = np.broadcast_shapes(lead, u.shape[:-1])
+        x = np.broadcast_to(x, lead + (NX,))
+        u = np.broadcast_to(u, lead + (NU,))
     xdot = np.empty(lead + (NX,))
     xdot[..., 0:3] = x[..., 3:6]
     xdot[..., 3:6] = (
-        thrust_direction(x[..., 6], x[..., 7], x[..., 8]) * u[..., 0:1] - params.drag_array * x[..., 3:6]
+        _thrust_direction(x[..., 6], x[..., 7], x[..., 8]) * u[..., 0:1] - params.drag_array * x[..., 3:6]
     )
     xdot[..., 5] -= params.g
     xdot[..., 6] = (params.k_phi * u[..., 1] - x[..., 6]) / params.tau_phi

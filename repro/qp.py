@@ -357,7 +357,10 @@ def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.n
     jd[..., 0, 2] = -sp_ * st * cf + cp * sf
     jd[..., 1, 2] = cp * st * cf + sp_ * sf
     jd[..., 2, 2] = 0.0
-    d = np.stack([cp * st * cf + sp_ * sf, sp_ * st * cf - cp * sf, ct * cf], axis=-1)  # (B, N, 3)
+    d = np.empty((B, N, 3))  # R e3 (filled in place: np.stack costs more than the products here)
+    d[..., 0] = cp * st * cf + sp_ * sf
+    d[..., 1] = sp_ * st * cf - cp * sf
+    d[..., 2] = ct * cf
     hT = (h * thrust)[..., None, None]
     vals[:, idx_a] = -(hT * jd).reshape(B, -1)
     vals[:, idx_b] = -(h * d).reshape(B, -1)
@@ -390,13 +393,13 @@ def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.n
         obs_lo[:, 1:] = np.where(data.obstacle_used[:, None, :], bound, -INF)
     if J:  # reciprocal: half-space tangent to the outer ellipsoid around the predicted neighbour
         th = data.theta_tilde[1:]  # (N, 3)
-        pj = np.moveaxis(data.neighbours[:, :, 1:], 1, 2)  # (B, N, J, 3)
+        pj = data.neighbours[:, :, 1:].transpose(0, 2, 1, 3)  # (B, N, J, 3)
         y = (x_lin[:, 1:, None, :3] - pj) / th[None, :, None, :]
         yn = np.sqrt(np.einsum("bnjk,bnjk->bnj", y, y))[..., None]
         yhat = np.where(yn > 1e-9, y / np.maximum(yn, 1e-9), _EZ)
         a = yhat / th[None, :, None, :]  # gradient direction in p
         vals[:, layout.blocks["rec_p"]] = a.reshape(B, -1)
-        act = np.moveaxis(data.rec_active[:, :, 1:], 1, 2).copy()
+        act = data.rec_active[:, :, 1:].transpose(0, 2, 1).copy()
         act[:, 0] = False  # stage 1: fixed by x_0
         bound = 1.0 + np.einsum("bnjk,bnjk->bnj", a, pj)
         lo[:, rb["reciprocal"]] = np.where(act, bound, -INF).reshape(B, -1)

@@ -131,6 +131,8 @@ class RTIController:
         l_idx = np.arange(self.N + 1)
         self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
+        self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
+        self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
@@ -174,7 +176,7 @@ class RTIController:
         """
         mode = self.nmpc.reciprocal_mode
         if mode == "horizon":  # every stage against every sensed UAV (benchmark / IPOPT-equivalent NLP)
-            flagged = np.broadcast_to(used[:, :, None], used.shape + (self.N + 1,)).copy()
+            flagged = np.repeat(used[:, :, None], self.N + 1, axis=2)
             flagged[:, :, :2] = False
             return flagged
         c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
@@ -206,8 +208,7 @@ class RTIController:
         origin = inp.x[:, :3].copy()
         x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
         x_bar[:, 0] = inp.x
-        steps = np.arange(N + 1)[None, None, :, None] * self.h
-        pred = inp.others_p[:, :, None, :] + steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
+        pred = inp.others_p[:, :, None, :] + self._steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
         rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
 
         def local(p):  # absolute -> local frame, broadcasting over middle axes
@@ -248,7 +249,7 @@ class RTIController:
         self._x_plan, self._u_plan = x_sol, u_sol
         viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
         fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
-        u_apply = np.clip(u_sol[:, 0], self.params.u_min, self.params.u_max)  # hard box, exactly
+        u_apply = np.clip(u_sol[:, 0], *self._u_box)  # hard box, exactly
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
                           solve_time_s=solve_time_s, max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
                           n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
