@@ -153,8 +153,12 @@ class CondensedQP:
         return self.a + np.einsum("blkm,bm->blk", self.G, u)
 
 
+#: rows of the augmented state [x; 1]: the affine term c_l rides in the propagation matrix
+NA = NX + 1
+
+
 def _workspace(cl: CondensedLayout, B: int) -> dict:
-    """Arrays of a batch of B reused from call to call, their structural zeros written once.
+    """Arrays of a batch of B reused from call to call, their structural zeros and ones written once.
 
     Why: these arrays are 0.1-0.5 MB each, above glibc's mmap threshold, so fresh ones cost page
     faults on every call; measured, that tripled the time of :func:`condense` (1.5 ms against 0.5
@@ -166,11 +170,21 @@ def _workspace(cl: CondensedLayout, B: int) -> dict:
         d = np.arange(cl.nz)
         H = np.zeros((B, cl.nz, cl.nz))
         H[:, d[nu:], d[nu:]] = cl.ps  # slack block: constant and diagonal
+        A = np.zeros((B, N, NA, NA))
+        A[:, :, NX, NX] = 1.0
+        aG = np.zeros((B, N + 1, NA, 1 + nu))
+        aG[:, :, NX, 0] = 1.0
+        px = np.zeros((N + 1, NA))
+        px[:, :NX] = cl.px
         ws.clear()  # one batch size per controller: keep the newest only
-        ws[B] = {"A": np.zeros((B, N, NX, NX)), "Bm": np.zeros((B, N, NX, NU)), "a": np.empty((B, N + 1, NX)),
-                 "G": np.zeros((B, N + 1, NX, nu)), "Gw": np.empty((B, (N + 1) * NX, nu)), "H": H,
-                 "Huu": np.empty((B, nu, nu)), "f": np.empty((B, cl.nz)), "coef": np.zeros((B, cl.n_rows * NX)),
-                 "Cu": np.empty((B, N, Rs, nu)), "C": np.zeros((B, cl.n_rows, cl.nz))}
+        ws[B] = {"A": A, "Bm": np.zeros((B, N, NA, NU)), "aG": aG, "Gw": np.empty((B, (N + 1) * NA, 1 + nu)),
+                 "px": px.reshape(-1), "v": np.zeros((B, N + 1, NA)), "H": H, "f": np.empty((B, cl.nz)),
+                 "coef": np.zeros((B, cl.n_rows * NA)), "Cu": np.empty((B, N, Rs, 1 + nu)),
+                 "C": np.zeros((B, cl.n_rows, cl.nz)),
+                 # flat positions in one stage's (NA, NA) / (NA, NU) block, and in the (R, NA) row coefficients
+                 "iA": _AD_ROWS * NA + _AD_COLS, "ic": np.arange(NX) * NA + NX, "iB": _BD_ROWS * NU + _BD_COLS,
+                 "icoef": (cl.x_target // NX) * NA + cl.x_target % NX,
+                 "Hdiag": np.einsum("bii->bi", H)[:, :nu]}  # a writable view of H's input diagonal
     return ws[B]
 
 
@@ -179,40 +193,49 @@ def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarra
 
     ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con). Returns :class:`CondensedQP`,
     whose arrays are the layout's workspace: valid until the next call with the same B.
+
+    The states are propagated in the augmented form ``[x_{l+1}; 1] = [[A_l, c_l], [0, 1]] [x_l; 1]
+    + [B_l; 0] u_l``, with ``[a | G]`` side by side, so that one product per stage carries both
+    (fewer, larger products: the Python call overhead, not the flops, is what costs here).
     """
     lay = cl.layout
     B, N, nu = vals.shape[0], lay.N, NU * lay.N
     rb = lay.row_blocks
     ws = _workspace(cl, B)
-    A, Bm, a, G = ws["A"], ws["Bm"], ws["a"], ws["G"]
-    A[:, :, _AD_ROWS, _AD_COLS] = -vals[:, cl.dyn_A].reshape(B, N, _AD_ROWS.size)
-    Bm[:, :, _BD_ROWS, _BD_COLS] = -vals[:, cl.dyn_B].reshape(B, N, _BD_ROWS.size)
-    c = lo[:, rb["dyn"]].reshape(B, N, NX)
-    a[:, 0] = lo[:, rb["init"]]
+    A, Bm, aG = ws["A"], ws["Bm"], ws["aG"]
+    Af = A.reshape(B, N, NA * NA)
+    Af[:, :, ws["iA"]] = -vals[:, cl.dyn_A].reshape(B, N, _AD_ROWS.size)
+    Af[:, :, ws["ic"]] = lo[:, rb["dyn"]].reshape(B, N, NX)
+    Bm.reshape(B, N, NA * NU)[:, :, ws["iB"]] = -vals[:, cl.dyn_B].reshape(B, N, _BD_ROWS.size)
+    aG[:, 0, :NX, 0] = lo[:, rb["init"]]
     for l in range(N):  # block lower triangular: only the columns of inputs k < l are non-zero (never written)
-        a[:, l + 1] = np.matmul(A[:, l], a[:, l, :, None])[..., 0] + c[:, l]
-        if l:
-            G[:, l + 1, :, : NU * l] = np.matmul(A[:, l], G[:, l, :, : NU * l])
-        G[:, l + 1, :, NU * l : NU * (l + 1)] = Bm[:, l]
-    # cost: states substituted (P is diagonal: a weighted Gram matrix of G, one batched matmul)
-    qx = q[:, : lay.n_x].reshape(B, N + 1, NX)
-    Gf = G.reshape(B, (N + 1) * NX, nu)
-    Gw = np.multiply(Gf, cl.px.reshape(-1)[None, :, None], out=ws["Gw"])
+        k = 1 + NU * l
+        aG[:, l + 1, :, :k] = np.matmul(A[:, l], aG[:, l, :, :k])
+        aG[:, l + 1, :, k : k + NU] = Bm[:, l]
+    a, G = aG[:, :, :NX, 0], aG[:, :, :NX, 1:]
+    # cost: states substituted (P is diagonal: a weighted Gram matrix of G, one batched matmul; the
+    # constant row of the augmented state has weight 0)
+    aGf = aG.reshape(B, (N + 1) * NA, 1 + nu)
+    Gw = np.multiply(aGf, ws["px"][None, :, None], out=ws["Gw"])
     H = ws["H"]
-    H[:, :nu, :nu] = np.matmul(Gw.transpose(0, 2, 1), Gf, out=ws["Huu"])
-    d = np.arange(nu)
-    H[:, d, d] += cl.pu
+    H[:, :nu, :nu] = np.matmul(Gw[:, :, 1:].transpose(0, 2, 1), aGf[:, :, 1:])
+    ws["Hdiag"] += cl.pu
+    v = ws["v"]  # P_x a + q_x, padded
+    np.multiply(cl.px, a, out=v[:, :, :NX])
+    v[:, :, :NX] += q[:, : lay.n_x].reshape(B, N + 1, NX)
     f = ws["f"]
-    f[:, :nu] = np.matmul((cl.px * a + qx).reshape(B, 1, -1), Gf)[:, 0] + q[:, lay.n_x : lay.s0]
+    f[:, :nu] = np.matmul(v.reshape(B, 1, -1), aGf[:, :, 1:])[:, 0] + q[:, lay.n_x : lay.s0]
     f[:, nu:] = q[:, lay.s0 :]
-    # constraint rows (grouped by stage): the coefficients on one stage's states times that stage's G
+    # constraint rows (grouped by stage): the coefficients on one stage's states times that stage's
+    # [a | G]: column 0 is the rows' value at u = 0 (their bounds' shift), the rest their input coefficients
     coef = ws["coef"]
-    coef[:, cl.x_target] = vals[:, cl.x_entries]
-    coef = coef.reshape(B, N, cl.rows_per_stage, NX)
+    coef[:, ws["icoef"]] = vals[:, cl.x_entries]
+    coef = coef.reshape(B, N, cl.rows_per_stage, NA)
+    rows_aG = np.matmul(coef, aG[:, 1:], out=ws["Cu"]).reshape(B, cl.n_rows, 1 + nu)
     C = ws["C"]
-    C[:, :, :nu] = np.matmul(coef, G[:, 1:], out=ws["Cu"]).reshape(B, cl.n_rows, nu)
+    C[:, :, :nu] = rows_aG[:, :, 1:]
     C[:, cl.s_rows, cl.s_cols] = vals[:, cl.s_entries]
-    shift = np.matmul(coef, a[:, 1:, :, None]).reshape(B, cl.n_rows)
+    shift = rows_aG[:, :, 0]
     z_lo = np.concatenate([lo[:, rb["inputs"]], lo[:, rb["slack"]]], axis=1)
     z_hi = np.concatenate([hi[:, rb["inputs"]], hi[:, rb["slack"]]], axis=1)
     return CondensedQP(H=H, f=f, z_lo=z_lo, z_hi=z_hi, C=C, lo=lo[:, cl.rows] - shift, hi=hi[:, cl.rows] - shift,
