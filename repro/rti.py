@@ -267,6 +267,7 @@ class RTIController:
         fallback = np.zeros(B, dtype=bool)
         w_sol = lay.join(x_lin, u_lin)
         w_qp = w_sol.copy()  # each member's latest QP solution
+        rolled = np.zeros(B, dtype=bool)  # the iterate's states are the roll-out of its inputs (SQP)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
@@ -299,16 +300,17 @@ class RTIController:
                              and np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0])) > sqp.LOCAL_STEP],
                             dtype=np.int64)
             if took.size:
-                w_sol[took] = self._globalised(took, data, vals, q, lo, hi, w_sol, w_qp)
+                w_sol[took] = self._globalised(took, data, vals, q, lo, hi, w_sol, w_qp, rolled)
             rest = np.setdiff1d([b for b, sol in sols if sol.status.usable], took)
             w_sol[rest] = w_qp[rest]
+            rolled[took], rolled[rest] = True, False
             if not active.any():
                 break
             x_lin, u_lin, _ = (a.copy() for a in lay.split(w_sol))
         return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
                            solve_time_s=times, fallback=fallback)
 
-    def _globalised(self, members, data: QPData, vals, q, lo, hi, w_lin, w_qp) -> np.ndarray:
+    def _globalised(self, members, data: QPData, vals, q, lo, hi, w_lin, w_qp, rolled) -> np.ndarray:
         """Full SQP's next iterates (len(members), n_var): the QP step scaled by :func:`repro.sqp.line_search`.
 
         The states are the Euler roll-out of the accepted inputs, the slacks their violations
@@ -318,9 +320,11 @@ class RTIController:
         sub = _members(data, members)
         rows = sqp.constraint_rows(lay, vals[members], w_lin[members])
         dec = sqp.model_decrease(lay, q[members], rows, lo[members], hi[members], w_lin[members], w_qp[members])
-        _, u0, _ = lay.split(w_lin[members])
+        x0, u0, _ = lay.split(w_lin[members])
         _, u1, _ = lay.split(w_qp[members])
-        _, u_new, x_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params)
+        # after the first SQP iteration the iterate is a roll-out (below): its states serve the search
+        _, u_new, x_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params,
+                                          x_lin=x0, rolled=rolled[members])
         s_new = lay.weights.slack_scale * sqp.violations(lay, sub, x_new)
         return lay.join(x_new, u_new, s_new)
 

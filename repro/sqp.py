@@ -120,31 +120,45 @@ def _family_max(layout: QPLayout, viol: np.ndarray) -> np.ndarray:
 
 
 def line_search(layout: QPLayout, data: QPData, q: np.ndarray, u_lin: np.ndarray, du: np.ndarray,
-                decrease: np.ndarray, h: float, params):
+                decrease: np.ndarray, h: float, params, x_lin: np.ndarray | None = None,
+                rolled: np.ndarray | None = None):
     """Backtracking Armijo search on phi along ``du`` (B, N, 4) from ``u_lin``; all members at once.
 
-    Inputs stay in their box: it is convex and both ends of the step lie in it. Returns ``alpha``
-    (B,), the accepted inputs (B, N, 4) and their roll-out (B, N+1, 9).
+    ``x_lin`` (B, N+1, 9) with ``rolled`` (B,) bool: the members whose ``x_lin`` is the roll-out
+    of their ``u_lin`` (it is not rolled out again). Inputs stay in
+    their box: it is convex and both ends of the step lie in it. Returns ``alpha`` (B,), the
+    accepted inputs (B, N, 4) and their roll-out (B, N+1, 9).
     """
     x0 = data.x0
-    phi0 = merit(layout, data, q, rollout(x0, u_lin, h, params), u_lin)
+    if x_lin is None or rolled is None or not rolled.all():
+        x_start = rollout(x0, u_lin, h, params)
+        if x_lin is not None and rolled is not None:
+            x_start[rolled] = x_lin[rolled]
+    else:
+        x_start = x_lin
+    phi0 = merit(layout, data, q, x_start, u_lin)
     need = ARMIJO * np.maximum(decrease, 0.0)
-    alpha = np.ones(u_lin.shape[0])
-    best_alpha, best_phi = alpha.copy(), np.full_like(alpha, np.inf)
-    todo = np.ones(alpha.size, dtype=bool)
+    B = u_lin.shape[0]
+    alpha = np.ones(B)
+    best_alpha, best_phi = alpha.copy(), np.full(B, np.inf)
+    u_out, x_out = np.empty_like(u_lin), np.empty((B,) + (u_lin.shape[1] + 1, x0.shape[-1]))
+    todo = np.ones(B, dtype=bool)
     a = 1.0
     while todo.any() and a >= ALPHA_MIN:
         u_try = u_lin + a * du
-        phi = merit(layout, data, q, rollout(x0, u_try, h, params), u_try)
+        x_try = rollout(x0, u_try, h, params)
+        phi = merit(layout, data, q, x_try, u_try)
         better = todo & (phi < best_phi)
         best_alpha[better], best_phi[better] = a, phi[better]
         ok = todo & (phi <= phi0 - a * need)
-        alpha[ok] = a
+        alpha[ok], u_out[ok], x_out[ok] = a, u_try[ok], x_try[ok]
         todo &= ~ok
         a *= 0.5
-    alpha[todo] = best_alpha[todo]
-    u_new = u_lin + alpha[:, None, None] * du
-    return alpha, u_new, rollout(x0, u_new, h, params)
+    if todo.any():  # no step lowered phi enough: the best one tried
+        u_out[todo] = u_lin[todo] + best_alpha[todo, None, None] * du[todo]
+        x_out[todo] = rollout(x0[todo], u_out[todo], h, params)
+        alpha[todo] = best_alpha[todo]
+    return alpha, u_out, x_out
 
 
 def constraint_rows(layout: QPLayout, vals: np.ndarray, w: np.ndarray) -> np.ndarray:
