@@ -85,7 +85,7 @@ def versions() -> dict[str, str]:
 
 #: modules whose code determines a run's numbers (edges such as plotting and the CLI do not)
 _CORE = ("agent", "analysis", "config", "dynamics", "ellipsoid", "flatness", "metrics", "qp", "reference", "rti",
-         "simulate", "theory", "topology", "faults", "condense", "solvers/__init__", "solvers/osqp_backend",
+         "simulate", "theory", "topology", "faults", "condense", "sqp", "solvers/__init__", "solvers/osqp_backend",
          "solvers/daqp_backend", "solvers/clarabel_backend", "solvers/status")
 
 

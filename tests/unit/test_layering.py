@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 CORE = ("repro.dynamics", "repro.flatness", "repro.ellipsoid", "repro.topology", "repro.reference", "repro.theory",
-        "repro.qp", "repro.condense", "repro.rti", "repro.agent", "repro.faults", "repro.plant", "repro.simulate",
-        "repro.metrics", "repro.analysis", "repro.preflight", "repro.verdict")
+        "repro.qp", "repro.condense", "repro.sqp", "repro.rti", "repro.agent", "repro.faults", "repro.plant",
+        "repro.simulate", "repro.metrics", "repro.analysis", "repro.preflight", "repro.verdict")
 #: repro modules the core may use besides itself: the exception types, the validated scenario dataclasses
 #: (config reads TOML with the standard library only, checking its input files with repro.paths, which is
 #: standard library only too) and the solver-independent status enum
