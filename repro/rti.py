@@ -371,11 +371,13 @@ class RTIController:
             if any(have) else None
         guess = np.concatenate([u_guess[members], np.zeros((members.size, cl.nz - u_guess.shape[1]))], axis=1)
         rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows)
+        finite = np.isfinite(cqp.lo) | np.isfinite(cqp.hi)
         z = np.zeros((members.size, cl.nz))
         sols = []
         for k, b in enumerate(members):
             sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
-                                         cqp.hi[k], warm_active=warm[k], rows=rows[k], cols=cols[k])
+                                         cqp.hi[k], warm_active=warm[k], rows=rows[k], cols=cols[k],
+                                         finite=finite[k])
             self._active[b] = sol.active if sol.status.usable else None
             z[k] = sol.z
             sols.append(sol)

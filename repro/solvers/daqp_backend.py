@@ -85,17 +85,21 @@ class DAQPBackend:
     def solve(self, *args, **kwargs):  # the sparse interface: this backend only takes condensed QPs
         raise TypeError("DAQPBackend solves condensed QPs (solve_dense); the controller condenses for it")
 
-    def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, rows=None, cols=None) -> DenseSolution:
+    def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, rows=None, cols=None,
+                    finite=None) -> DenseSolution:
         """Solve one condensed QP exactly.
 
         ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). ``rows`` (R,) and
         ``cols`` (nz,) bool (from :func:`repro.condense.screen`) name the rows and variables to hand
         to DAQP; every other finite row is checked at the solution and added if violated (then
         solved again). That is exact: a solution of a relaxation that satisfies the rows left out
-        solves the full QP. Without ``rows`` every row with a finite bound is used.
+        solves the full QP. Without ``rows`` every row with a finite bound is used. ``finite``
+        (R,) bool, if given, marks the rows with a finite bound (the controller has them for the
+        whole batch at once).
         """
         t0 = time.perf_counter()
-        finite = np.isfinite(lo) | np.isfinite(hi)
+        if finite is None:
+            finite = np.isfinite(lo) | np.isfinite(hi)
         keep = finite if rows is None else rows
         if cols is None:
             cols = np.ones(H.shape[0], dtype=bool)
@@ -103,7 +107,7 @@ class DAQPBackend:
         for k in range(_MAX_SCREEN_ROUNDS + 1):
             if k == _MAX_SCREEN_ROUNDS:
                 keep, cols = finite, np.ones(H.shape[0], dtype=bool)  # last resort: everything
-            z, flag, it, lam = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
+            z, flag, it, lam, n = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
             iters += it
             if flag not in (1, 2) or keep is finite:
                 break
@@ -114,7 +118,7 @@ class DAQPBackend:
             keep = keep | bad
             cols = cols | np.any(C[bad] != 0.0, axis=0)
         status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        return DenseSolution(z=z, active=self._flags(lam, cols, keep), status=status, iterations=iters,
+        return DenseSolution(z=z, active=self._flags(lam, cols, keep, n), status=status, iterations=iters,
                              solve_time_s=time.perf_counter() - t0)
 
     def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
@@ -138,17 +142,18 @@ class DAQPBackend:
             x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
         z = np.zeros(H.shape[0])
-        z[cols] = x
-        return z, int(flag), iters, info["lam"]
+        z[ci] = x
+        return z, int(flag), iters, info["lam"], ci.size
 
     @staticmethod
-    def _flags(lam, cols, keep):
-        """Active-set flags (bounds (nz,), rows (R,)) from DAQP's multipliers, thresholded."""
+    def _flags(lam, cols, keep, n):
+        """Active-set flags (bounds (nz,), rows (R,)) from DAQP's multipliers (the first ``n`` on the
+        variables ``cols``, the rest on the rows ``keep``), thresholded."""
         # a multiplier that is zero to rounding marks no active constraint for the next start
         lam = np.asarray(lam)
-        on = np.abs(lam) > _LAM_THRESHOLD * max(1.0, float(np.abs(lam).max(initial=0.0)))
+        mag = np.abs(lam)
+        on = mag > _LAM_THRESHOLD * max(1.0, float(mag.max(initial=0.0)))
         flags = on.astype(np.int32) * (ACTIVE + LOWER * (lam < 0.0))
-        n = int(np.count_nonzero(cols))
         bounds = np.full(cols.size, ACTIVE | LOWER, dtype=np.int32)  # a slack left out sits at its bound s = 0
         bounds[cols] = flags[:n]
         rows = np.zeros(keep.size, dtype=np.int32)
