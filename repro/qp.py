@@ -348,18 +348,19 @@ def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.n
     ct, st = np.cos(ang[..., 1]), np.sin(ang[..., 1])
     cp, sp_ = np.cos(ang[..., 2]), np.sin(ang[..., 2])
     jd = np.empty((B, N, 3, 3))  # d(R e3)/d(φ, θ, ψ), rows x, y, z
-    jd[..., 0, 0] = -cp * st * sf + sp_ * cf
-    jd[..., 1, 0] = -sp_ * st * sf - cp * cf
+    cpst, spst = cp * st, sp_ * st  # shared products (same rounding as the expanded expressions)
+    jd[..., 0, 0] = -cpst * sf + sp_ * cf
+    jd[..., 1, 0] = -spst * sf - cp * cf
     jd[..., 2, 0] = -ct * sf
     jd[..., 0, 1] = cp * ct * cf
     jd[..., 1, 1] = sp_ * ct * cf
     jd[..., 2, 1] = -st * cf
-    jd[..., 0, 2] = -sp_ * st * cf + cp * sf
-    jd[..., 1, 2] = cp * st * cf + sp_ * sf
+    jd[..., 0, 2] = -spst * cf + cp * sf
+    jd[..., 1, 2] = cpst * cf + sp_ * sf
     jd[..., 2, 2] = 0.0
-    d = np.empty((B, N, 3))  # R e3 (filled in place: np.stack costs more than the products here)
-    d[..., 0] = cp * st * cf + sp_ * sf
-    d[..., 1] = sp_ * st * cf - cp * sf
+    d = np.empty((B, N, 3))  # R e3 = (dR e3/dψ)_y, -(dR e3/dψ)_x, cθ cφ: exactly, so copied
+    d[..., 0] = jd[..., 1, 2]
+    d[..., 1] = -jd[..., 0, 2]
     d[..., 2] = ct * cf
     hT = (h * thrust)[..., None, None]
     vals[:, idx_a] = -(hT * jd).reshape(B, -1)

@@ -248,10 +248,11 @@ class RTIController:
         x_sol[..., :3] += origin[:, None, :]
         self._x_plan, self._u_plan = x_sol, u_sol
         viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
-        fam = np.where(viol.max(axis=1) > 0, np.argmax(viol, axis=1) % NS, -1)
+        vmax = viol.max(axis=1)
+        fam = np.where(vmax > 0, np.argmax(viol, axis=1) % NS, -1)
         u_apply = np.clip(u_sol[:, 0], *self._u_box)  # hard box, exactly
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
-                          solve_time_s=solve_time_s, max_slack=np.maximum(viol.max(axis=1), 0.0), slack_family=fam,
+                          solve_time_s=solve_time_s, max_slack=np.maximum(vmax, 0.0), slack_family=fam,
                           n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
         return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
 
