@@ -324,9 +324,8 @@ class RTIController:
         x0, u0, _ = lay.split(w_lin[members])
         _, u1, _ = lay.split(w_qp[members])
         # after the first SQP iteration the iterate is a roll-out (below): its states serve the search
-        _, u_new, x_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params,
-                                          x_lin=x0, rolled=rolled[members])
-        s_new = lay.weights.slack_scale * sqp.violations(lay, sub, x_new)
+        _, u_new, x_new, s_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params,
+                                                 x_lin=x0, rolled=rolled[members])
         return lay.join(x_new, u_new, s_new)
 
     def _solve_sparse(self, members, vals, q, lo, hi, w_warm, u_guess, shift: bool):

@@ -92,6 +92,22 @@ def test_qp_step_is_a_descent_direction_of_the_merit():
     assert dec > 0.0
     # a convex model that is first-order exact bounds the directional derivative by -(its decrease)
     assert slope <= -dec * (1.0 - 1e-3)
-    alpha, u_new, x_new = sqp.line_search(lay, data, q, u, du, np.array([dec]), H, PARAMS)
+    alpha, u_new, x_new, s_new = sqp.line_search(lay, data, q, u, du, np.array([dec]), H, PARAMS)
+    np.testing.assert_array_equal(s_new, lay.weights.slack_scale * sqp.violations(lay, data, x_new).reshape(1, -1))
     assert 0.0 < alpha[0] <= 1.0
     assert sqp.merit(lay, data, q, x_new, u_new)[0] <= phi0 - sqp.ARMIJO * alpha[0] * dec
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rollout_equals_repeated_euler_steps(seed):
+    """The loop-free roll-out against N calls of dynamics.euler_step, for a batch of 3 and random
+    states / inputs in the box. Same arithmetic reassociated: observed 9e-16 on |x| <= 3; 1e-12 is
+    rounding with a wide margin, far below any effect on a line search."""
+    rng = np.random.default_rng(seed)
+    x0 = rng.normal(0.0, 1.0, (3, NX))
+    u = rng.uniform(PARAMS.u_min, PARAMS.u_max, (3, 10, 4))
+    ref = np.empty((3, 11, NX))
+    ref[:, 0] = x0
+    for l in range(10):
+        ref[:, l + 1] = dynamics.euler_step(ref[:, l], u[:, l], H, PARAMS)
+    np.testing.assert_allclose(sqp.rollout(x0, u, H, PARAMS), ref, rtol=0, atol=1e-12)
