@@ -4,7 +4,8 @@ Each step, for every UAV of the batch: shift the previous optimal plan, run the 
 first-collision check on it (SPEC §1.15), linearise dynamics and constraints around it
 (:func:`repro.qp.linearise`, vectorised over all UAVs and stages), update that UAV's own QP in
 place, warm-start and solve. ``mode = "sqp"`` iterates the same QP to convergence (full SQP) so
-RTI's suboptimality can be measured with the same code.
+RTI's suboptimality can be measured with the same code; while its steps are long (max |d| > 1e-2)
+they are scaled by the backtracking line search of :mod:`repro.sqp`.
 
 The backend is passed in (``backend_factory(P, A, settings)``); this module never imports a
 solver. What a controller may use is exactly :class:`ControllerInput`: its own measured state,
