@@ -112,6 +112,8 @@ class NMPCConfig:
         (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0, le=1e6,
         doc="relative slack penalty per family (area, speed, obstacle, reciprocal): a static cylinder "
             "outranks a neighbour that avoids too")
+    input_delay: float = _f(0.0, ge=0, doc="vehicle dead time between a command and its response [s]; each UAV "
+                            "predicts its own state through it with the inputs already sent (0 = none)")
 
 
 @dataclass(frozen=True)
@@ -174,6 +176,22 @@ class FaultConfig:
     gust_duration: float = _f(0.0, ge=0, doc="gust duration [s]; 0 = no gust")
     gust_accel: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), ge=-1e7, le=1e7,
                                        doc="peak additive acceleration on every UAV [m/s^2]")
+    wind_velocity: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), doc="mean wind in the world frame [m/s]; the "
+                                          "plant's drag acts on the air-relative velocity")
+    wind_gust_std: tuple[float, ...] = _f((0.0, 0.0, 0.0), shape=(3,), ge=0, doc="standard deviation of the "
+                                          "Dryden-type turbulence per world axis [m/s]; 0 = none")
+    wind_gust_time: float = _f(1.0, gt=0, doc="correlation time L/V of the turbulence [s]")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The vehicles the closed loop flies (:func:`repro.simulate.make_plant`)."""
+
+    kind: Literal["model", "rotorpy"] = _f(
+        "model", doc="model: the toolkit's eq. (1) (sim.plant, faults.mismatch_*); rotorpy: RotorPy's Crazyflie "
+                     "(motor dynamics, aerodynamics, its attitude loop; needs the [vehicle] extra)")
+    aero: bool = _f(True, doc="rotorpy: rotor drag and induced inflow on")
+    dt: float = _f(0.01, gt=0, doc="rotorpy: native integration step [s]; must divide nmpc.h")
 
 
 @dataclass(frozen=True)
@@ -229,6 +247,7 @@ class Scenario:
     solver: SolverConfig = SolverConfig()
     sim: SimConfig = SimConfig()
     faults: FaultConfig = FaultConfig()
+    plant: PlantConfig = PlantConfig()
     source: str = ""
 
     # convenience accessors used throughout
@@ -277,6 +296,7 @@ _SECTIONS = {
     "solver": SolverConfig,
     "sim": SimConfig,
     "faults": FaultConfig,
+    "plant": PlantConfig,
 }
 
 # --------------------------------------------------------------------------------------------------
@@ -620,6 +640,9 @@ def validate(s: Scenario) -> None:
 
     faults.StopFault.from_scenario(s)  # bad id, or a dropout that leaves no spanning tree
     faults.Gust.from_scenario(s)
+    steps = s.nmpc.h / s.plant.dt
+    if s.plant.kind == "rotorpy" and abs(steps - round(steps)) > 1e-9:
+        raise ConfigError(f"plant.dt: expected a divisor of nmpc.h = {s.nmpc.h} s, got {s.plant.dt}")
     for t in info.snapshot_times:
         if t > s.sim.duration:
             raise ConfigError(f"scenario.snapshot_times: {t} s is after the end of the run ({s.sim.duration} s)")

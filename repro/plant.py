@@ -28,6 +28,7 @@ import numpy as np
 
 from repro import dynamics, faults
 from repro.dynamics import QuadrotorParams
+from repro.wind import Wind
 
 __all__ = ["Plant", "ModelPlant"]
 
@@ -72,16 +73,20 @@ class ModelPlant:
     integrator : {"rk4", "euler"}
     substeps : int
     gust : Gust or None
+    wind : Wind or None
+        Wind (:class:`repro.wind.Wind`): the drag acts on the air-relative velocity, ``-D_a (v - w(t))``.
     """
 
     def __init__(self, params: QuadrotorParams, h: float, n_agents: int, *, integrator: str = "rk4",
-                 substeps: int = 5, gust: faults.Gust | None = None):
+                 substeps: int = 5, gust: faults.Gust | None = None, wind: Wind | None = None):
         self.params = params
         self.h = float(h)
         self.n_agents = int(n_agents)
         self.integrator = integrator
         self.substeps = int(substeps)
         self.gust = gust
+        self.wind = wind
+        self._air = None if wind is None else _AirAccel(gust, wind, params.drag_array)
         self._x = np.zeros((self.n_agents, 9))
         self._frozen: dict[int, np.ndarray] = {}
 
@@ -92,7 +97,9 @@ class ModelPlant:
 
     def step(self, u: np.ndarray, t: float) -> np.ndarray:
         x, h = self._x, self.h
-        if self.gust is not None and self.gust.active(t, t + h):
+        if self._air is not None:
+            x = faults.disturbed_step(x, u, h, self.params, t, self._air, self.integrator, self.substeps)
+        elif self.gust is not None and self.gust.active(t, t + h):
             x = faults.disturbed_step(x, u, h, self.params, t, self.gust, self.integrator, self.substeps)
         elif self.integrator == "euler":
             x = dynamics.euler_step(x, u, h, self.params)
@@ -111,3 +118,14 @@ class ModelPlant:
 
     def close(self) -> None:
         pass
+
+
+class _AirAccel:
+    """The extra acceleration on the model's (1b): the gust plus the wind felt through the drag, ``D_a w(t)``."""
+
+    def __init__(self, gust: faults.Gust | None, wind: Wind, drag: np.ndarray):
+        self.gust, self.wind, self.drag = gust, wind, drag
+
+    def accel_at(self, t) -> np.ndarray:
+        a = self.wind.drag_accel(self.drag, t)
+        return a if self.gust is None else a + self.gust.accel_at(t)

@@ -36,6 +36,7 @@ from repro.plant import ModelPlant, Plant
 from repro.rti import RTIController
 from repro.solvers.status import STATUS_CODES
 from repro.topology import Digraph
+from repro.wind import Wind
 
 #: largest number of obstacle / neighbour slots in one QP (nearest first beyond that)
 MAX_OBSTACLE_SLOTS = 8
@@ -98,20 +99,18 @@ def plant_params(s: Scenario) -> QuadrotorParams:
 
 
 def make_plant(s: Scenario) -> Plant:
-    """The plant of scenario ``s``: the toolkit's model with the configured mismatch and gust.
+    """The plant of scenario ``s`` (``[plant] kind``), with the configured gust and wind.
 
-    Parameters
-    ----------
-    s : Scenario
-        The scenario (its ``model``, ``faults``, ``sim`` and ``nmpc.h`` are read).
-
-    Returns
-    -------
-    Plant
-        A :class:`repro.plant.ModelPlant` for ``s.n_agents`` UAVs at the control period ``s.nmpc.h``.
+    ``"model"``: the toolkit's eq. (1) with the configured mismatch (:class:`repro.plant.ModelPlant`);
+    ``"rotorpy"``: RotorPy's Crazyflie (:class:`repro.rotorpy_plant.RotorPyPlant`, the ``[vehicle]`` extra).
     """
+    gust, air = faults.Gust.from_scenario(s), Wind.from_scenario(s)
+    if s.plant.kind == "rotorpy":
+        from repro.rotorpy_plant import RotorPyPlant
+
+        return RotorPyPlant(s.nmpc.h, s.n_agents, dt=s.plant.dt, aero=s.plant.aero, wind=air, gust=gust)
     return ModelPlant(plant_params(s), s.nmpc.h, s.n_agents, integrator=s.sim.plant, substeps=s.sim.substeps,
-                      gust=faults.Gust.from_scenario(s))
+                      gust=gust, wind=air)
 
 
 class Swarm:
