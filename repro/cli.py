@@ -35,6 +35,8 @@ COMMANDS = {
     "sweep": "sweep",
     "bench": "bench",
     "fly": "fly",
+    "steptest": "steptest",
+    "identify": "identify",
 }
 
 

@@ -48,6 +48,7 @@ __all__ = [
     "HOVER_ACCEL_MAX",
     "fault_setting",
     "predict_own_states",
+    "predict_through_dead_time",
     "delay_views",
     "NeighbourEstimator",
     "view_sensing_sets",
@@ -101,6 +102,19 @@ def predict_own_states(x_meas: np.ndarray, u_since: np.ndarray, h: float, model:
     for u in u_since:
         x = dynamics.euler_step(x, u, h, model)
     return x
+
+
+def predict_through_dead_time(x: np.ndarray, u_sent: np.ndarray, dead_time: float,
+                              model: QuadrotorParams) -> np.ndarray:
+    """Each UAV's own state ``dead_time`` [s] ahead, when the input it computes now starts to act.
+
+    A vehicle with an input dead time keeps responding to the input already sent, ``u_sent`` (n, 4),
+    for ``dead_time`` after a new one is computed; the NMPC therefore plans from the state at that
+    moment, predicted from ``x`` (n, 9) by the prediction model (eq. 1, one RK4 step with ZOH input).
+    """
+    if dead_time <= 0.0:
+        return np.array(x, dtype=float, copy=True)
+    return dynamics.rk4_step(x, u_sent, dead_time, model, substeps=2)
 
 
 def delay_views(p: np.ndarray, v: np.ndarray, x_own: np.ndarray, age_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -75,7 +75,7 @@ def versions() -> dict[str, str]:
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
     for name in ("mracon-repro", "numpy", "scipy", "osqp", "daqp", "clarabel", "threadpoolctl", "pandas", "matplotlib",
-                 "control"):
+                 "control", "rotorpy"):
         try:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
@@ -86,7 +86,8 @@ def versions() -> dict[str, str]:
 #: modules whose code determines a run's numbers (edges such as plotting and the CLI do not)
 _CORE = ("agent", "analysis", "config", "dynamics", "ellipsoid", "flatness", "metrics", "qp", "reference", "rti",
          "simulate", "theory", "topology", "faults", "condense", "sqp", "solvers/__init__", "solvers/osqp_backend",
-         "solvers/daqp_backend", "solvers/clarabel_backend", "solvers/status")
+         "solvers/daqp_backend", "solvers/clarabel_backend", "solvers/status", "plant", "wind", "attitude",
+         "rotorpy_plant")
 
 
 @functools.cache

@@ -98,19 +98,21 @@ def plant_params(s: Scenario) -> QuadrotorParams:
     )
 
 
-def make_plant(s: Scenario) -> Plant:
-    """The plant of scenario ``s`` (``[plant] kind``), with the configured gust and wind.
+def make_plant(s: Scenario, h: float | None = None, n_agents: int | None = None) -> Plant:
+    """The plant of scenario ``s`` (``[plant] kind``), with the configured gust and wind, stepped every
+    ``h`` [s] (default ``nmpc.h``) with ``n_agents`` vehicles (default the scenario's).
 
     ``"model"``: the toolkit's eq. (1) with the configured mismatch (:class:`repro.plant.ModelPlant`);
     ``"rotorpy"``: RotorPy's Crazyflie (:class:`repro.rotorpy_plant.RotorPyPlant`, the ``[vehicle]`` extra).
     """
     gust, air = faults.Gust.from_scenario(s), Wind.from_scenario(s)
+    h = s.nmpc.h if h is None else h
+    n = s.n_agents if n_agents is None else n_agents
     if s.plant.kind == "rotorpy":
         from repro.rotorpy_plant import RotorPyPlant
 
-        return RotorPyPlant(s.nmpc.h, s.n_agents, dt=s.plant.dt, aero=s.plant.aero, wind=air, gust=gust)
-    return ModelPlant(plant_params(s), s.nmpc.h, s.n_agents, integrator=s.sim.plant, substeps=s.sim.substeps,
-                      gust=gust, wind=air)
+        return RotorPyPlant(h, n, dt=s.plant.dt, aero=s.plant.aero, wind=air, gust=gust)
+    return ModelPlant(plant_params(s), h, n, integrator=s.sim.plant, substeps=s.sim.substeps, gust=gust, wind=air)
 
 
 class Swarm:
@@ -339,15 +341,18 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
     h = s.nmpc.h
     n = s.n_agents
     compensate = bool(faults.fault_setting(s.faults, "delay_compensation")) and s.faults.delay_steps > 0
+    dead_time = float(s.nmpc.input_delay)  # the vehicle's own dead time, known to its controller
     hold = None  # (9,) state where the stopped UAV failed
     for k in range(K):
         xm = _measure(hist, k, s, rng)
         views = None if drops is None else drops.update(xm[:, :3], xm[:, 3:6])
-        if compensate:  # each UAV predicts its own state and the others' forward over the delay
-            d = min(s.faults.delay_steps, k)
+        d = min(s.faults.delay_steps, k) if compensate else 0
+        lag = dead_time if k > 0 else 0.0
+        if d or lag:  # each UAV predicts its own state and the others' forward over the delay
             x_own = faults.predict_own_states(xm, u[k - d:k], h, swarm.params)
+            x_own = faults.predict_through_dead_time(x_own, u[k - 1], lag, swarm.params)
             p_rx, v_rx = (xm[:, :3], xm[:, 3:6]) if views is None else views
-            views = faults.delay_views(p_rx, v_rx, x_own, d * h)
+            views = faults.delay_views(p_rx, v_rx, x_own, d * h + lag)
             xm = x_own
         if stop is not None and k == stop.step:
             hold = x[k, stop.uav].copy()
