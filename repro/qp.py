@@ -83,6 +83,7 @@ class QPWeights:
     slack_l2: float
     slack_scale: float
     slack_weights: np.ndarray = field(default_factory=lambda: np.ones(NS))  # (4,) per slack family
+    du_diag: np.ndarray | None = None  # (4,) input-rate weight R_d of input_rate_hessian; None/zeros = off
 
     @property
     def slack_linear(self) -> np.ndarray:
@@ -222,6 +223,10 @@ class QPLayout:
         ])
         self.P = sp.diags(pdiag).tocsc()
         self.pdiag = pdiag
+        if weights.du_diag is not None and np.any(weights.du_diag):
+            P = sp.lil_matrix(self.P)
+            P[self.u0 : self.s0, self.u0 : self.s0] += input_rate_hessian(N, weights.du_diag)
+            self.P = P.tocsc()
 
     # ------------------------------------------------------------------------------------------
     def pattern(self, data: np.ndarray | None = None) -> sp.csc_matrix:
@@ -245,6 +250,26 @@ class QPLayout:
         return np.concatenate([x.reshape(lead + (-1,)), u.reshape(lead + (-1,)), s.reshape(lead + (-1,))], axis=-1)
 
 
+def input_rate_hessian(horizon: int, du_diag: np.ndarray) -> sp.csc_matrix:
+    """Hessian (N*4, N*4) over the stacked inputs of the input-rate cost
+    ``sum_{l=0}^{N-1} (u_l - u_{l-1})^T R_d (u_l - u_{l-1})``, ``R_d = diag(du_diag)``, with ``u_{-1}``
+    the input applied at the previous step (data: its linear part is :func:`input_rate_linear`).
+
+    In the QP's convention (cost ``w^T P w / 2 + q^T w``) this is ``2 D^T R_d D`` with D the first
+    difference; it is block tridiagonal: ``4 R_d`` on the diagonal (``2 R_d`` for the last stage) and
+    ``-2 R_d`` beside it. An additive term: with ``du_diag = 0`` the QP is eq. (18) unchanged.
+    """
+    r = sp.diags(np.asarray(du_diag, float))
+    diff = sp.eye(horizon) - sp.eye(horizon, k=-1)  # row l: u_l - u_{l-1} (u_{-1} is data)
+    d = sp.kron(diff, sp.eye(NU))
+    return (2.0 * d.T @ sp.kron(sp.eye(horizon), r) @ d).tocsc()
+
+
+def input_rate_linear(u_prev: np.ndarray, du_diag: np.ndarray) -> np.ndarray:
+    """Linear cost (B, 4) on u_0 of the input-rate term: ``-2 R_d u_prev`` for the previous input ``u_prev`` (B, 4)."""
+    return -2.0 * np.asarray(du_diag, float) * u_prev
+
+
 @dataclass
 class QPData:
     """Stage-wise problem data of a batch of agents at one control step, in each agent's local frame.
@@ -263,6 +288,7 @@ class QPData:
     neighbours: np.ndarray  # (B, J, N+1, 3) predicted neighbour positions, local frame
     rec_active: np.ndarray  # (B, J, N+1) bool: constrain stage l against slot j
     theta_tilde: np.ndarray  # (N+1, 3) outer-ellipsoid semi-axes per stage
+    u_prev: np.ndarray | None = None  # (B, 4) input applied at the previous step (input-rate cost only)
 
 
 def _dynamics_constants(layout: QPLayout, params: QuadrotorParams, h: float):
@@ -410,6 +436,8 @@ def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.n
     q[:, : layout.n_x] = (-2.0 * np.asarray(w.q_diag) * data.x_ref).reshape(B, -1)
     q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
     q[:, layout.s0 :] = q_slack
+    if w.du_diag is not None and data.u_prev is not None and np.any(w.du_diag):
+        q[:, layout.u0 : layout.u0 + NU] += input_rate_linear(data.u_prev, w.du_diag)
     return vals, q, lo, hi
 
 

@@ -122,7 +122,8 @@ class RTIController:
         self.p_max = np.asarray(p_max, float)
         self.v_limit = v_max - nmpc.speed_margin
         weights = QPWeights(np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float),
-                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale, np.asarray(nmpc.slack_weights, float))
+                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale, np.asarray(nmpc.slack_weights, float),
+                            du_diag=np.asarray(getattr(nmpc, "du_diag", (0.0,) * NU), float))
         self.layout = QPLayout(self.N, n_obstacles, n_neighbours, weights)
         A = self.layout.pattern()
         self.backends = [backend_factory(self.layout.P, A, solver) for _ in range(batch)]
@@ -223,7 +224,8 @@ class RTIController:
         obst[..., :2] = obst[..., :2] - origin[:, None, :2]
         data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin, p_max=self.p_max - origin,
                       v_limit=self.v_limit, obstacles=obst, obstacle_used=inp.obstacle_used,
-                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde)
+                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde,
+                      u_prev=inp.u_ref if self._u_plan is None else self._u_plan[:, 0])  # the input now applied
         x_lin = x_bar.copy()
         x_lin[..., :3] = local(x_lin[..., :3])
         return origin, data, x_lin, u_bar, rec_active
