@@ -110,6 +110,14 @@ def healthy_metrics(s: Scenario, result, m: RunMetrics) -> dict:
     }
 
 
+def input_saturation_fraction(u: np.ndarray, angle_max: float, tol: float = 1e-6) -> float:
+    """Fraction of UAV-steps of inputs ``u`` (K, n, 4) with phi_ref or theta_ref at its limit ``angle_max`` [rad]
+    (within ``tol``): the signature of a bang-bang attitude limit cycle."""
+    if u.shape[0] == 0:
+        return 0.0
+    return float(np.mean(np.any(np.abs(u[..., 1:3]) >= angle_max - tol, axis=-1)))
+
+
 def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
     """Summary numbers of a finished simulation (what the sweep table and the claims read).
 
@@ -137,6 +145,8 @@ def summarize(s: Scenario, result, m: RunMetrics | None = None) -> dict:
     umin, umax = s.model.params().u_min, s.model.params().u_max
     solved = result.status == 0
     out = {
+        "plant": s.plant.kind,
+        "input_saturation_fraction": input_saturation_fraction(u, s.model.params().angle_max),
         "steps": int(u.shape[0]),
         "n_agents": int(s.n_agents),
         "min_dij": _finite(np.min(m.min_dij)),

@@ -45,7 +45,7 @@ class StepTestPlan:
 
     angle_step: float = 0.1  # rad
     thrust_step: float = 1.0  # m/s^2
-    hold: float = 0.6  # s
+    hold: float = 1.0  # s: long enough for the attitude to settle (the K fit needs the steady state)
     rest: float = 1.0  # s
     lead: float = 0.5  # s at hover before the first doublet
 

@@ -1,0 +1,110 @@
+"""Identification: exact recovery of tau, K (and a dead time) on plants whose model is known."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from repro import identification as idn
+from repro.cli import main
+from repro.config import load_scenario, read_toml
+from repro.dynamics import QuadrotorParams
+from repro.errors import DataFormatError
+from repro.plant import ModelPlant
+
+H = 0.01
+
+
+class DelayedPlant(ModelPlant):
+    """The toolkit's model behind an input dead time of ``lag`` whole samples (a test plant)."""
+
+    def __init__(self, params, lag: int):
+        super().__init__(params, H, 1)
+        self.queue = [np.array([[params.g, 0.0, 0.0, 0.0]])] * lag
+
+    def step(self, u, t):
+        self.queue.append(np.array(u))
+        return super().step(self.queue.pop(0), t)
+
+
+def _record(plant):
+    u = idn.step_test_inputs(idn.StepTestPlan(), H, 1, 9.81)
+    x0 = np.zeros((1, 9))
+    x0[0, 2] = 1.0
+    t, x = idn.run_step_test(plant, x0, u)
+    return t, x, u
+
+
+def test_recovers_tau_and_k_of_the_toolkits_plant_exactly():
+    params = QuadrotorParams(tau_phi=0.116, tau_theta=0.09, k_phi=1.0, k_theta=0.8, drag=(0.1, 0.15, 0.2))
+    fit = idn.identify(*_record(ModelPlant(params, H, 1)))
+    # The plant is the fitted model (RK4 of h/5 on a first-order lag: relative error ~1e-10); what is left
+    # is the optimiser's termination, measured at ~2e-6: 1e-5 relative is "exact" with margin.
+    assert fit.phi.tau == pytest.approx(0.116, rel=1e-5) and fit.phi.gain == pytest.approx(1.0, rel=1e-5)
+    assert fit.theta.tau == pytest.approx(0.09, rel=1e-5) and fit.theta.gain == pytest.approx(0.8, rel=1e-5)
+    assert fit.phi.dead_time < 1e-5 and fit.theta.dead_time < 1e-5
+    assert fit.phi.r2 > 0.999999 and fit.thrust_tau < 1e-3  # the model's thrust acts at once
+    # drag from one-sample velocity predictions with the attitude averaged over a sample: 1 % (measured 0.5 %)
+    assert np.allclose(fit.drag, (0.1, 0.15, 0.2), rtol=0.01)
+
+
+def test_recovers_a_dead_time():
+    params = QuadrotorParams()
+    fit = idn.identify(*_record(DelayedPlant(params, lag=3)))  # 30 ms
+    assert fit.phi.dead_time == pytest.approx(0.03, abs=1e-6)
+    assert fit.phi.tau == pytest.approx(0.116, rel=1e-5) and fit.phi.gain == pytest.approx(1.0, rel=1e-5)
+
+
+def test_lag_response_matches_a_fine_forward_simulation():
+    """Independent check of the exact delayed-ZOH solution: Euler with 10^4 sub-steps per sample."""
+    rng = np.random.default_rng(0)
+    r = rng.uniform(-1, 1, 40)
+    tau, k, td, h = 0.1, 0.9, 0.027, 0.01
+    y = idn.lag_response(r, 0.2, h, tau, k, td)
+    n = 10_000
+    dt = h / n
+    yy, out = 0.2, [0.2]
+    for step in range(40):
+        for m in range(n):
+            t = step * h + m * dt
+            j = int(np.floor((t - td) / h + 1e-9))
+            yy += dt * (k * r[max(j, 0)] - yy) / tau
+        out.append(yy)
+    assert np.allclose(y, out, atol=2e-4)  # forward Euler's O(dt) error: dt / tau ~ 1e-5 per unit change
+
+
+def test_identify_refuses_a_record_that_does_not_excite_the_axes():
+    t = np.arange(31) * 0.05
+    x = np.zeros((31, 2, 9))
+    u = np.tile([9.81, 0.0, 0.0, 0.0], (30, 2, 1))
+    with pytest.raises(DataFormatError, match="phi_ref never changes"):
+        idn.identify(t, x, u)
+
+
+def test_steptest_and_identify_cli_write_a_usable_fragment(tmp_path, capsys):
+    out = tmp_path / "st"
+    assert main(["steptest", "configs/scenarios/hexagon.toml", "--out", str(out)]) == 0
+    frag = tmp_path / "model.toml"
+    assert main(["identify", str(out), "--toml", str(frag)]) == 0
+    text = capsys.readouterr().out
+    assert "tau  116.0 ms" in text and "R^2 1.0000" in text
+    data = read_toml(frag)
+    assert data["model"]["tau_phi"] == pytest.approx(0.116, rel=1e-5)
+    # the fragment is a valid overlay of a scenario's [model] and [nmpc]
+    cfg = tmp_path / "vehicle.toml"
+    cfg.write_text(f'extends = "{Path("configs/scenarios/hexagon.toml").resolve()}"\n' + frag.read_text())
+    s = load_scenario(cfg)
+    assert s.model.tau_phi == pytest.approx(0.116, rel=1e-5) and s.nmpc.input_delay < 1e-5
+    assert load_scenario("configs/scenarios/hexagon.toml").model.tau_phi == 0.116
+
+
+def test_identify_cli_errors_are_one_line(tmp_path, capsys):
+    assert main(["identify", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "steptest.npz" in err
+    (tmp_path / "steptest.npz").write_bytes(b"not a zip")
+    assert main(["identify", str(tmp_path)]) == 2
+    assert "not a readable .npz" in capsys.readouterr().err
+    assert main(["steptest", "configs/scenarios/hexagon.toml", "--out", str(tmp_path / "x"),
+                 "--angle-step", "0.9"]) == 2
+    assert "--angle-step" in capsys.readouterr().err

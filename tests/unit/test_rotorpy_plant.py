@@ -1,0 +1,90 @@
+"""RotorPy's Crazyflie behind the Plant protocol: conventions, hover, faults and the config switch.
+
+RotorPy is the optional [vehicle] extra; `make test` installs it, so these tests run in CI.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rotorpy")
+
+from repro import attitude  # noqa: E402
+from repro.config import load_scenario  # noqa: E402
+from repro.errors import ConfigError  # noqa: E402
+from repro.plant import Plant  # noqa: E402
+from repro.rotorpy_plant import RotorPyPlant  # noqa: E402
+from repro.simulate import make_plant, simulate  # noqa: E402
+from repro.solvers.osqp_backend import make_backend  # noqa: E402
+from repro.wind import Wind  # noqa: E402
+
+G = 9.81
+
+
+def _fly(plant, u, steps, x0=None):
+    x0 = np.zeros((plant.n_agents, 9)) if x0 is None else x0
+    x = plant.reset(x0)
+    for k in range(steps):
+        x = plant.step(u, k * plant.h)
+    return x
+
+
+def test_is_a_plant_and_hovers():
+    plant = RotorPyPlant(0.05, 2)
+    assert isinstance(plant, Plant)
+    x0 = np.zeros((2, 9))
+    x0[:, :3] = [[0, 0, 1], [2, 0, 1]]
+    x = _fly(plant, np.tile([G, 0, 0, 0], (2, 1)), 20, x0)
+    # hover thrust g x mass (RotorPy's g = 9.81): 1 s of hover moves less than 1 mm
+    assert np.allclose(x[:, :3], x0[:, :3], atol=1e-3) and np.allclose(x[:, 3:], 0, atol=1e-3)
+
+
+def test_conventions_match_the_model():
+    """phi_ref > 0 rolls right-wing-down: R e3 = (s_psi s_phi, -c_psi s_phi, ..) pushes -y; theta_ref > 0 pushes +x;
+    psi_dot_ref > 0 turns the yaw up. Signs and magnitudes as the model's eq. (1) says, independently of our code."""
+    plant = RotorPyPlant(0.05, 1)
+    x = _fly(plant, np.array([[G, 0.1, 0.0, 0.0]]), 20)
+    assert x[0, 6] == pytest.approx(0.1, abs=0.01) and x[0, 4] < -0.5 and abs(x[0, 3]) < 0.01
+    x = _fly(plant, np.array([[G, 0.0, 0.1, 0.0]]), 20)
+    assert x[0, 7] == pytest.approx(0.1, abs=0.01) and x[0, 3] > 0.5
+    x = _fly(plant, np.array([[G, 0.0, 0.0, 0.1]]), 40)
+    assert x[0, 8] == pytest.approx(0.2, abs=0.03)  # 2 s at 0.1 rad/s, behind by RotorPy's yaw lag
+
+
+def test_state_is_the_measurement_path_of_rotorpys_own_state():
+    plant = RotorPyPlant(0.05, 1)
+    x = _fly(plant, np.array([[G + 1, 0.05, -0.08, 0.1]]), 10)
+    st = plant._states[0]
+    assert np.array_equal(x[0], attitude.model_state(st["x"], st["v"], st["q"], x[0, 8]))
+
+
+def test_wind_and_freeze():
+    w = Wind(mean=np.array([1.5, 0.0, 0.0]), gusts=np.zeros((2, 3)), dt=1.0)
+    plant = RotorPyPlant(0.05, 2, wind=w)
+    plant.reset(np.zeros((2, 9)))
+    hold = np.array([5.0, 5.0, 1.0, 0.3, 0, 0, 0, 0, 0])
+    plant.freeze(1, hold)
+    for k in range(20):
+        x = plant.step(np.tile([G, 0, 0, 0], (2, 1)), k * 0.05)
+    assert x[0, 3] > 0.05  # rotor drag on the air-relative velocity pushes it downwind
+    assert np.array_equal(x[1, :3], hold[:3]) and not x[1, 3:6].any()
+
+
+def test_config_selects_rotorpy_and_checks_its_step():
+    s = load_scenario("configs/vehicle/hexagon.toml")
+    assert s.plant.kind == "rotorpy" and isinstance(make_plant(s), RotorPyPlant)
+    with pytest.raises(ConfigError, match="plant.dt"):
+        load_scenario("configs/vehicle/hexagon.toml", overrides=["plant.dt=0.03"])
+    with pytest.raises(ConfigError, match="plant.kind"):
+        load_scenario("configs/vehicle/hexagon.toml", overrides=["plant.kind=gazebo"])
+
+
+def test_closed_loop_short_flight_on_rotorpy():
+    """0.5 s of the vehicle hexagon: every fault path runs through the RotorPy plant."""
+    s = load_scenario("configs/vehicle/hexagon.toml", overrides=[
+        "sim.duration=0.5", "scenario.snapshot_times=[]", "faults.position_noise_std=0.005",
+        "faults.delay_steps=1", "faults.delay_compensation=true", "faults.drop_probability=0.1",
+        "faults.wind_velocity=[1.0, 0.0, 0.0]", "faults.wind_gust_std=[0.25, 0.25, 0.1]",
+        "faults.stop_uav=2", "faults.stop_time=0.2", "faults.stop_mode=dropout"])
+    r = simulate(s, make_backend)
+    assert r.x.shape == (11, 7, 9) and np.all(np.isfinite(r.x)) and not r.failed.any()
+    assert np.array_equal(r.x[-1, 1, :3], r.x[4, 1, :3])  # the dropped-out UAV stays where it failed
