@@ -4,14 +4,14 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv figures test test-all check bench clean-results
+.PHONY: all venv figures test test-all check bench vehicle clean-results
 
 all: figures
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,fly]'
+	$(BIN)/python -m pip install --quiet -e '.[test,fly,vehicle]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -39,6 +39,13 @@ $(BENCH_STAMP): $(STAMP)
 
 bench: $(BENCH_STAMP)
 	$(BIN)/repro bench all --json benchmarks.json --markdown BENCHMARKS.md --figures figures
+
+## vehicle: the scenarios flown by RotorPy's Crazyflie (configs/vehicle/, minutes of CPU: not in `make figures`)
+VEHICLE_CONFIGS := hexagon letters hardware crossing hexagon_crosswind
+vehicle: $(STAMP)
+	$(BIN)/repro steptest configs/scenarios/hexagon.toml --set plant.kind=rotorpy --out results/vehicle/steptest
+	$(BIN)/repro identify results/vehicle/steptest --toml results/vehicle/identified.toml
+	for c in $(VEHICLE_CONFIGS); do $(BIN)/repro simulate configs/vehicle/$$c.toml --out results/vehicle/$$c --no-progress || exit 1; done
 
 clean-results:
 	rm -rf results

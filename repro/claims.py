@@ -728,6 +728,27 @@ def _holds(value: bool | None) -> str:
     return {True: "yes", False: "**no**", None: "not evaluated"}[value]
 
 
+VEHICLE_CLAIMS = ("C6", "C7", "C8", "C9", "C10", "C11", "C15")
+"""Claims evaluated a second time on flights of a third-party vehicle model (saved runs under
+``<results>/vehicle/``, written by ``make vehicle``)."""
+
+VEHICLE_RESULTS = "vehicle"
+"""Sub-directory of the results root holding the third-party vehicle runs (hexagon, letters, ...)."""
+
+
+def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
+    """Markdown section: the flight claims on RotorPy's Crazyflie (a vehicle model this toolkit did not write)."""
+    lines = ["", "## The same claims on a third-party vehicle model (RotorPy Crazyflie, simulated)", "",
+             "The hexagon and letters flights of `configs/vehicle/` (`make vehicle`): RotorPy 3's Crazyflie with "
+             "motor dynamics, aerodynamics and its own attitude loop as the plant, the NMPC with a model identified "
+             "from it (`repro steptest`, `repro identify`), dead-time compensation and an input-rate weight. "
+             "Measured on the plant's positions.", "",
+             "| claim | where | paper says | code gives | holds |", "|---|---|---|---|---|"]
+    lines += [f"| {r.id} | {_cell(r.where)} | {_cell(r.paper_says)} | {_cell(r.code_gives)} | {_holds(r.holds)} |"
+              for r in results]
+    return "\n".join(lines) + "\n"
+
+
 def render_report(results: Iterable[ClaimResult], errata: Iterable[ErratumResult]) -> str:
     """Markdown: the claims table (claim / where / paper says / code gives / holds), then the errata table."""
     results, errata = list(results), list(errata)

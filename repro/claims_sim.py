@@ -43,7 +43,7 @@ def _missing(ctx: ClaimContext, claim_id: str, names) -> ClaimResult | None:
     spec = ctx.spec(claim_id)
     return ClaimResult(spec.id, spec.where, spec.statement, spec.statement,
                        f"not evaluated yet (needs the saved runs {absent} under {ctx.results_root}: "
-                       "run `make figures`)", None)
+                       f"run `make {'vehicle' if Path(ctx.results_root).name == 'vehicle' else 'figures'}`)", None)
 
 
 def _phase_ends(s, t):

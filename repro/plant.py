@@ -14,8 +14,29 @@ A plant is whatever turns the NMPC's inputs into motion: the toolkit's RK4/Euler
 
 The state a plant returns is the *true* state; measurement noise, delay and drops are applied by
 the loop on top of it, so every fault works with every plant. A plant whose own state is not
-[p, v, Euler] converts it in one explicit function (for a quaternion attitude,
-:func:`repro.dynamics.euler_zyx_from_quaternion` style conversions belong there, not in the loop).
+[p, v, Euler] converts it in one explicit function: for a quaternion attitude,
+:func:`repro.attitude.model_state` (quaternion -> the model's ZYX angles, continuous yaw).
+
+Plants shipped: :class:`ModelPlant` (``[plant] kind = "model"``) and
+:class:`repro.rotorpy_plant.RotorPyPlant` (``kind = "rotorpy"``); :func:`repro.simulate.make_plant`
+builds the configured one. Your own simulator (or a real vehicle) goes behind the same loop as a
+class with these five members, passed as ``simulate(s, backend, plant=MyPlant(...))``::
+
+    class MyPlant:
+        def __init__(self, h, n):
+            self.h, self.n_agents = h, n            # control period [s], number of vehicles
+        def reset(self, x0):                        # (n, 9) model states -> place vehicles, return true state
+            ...
+        def step(self, u, t):                       # (n, 4) [T m/s^2, phi_ref, theta_ref, psi_dot_ref]
+            ...                                     #   held over [t, t + h); return (n, 9) at t + h
+        def freeze(self, i, x):                     # dropout fault: vehicle i (0-based) sits still at x
+            ...
+        def close(self):                            # release the simulator / radio (idempotent)
+            ...
+
+Wind (:class:`repro.wind.Wind`) and the gust (:class:`repro.faults.Gust`) are plant-side: pass them
+to the plant you build (``make_plant`` does). Identify the NMPC's model for a new plant with
+``repro steptest`` and ``repro identify`` (:mod:`repro.identification`).
 
 Numerical core: numpy only, no files, no prints.
 """

@@ -308,6 +308,9 @@ def write_report(path: str | Path, runs: dict[str, LoadedRun], *, config_root: s
                           if r.result is not None}
     ctx = claims.ClaimContext(**kwargs)
     text = claims.render_report(claims.evaluate(None, ctx), claims.evaluate_errata(ctx))
+    vehicle = claims.ClaimContext(config_root=config_root, claims_path=claims_path,
+                                  results_root=Path(results_root) / claims.VEHICLE_RESULTS)
+    text += claims.render_vehicle_table(claims.evaluate(claims.VEHICLE_CLAIMS, vehicle))
     atomic_write_text(path, text)
     return Path(path)
 

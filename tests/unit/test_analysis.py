@@ -110,7 +110,7 @@ def test_formation_at_its_offsets_has_zero_error_in_every_phase():
 
 
 SUMMARY_KEYS = {
-    "steps", "n_agents", "min_dij", "t_min_dij", "min_dim", "t_min_dim", "min_clearance", "collisions_uav",
+    "plant", "input_saturation_fraction", "steps", "n_agents", "min_dij", "t_min_dij", "min_dim", "t_min_dim", "min_clearance", "collisions_uav",
     "collisions_obstacle", "final_eps_f", "final_eps_f_per_edge", "max_eps_f", "final_max_eps_v",
     "final_max_track_p", "final_max_track_v", "final_max_pair_offset_error", "max_speed", "v_max",
     "box_violation_m", "input_box_violation", "failed_solves", "inaccurate_solves", "fallback_solves",
@@ -158,6 +158,8 @@ def test_summarize_keys_and_values():
     assert out["collisions_obstacle"] == 1  # d_im <= 0 counts
     assert out["box_violation_m"] == pytest.approx(6.5)
     assert out["input_box_violation"] == pytest.approx(0.05)
+    assert out["plant"] == "model"
+    assert out["input_saturation_fraction"] == pytest.approx(1 / 6)  # 1 of 6 UAV-steps has |phi_ref| >= 0.4
     assert out["failed_solves"] == 1 and out["solved_fraction"] == pytest.approx(5 / 6)
     assert out["final_eps_f"] == pytest.approx(8.5)  # ||(0, -2, 8.5) - (0, -2, 0)||
     assert out["median_step_ms"] == pytest.approx(2.0) and out["median_osqp_iterations"] == 10
