@@ -1,0 +1,34 @@
+"""The third-party vehicle table of paper_check/REPORT.md: evaluated from results/vehicle, never simulated."""
+
+from pathlib import Path
+
+from repro import claims
+from repro.commands import figures as cmd
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+CLAIMS = CONFIGS.parent / "paper_check" / "claims.toml"
+TITLE = "## The same claims on a third-party vehicle model (RotorPy Crazyflie, simulated)"
+
+
+def test_vehicle_table_lists_the_flight_claims_and_says_how_to_make_the_runs(tmp_path):
+    ctx = claims.ClaimContext(config_root=CONFIGS, claims_path=CLAIMS, results_root=tmp_path / "vehicle")
+    text = claims.render_vehicle_table(claims.evaluate(claims.VEHICLE_CLAIMS, ctx))
+    rows = [line for line in text.splitlines() if line.startswith("| C")]
+    assert TITLE in text
+    assert [r.split("|")[1].strip() for r in rows] == list(claims.VEHICLE_CLAIMS)
+    assert all("not evaluated" in r and "make vehicle" in r for r in rows)  # no runs: which target makes them
+
+
+def test_write_report_appends_the_vehicle_table_read_from_results_vehicle(tmp_path, monkeypatch):
+    seen = []
+
+    def fake_evaluate(ids, ctx):  # record where each table reads its runs (the real claims cost ~20 s)
+        seen.append((None if ids is None else tuple(ids), Path(ctx.results_root)))
+        return []
+
+    monkeypatch.setattr(claims, "evaluate", fake_evaluate)
+    monkeypatch.setattr(claims, "evaluate_errata", lambda ctx: [])
+    path = cmd.write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "res",
+                            claims_path=CLAIMS)
+    assert TITLE in path.read_text()
+    assert seen == [(None, tmp_path / "res"), (claims.VEHICLE_CLAIMS, tmp_path / "res" / "vehicle")]
