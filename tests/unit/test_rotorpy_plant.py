@@ -11,6 +11,7 @@ pytest.importorskip("rotorpy")
 from repro import attitude  # noqa: E402
 from repro.config import load_scenario  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
+from repro.faults import Gust  # noqa: E402
 from repro.plant import Plant  # noqa: E402
 from repro.rotorpy_plant import RotorPyPlant  # noqa: E402
 from repro.simulate import make_plant, simulate  # noqa: E402
@@ -69,6 +70,14 @@ def test_wind_and_freeze():
     assert np.array_equal(x[1, :3], hold[:3]) and not x[1, 3:6].any()
 
 
+def test_gust_is_added_to_the_velocity():
+    """A 1 s "1 - cos" gust of peak 1 m/s^2 adds integral(a) = 0.5 m/s, less what the rotor drag (0.24 1/s,
+    identified) takes back over about a second (at most ~25 %)."""
+    plant = RotorPyPlant(0.05, 1, gust=Gust(start=0.0, duration=1.0, accel=(1.0, 0.0, 0.0)))
+    x = _fly(plant, np.array([[G, 0.0, 0.0, 0.0]]), 20)
+    assert 0.375 < x[0, 3] < 0.5 and abs(x[0, 4]) < 1e-3
+
+
 def test_config_selects_rotorpy_and_checks_its_step():
     s = load_scenario("configs/vehicle/hexagon.toml")
     assert s.plant.kind == "rotorpy" and isinstance(make_plant(s), RotorPyPlant)
@@ -84,6 +93,7 @@ def test_closed_loop_short_flight_on_rotorpy():
         "sim.duration=0.5", "scenario.snapshot_times=[]", "faults.position_noise_std=0.005",
         "faults.delay_steps=1", "faults.delay_compensation=true", "faults.drop_probability=0.1",
         "faults.wind_velocity=[1.0, 0.0, 0.0]", "faults.wind_gust_std=[0.25, 0.25, 0.1]",
+        "faults.gust_duration=0.3", "faults.gust_accel=[0.0, 1.0, 0.0]",
         "faults.stop_uav=2", "faults.stop_time=0.2", "faults.stop_mode=dropout"])
     r = simulate(s, make_backend)
     assert r.x.shape == (11, 7, 9) and np.all(np.isfinite(r.x)) and not r.failed.any()
