@@ -98,6 +98,9 @@ class CondensedLayout:
         self.px = layout.pdiag[: layout.n_x].reshape(N + 1, NX)
         self.pu = layout.pdiag[layout.n_x : layout.s0]
         self.ps = layout.pdiag[layout.s0 :]
+        # off-diagonal input Hessian (the input-rate term of qp.input_rate_hessian), None when the cost has none
+        p_uu = layout.P[layout.u0 : layout.s0, layout.u0 : layout.s0].toarray() - np.diag(self.pu)
+        self.pu_extra = p_uu if np.any(p_uu) else None
         # stage shift of the warm-start active set: rows and slack/input bounds of stage l+1 -> stage l
         self.shift_rows = _stage_shift(self.row_stage, N)
         self.shift_vars = np.concatenate([_stage_shift(np.repeat(np.arange(N), NU), N - 1),
@@ -223,6 +226,8 @@ def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarra
     v = ws["v"]  # P_x a + q_x, padded
     np.multiply(cl.px, a, out=v[:, :, :NX])
     v[:, :, :NX] += q[:, : lay.n_x].reshape(B, N + 1, NX)
+    if cl.pu_extra is not None:  # the input-rate term of qp.input_rate_hessian (off the diagonal)
+        H[:, :nu, :nu] += cl.pu_extra
     f = ws["f"]
     f[:, :nu] = np.matmul(v.reshape(B, 1, -1), aGf[:, :, 1:])[:, 0] + q[:, lay.n_x : lay.s0]
     f[:, nu:] = q[:, lay.s0 :]

@@ -99,11 +99,22 @@ def plant_params(s: Scenario) -> QuadrotorParams:
 
 
 def make_plant(s: Scenario, h: float | None = None, n_agents: int | None = None) -> Plant:
-    """The plant of scenario ``s`` (``[plant] kind``), with the configured gust and wind, stepped every
-    ``h`` [s] (default ``nmpc.h``) with ``n_agents`` vehicles (default the scenario's).
+    """The plant of scenario ``s`` (``[plant] kind``), with the configured gust and wind.
 
-    ``"model"``: the toolkit's eq. (1) with the configured mismatch (:class:`repro.plant.ModelPlant`);
-    ``"rotorpy"``: RotorPy's Crazyflie (:class:`repro.rotorpy_plant.RotorPyPlant`, the ``[vehicle]`` extra).
+    Parameters
+    ----------
+    s : Scenario
+        The scenario (its ``plant``, ``model``, ``faults``, ``sim`` and ``nmpc.h`` are read).
+    h : float, optional
+        Step of the plant [s] (default ``s.nmpc.h``; the step test samples faster).
+    n_agents : int, optional
+        Number of vehicles (default ``s.n_agents``).
+
+    Returns
+    -------
+    Plant
+        ``"model"``: :class:`repro.plant.ModelPlant`, eq. (1) with the configured mismatch;
+        ``"rotorpy"``: :class:`repro.rotorpy_plant.RotorPyPlant`, RotorPy's Crazyflie (the ``[vehicle]`` extra).
     """
     gust, air = faults.Gust.from_scenario(s), Wind.from_scenario(s)
     h = s.nmpc.h if h is None else h

@@ -36,3 +36,13 @@ def test_layout_adds_the_term_and_zero_weight_leaves_eq_18():
     assert np.allclose(block, input_rate_hessian(N, np.array([1.0, 300, 300, 50])).toarray())
     diff[on.u0 : on.s0, on.u0 : on.s0] = 0.0
     assert not diff.any()  # nothing outside the input block changes
+
+
+def test_condensed_layout_carries_the_rate_term():
+    from repro.condense import CondensedLayout
+
+    du = np.array([20.0, 1000.0, 1000.0, 50.0])
+    assert CondensedLayout(QPLayout(N, 2, 3, _weights(None))).pu_extra is None
+    extra = CondensedLayout(QPLayout(N, 2, 3, _weights(du))).pu_extra
+    h = input_rate_hessian(N, du).toarray()
+    assert np.allclose(extra, h)  # the diagonal Q_u stays in pdiag; everything the rate term adds is carried

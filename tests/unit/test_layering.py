@@ -17,18 +17,21 @@ import pytest
 
 CORE = ("repro.dynamics", "repro.flatness", "repro.ellipsoid", "repro.topology", "repro.reference", "repro.theory",
         "repro.qp", "repro.condense", "repro.sqp", "repro.rti", "repro.agent", "repro.faults", "repro.plant",
-        "repro.simulate", "repro.metrics", "repro.analysis", "repro.preflight", "repro.verdict")
+        "repro.simulate", "repro.metrics", "repro.analysis", "repro.preflight", "repro.verdict", "repro.wind",
+        "repro.attitude", "repro.identification")
 #: repro modules the core may use besides itself: the exception types, the validated scenario dataclasses
 #: (config reads TOML with the standard library only, checking its input files with repro.paths, which is
 #: standard library only too) and the solver-independent status enum
 CORE_MAY_USE = {"repro", "repro.errors", "repro.config", "repro.paths", "repro.solvers", "repro.solvers.status"}
 THIRD_PARTY_ALLOWED = {"numpy", "scipy"}
-EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "daqp", "threadpoolctl", "control", "casadi", "tqdm")
+EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "daqp", "threadpoolctl", "control", "casadi", "tqdm", "rotorpy")
 #: deferred imports inside a function, each with its reason; any other one fails the test
 DEFERRED_ALLOWED = {
     ("repro.simulate", "repro.solvers"): "the default backend factory of simulate() (it picks s.solver.backend), "
                                          "loaded when used",
     ("repro.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
+    ("repro.simulate", "repro.rotorpy_plant"): "the optional third-party plant ([vehicle] extra), built only when "
+                                               "plant.kind = 'rotorpy'",
 }
 
 
