@@ -1,7 +1,7 @@
-"""One test per evaluated paper claim (SPEC §4): "paper says X, code gives Y".
+"""One test per evaluated paper claim (docs/claims.md): "paper says X, code gives Y".
 
 Each test asserts on the evaluator's result from :mod:`repro.claims`; where the paper is wrong
-(C17, erratum E5) it asserts that the code demonstrates what the SPEC says instead.
+(C17, erratum E5) it asserts that the code demonstrates what docs/errata.md says instead.
 """
 
 from pathlib import Path
@@ -60,7 +60,7 @@ def test_c5_no_spanning_tree_no_formation(ctx):
     assert r.holds is True
 
 
-@pytest.mark.claim("C17", where="eq. 4 (formation law), SPEC E5")
+@pytest.mark.claim("C17", where="eq. 4 (formation law), erratum E5, docs/errata.md#e5")
 def test_c17_printed_law_flies_the_mirrored_formation(ctx):
     r = _one(ctx, "C17")
     assert r.holds is False  # the paper's printed sign is wrong
@@ -70,16 +70,16 @@ def test_c17_printed_law_flies_the_mirrored_formation(ctx):
         assert d["printed_vs_minus_delta"] < tol  # z_i - z_j -> -delta*_ij
         assert d["corrected_vs_delta"] < tol  # the corrected law reaches delta*_ij
         assert d["eps_f_printed"] == pytest.approx(d["eps_f_expected"], rel=1e-6)
-    assert r.details["hexagon"]["eps_f_expected"] == pytest.approx(36.0, abs=1e-5)  # SPEC §1.5
-    assert r.details["M"]["eps_f_expected"] == pytest.approx(68.36, abs=5e-3)  # SPEC prints 2 decimals
+    assert r.details["hexagon"]["eps_f_expected"] == pytest.approx(36.0, abs=1e-5)  # docs/model.md#law
+    assert r.details["M"]["eps_f_expected"] == pytest.approx(68.36, abs=5e-3)  # docs/errata.md prints 2 decimals
 
 
-@pytest.mark.claim("C18", where="Theorem 3.1 (condition sqrt(Delta) <= gamma < 1/h), SPEC §2.3")
+@pytest.mark.claim("C18", where="Theorem 3.1 (condition sqrt(Delta) <= gamma < 1/h), docs/spectral.md#converse")
 def test_c18_condition_sufficient_not_necessary(ctx):
     r = _one(ctx, "C18")
     assert r.holds is True
     assert all(r.details["below_bound_converging"].values())
-    expected = {"hexagon": 0.394, "M": 0.050, "A": 0.100, "S": 0.050}  # SPEC §2.3 table, 3 decimals
+    expected = {"hexagon": 0.394, "M": 0.050, "A": 0.100, "S": 0.050}  # docs/spectral.md#converse table, 3 decimals
     for name, value in expected.items():
         assert round(r.details["gamma_min"][name], 3) == pytest.approx(value, abs=1e-12)
 

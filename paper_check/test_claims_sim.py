@@ -61,7 +61,7 @@ def test_c6_quotes_the_minimum_pair_distance_of_the_saved_runs(ctx):
         res, _ = results.load_run(Path(ctx.results_root) / name)
         s = _short(*SHORT[name])
         assert f"{name}: min d_ij = {_min_scaled_pair_distance(res.x, s.nmpc.theta):.3f}" in r.code_gives
-    assert r.holds is True  # the start-up transient keeps d_ij >= 1.246 (SPEC §3.6)
+    assert r.holds is True  # the start-up transient keeps d_ij >= 1.246 (docs/scenarios.md#ideal-tracking)
 
 
 @pytest.mark.claim("C11", where="eqs. 15-17")
@@ -123,4 +123,4 @@ def test_missing_runs_are_reported_not_simulated(tmp_path):
 def test_c20_flatness_at_cruise():
     r = claims.evaluate(["C20"], claims.ClaimContext(config_root=ROOT / "configs",
                                                      claims_path=ROOT / "paper_check" / "claims.toml"))[0]
-    assert r.holds is True and "theta_r = 0.010193" in r.code_gives  # SPEC §1.11's cruise value, computed
+    assert r.holds is True and "theta_r = 0.010193" in r.code_gives  # docs/model.md#flatness's cruise value, computed

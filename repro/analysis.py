@@ -1,4 +1,4 @@
-"""Metric time series and summary numbers of a run (SPEC §1.19), from arrays only.
+"""Metric time series and summary numbers of a run (docs/model.md#metrics), from arrays only.
 
 Used alike for simulated runs and replayed logs, so "simulated" and "replayed" figures cannot
 drift apart. Pure: no files, no plots.

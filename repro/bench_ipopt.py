@@ -4,7 +4,7 @@ Our QP (:mod:`repro.qp`) is the linearisation of one nonlinear program; this mod
 program itself in CasADi and solves it to convergence with IPOPT every control step, so the
 closed-loop cost of RTI / SQP can be compared with the converged optimum of the *same* problem.
 
-The NLP, per UAV and control step (eq. 18 with the SPEC §6 soft constraints), local frame::
+The NLP, per UAV and control step (eq. 18 with the docs/numerics.md#prototype soft constraints), local frame::
 
     min   sum_{l=0}^{N} ||x_l - x_r,l||_Q^2 + sum_{l=0}^{N-1} ||u_l - u_r||_Qu^2
           + sum_{l=1}^{N} sum_f w_f (slack_l1 s_l,f / c + slack_l2 s_l,f^2 / c^2)
@@ -114,7 +114,7 @@ def _casadi():
 def euler_step_casadi(x, u, h: float, params: dynamics.QuadrotorParams):
     """Symbolic Euler step of eq. (1)-(2): ``x + h f(x, u)`` for CasADi column vectors (9,), (4,).
 
-    The same formulas as :func:`repro.dynamics.f` (ZYX rotation, body-z thrust, SPEC A1).
+    The same formulas as :func:`repro.dynamics.f` (ZYX rotation, body-z thrust, choice A1, docs/errata.md#a1).
     """
     ca = _casadi()
     cf, sf = ca.cos(x[6]), ca.sin(x[6])

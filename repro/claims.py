@@ -1,4 +1,4 @@
-"""The paper's checkable claims (SPEC §4): registry, evaluators, errata and the Markdown report.
+"""The paper's checkable claims (docs/claims.md): registry, evaluators, errata and the Markdown report.
 
 Claims are data in ``paper_check/claims.toml`` (id, where, statement, tolerance, needs). An
 evaluator is a function ``(ctx: ClaimContext) -> ClaimResult`` registered with ``@claim("C<k>")``;
@@ -57,7 +57,7 @@ EXTENSION_MODULES: tuple[str, ...] = ("repro.claims_sim", "repro.claims_replay")
 _SPEC_FIELDS = {"id", "where", "statement", "tolerance", "needs"}
 _REQUIRED_FIELDS = ("id", "where", "statement")
 
-#: (scenario name, phase name) of each formation the claims use (SPEC §3.3)
+#: (scenario name, phase name) of each formation the claims use (docs/scenarios.md#topologies)
 CASE_SOURCES = {
     "hexagon": ("hexagon", "hexagon"),
     "M": ("letters", "M"),
@@ -67,7 +67,7 @@ CASE_SOURCES = {
 PAPER_FORMATIONS = ("hexagon", "M", "A", "S")
 
 SETTLE_TIME_S = 60.0
-"""Ideal-reference horizon of C4, C5, C17 and E5 (SPEC §4: 60 s)."""
+"""Ideal-reference horizon of C4, C5, C17 and E5 (docs/claims.md: 60 s)."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -160,7 +160,7 @@ class ClaimContext:
         raise ConfigError(f"{self.claims_path}: no claim with id {claim_id!r}")
 
     def case(self, name: str) -> FormationCase:
-        """The formation ``name`` (hexagon, M, A, S) from the scenario configs (SPEC §3.3)."""
+        """The formation ``name`` (hexagon, M, A, S) from the scenario configs (docs/scenarios.md#topologies)."""
         if self.cases is not None:
             if name not in self.cases:
                 raise ConfigError(f"claims: formation {name!r} not given; have {sorted(self.cases)}")
@@ -450,7 +450,7 @@ def _c5(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C5")
     hexagon = ctx.case("hexagon")
     rng = ctx.rng(5)
-    # (a) SPEC §2.2: 1->2->3 and 4->5, two source components; offsets a line along x, start a line along y
+    # (a) docs/spectral.md#cases: 1->2->3 and 4->5, two source components; offsets a line along x, start a line along y
     n = 5
     chain = FormationCase(
         "1>2>3 + 4>5", Digraph.from_edges(n, [(1, 2), (2, 3), (4, 5)]),
@@ -525,7 +525,7 @@ def _transitive_tournament(n: int) -> Digraph:
 @claim("C18")
 def _c18(ctx: ClaimContext) -> ClaimResult:
     h = ctx.case("hexagon").h
-    below_bound = {  # SPEC §2.2 rows with gamma < sqrt(Delta)
+    below_bound = {  # docs/spectral.md#cases rows with gamma < sqrt(Delta)
         "DAG Delta=3, gamma=1.2": (_transitive_tournament(4), 1.2),
         "K6, gamma=2": (_complete(6), 2.0),
         "cycle n=30, gamma=0.8": (_cycle(30), 0.8),
@@ -554,7 +554,7 @@ def _c18(ctx: ClaimContext) -> ClaimResult:
     return _result(
         ctx, "C18", "sqrt(Delta) <= gamma < 1/h (with a spanning tree) => formation (Thm 3.1)",
         f"sufficient: {sufficient}/{trials} random graphs in the range converge; not necessary: "
-        f"{sum(converging.values())}/{len(converging)} SPEC cases with gamma < sqrt(Delta) converge and "
+        f"{sum(converging.values())}/{len(converging)} cases of docs/spectral.md with gamma < sqrt(Delta) converge and "
         f"{below_conv}/{below} random graphs below sqrt(Delta); exact gamma_min vs sqrt(Delta): {gm_text}; "
         f"but a lower bound exists: cycle n=30 gamma_min {cyc_min:.3f}, gamma=0.6 diverges "
         f"(SLEM {diverging.slem:.5f})",
@@ -565,12 +565,12 @@ def _c18(ctx: ClaimContext) -> ClaimResult:
 
 
 # --------------------------------------------------------------------------------------------------
-# Errata (SPEC §1.20)
+# Errata (docs/errata.md)
 
 
 @dataclass(frozen=True)
 class Erratum:
-    """One erratum of SPEC §1.20."""
+    """One erratum of docs/errata.md."""
 
     id: str
     where: str
@@ -606,7 +606,7 @@ ERRATA: tuple[Erratum, ...] = (
             "it is the thrust bound; r_hat bounds the error only for l <= M_r"),
     Erratum("E11", "Theorem 3.1 proof, lim Xi^m", "cosmetic", "lim Xi^m = 1_{2n} w^T (not 1_n); I_p = I_3"),
     Erratum("E8-E13", "theta typo, xi~, dimensions, z_v dot, psi_ref/psi_rate, psi reference, l_g wording",
-            "cosmetic", "as in SPEC §1.1-1.11"),
+            "cosmetic", "as in docs/model.md, docs/errata.md"),
 )
 
 _DEMOS: dict[str, Callable[[ClaimContext], str]] = {}
@@ -757,7 +757,7 @@ def render_report(results: Iterable[ClaimResult], errata: Iterable[ErratumResult
     lines = [
         "# Paper check: what the paper says and what the code gives",
         "",
-        f"{len(results)} claims (SPEC §4), {n_eval} evaluated: {sum(r.holds is True for r in results)} hold, "
+        f"{len(results)} claims (docs/claims.md), {n_eval} evaluated: {sum(r.holds is True for r in results)} hold, "
         f"{n_false} {'does' if n_false == 1 else 'do'} not. \"holds = **no**\" on C17 is the expected "
         "outcome: the paper's law as printed is wrong (erratum E5).",
         "",
@@ -768,7 +768,7 @@ def render_report(results: Iterable[ClaimResult], errata: Iterable[ErratumResult
         f"| {r.id} | {_cell(r.where)} | {_cell(r.paper_says)} | {_cell(r.code_gives)} | {_holds(r.holds)} |"
         for r in results
     ]
-    lines += ["", "## Errata (SPEC §1.20)", "",
+    lines += ["", "## Errata (docs/errata.md)", "",
               "| erratum | where | severity | correction | numeric demonstration |", "|---|---|---|---|---|"]
     lines += [f"| {e.id} | {_cell(e.where)} | {_cell(e.severity)} | {_cell(e.correction)} | "
               f"{_cell(e.demonstration) if e.demonstration else 'text only'} |" for e in errata]

@@ -1,8 +1,8 @@
-"""Claim C19 (SPEC §4): the hardware flight, checked on a replayed log.
+"""Claim C19 (docs/claims.md): the hardware flight, checked on a replayed log.
 
 Registers the evaluator of "C19" with :func:`repro.claims.claim`. It replays the shipped log
 ``data/simulated_hardware_tracker.csv`` (a *simulated* flight of the hardware-like scenario,
-SPEC §3.7: there is no public 7-Crazyflie Vicon log) with ``configs/replay/hardware.toml``
+docs/scenarios.md#hardware-like: there is no public 7-Crazyflie Vicon log) with ``configs/replay/hardware.toml``
 through the same reader, resampling and metrics as any real log (:mod:`repro.replay`), and
 applies C19's tolerances: eps_f(28 s)/|E| < 0.05 m, every eps_v^i(28 s) < 0.02 m/s, every UAV
 inside the position box over the whole flight, and d_im > 0 (the pole is cleared).

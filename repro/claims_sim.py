@@ -1,4 +1,4 @@
-"""Claims C6-C16 and C20 (SPEC §4) and erratum E15, evaluated on saved closed-loop runs.
+"""Claims C6-C16 and C20 (docs/claims.md) and erratum E15, evaluated on saved closed-loop runs.
 
 The runs are read from ``ctx.results_root/<name>`` (written by ``make figures``): ``hexagon``,
 ``letters``, ``crossing_first`` and ``crossing_all``. A missing run gives ``holds = None`` with a
@@ -163,7 +163,7 @@ def _c12(ctx):
     # compute is judged by solver work (mean OSQP iterations per QP and fallback solves): deterministic,
     # unlike wall time, which is reported but would let machine noise flip the verdict
     cheaper = fi["iters"] <= al["iters"] and fi["fallbacks"] <= al["fallbacks"]
-    text = ("crossing swap (SPEC §3.9), first vs all: reciprocal constraints per QP mean "
+    text = ("crossing swap (docs/scenarios.md#crossing), first vs all: reciprocal constraints per QP mean "
             f"{fi['mean']:.3f} vs {al['mean']:.3f} (max {fi['max']} vs {al['max']}); OSQP iterations per QP "
             f"{fi['iters']:.1f} vs {al['iters']:.1f}, fallback solves {fi['fallbacks']} vs {al['fallbacks']}; "
             "median/p95 step "

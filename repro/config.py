@@ -75,7 +75,7 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class LawConfig:
-    """Consensus formation law driving the reference model (eq. 4, SPEC §1.5)."""
+    """Consensus formation law driving the reference model (eq. 4, docs/model.md#law)."""
 
     gamma: float = _f(2.0, gt=0, le=1e6, doc="velocity damping gain gamma [1/s]")
     law: Literal["corrected", "printed"] = _f("corrected", doc="E5: corrected sign (default) or as printed")
@@ -199,7 +199,7 @@ class PlantConfig:
 
 @dataclass(frozen=True)
 class Phase:
-    """One formation phase: offsets and graph, active from ``t_start`` (SPEC §3.3)."""
+    """One formation phase: offsets and graph, active from ``t_start`` (docs/scenarios.md#topologies)."""
 
     name: str = _f()
     offsets: tuple[tuple[float, ...], ...] = _f(shape=(-1, 3), ge=-MAX_COORD_M, le=MAX_COORD_M,

@@ -1,8 +1,8 @@
 """The 9-state quadrotor model of eq. (1), its discretisations and analytic Jacobians.
 
 State ``x = [p(3), v(3), phi, theta, psi]`` and input ``u = [T, phi_ref, theta_ref, psi_rate]``
-(SPEC §1.1); T is a mass-normalised thrust in m/s^2. The rotation is ZYX,
-``R = Rz(psi) Ry(theta) Rx(phi)`` with body-z thrust (SPEC A1).
+(docs/model.md#dynamics); T is a mass-normalised thrust in m/s^2. The rotation is ZYX,
+``R = Rz(psi) Ry(theta) Rx(phi)`` with body-z thrust (choice A1, docs/errata.md#a1).
 
 Every function broadcasts over leading axes: ``x`` has shape ``(..., 9)`` and ``u`` ``(..., 4)``,
 and the leading shapes broadcast as in numpy. The NMPC linearises all agents and stages in one
@@ -123,7 +123,7 @@ def _check_xu(x, u, where: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rotation_zyx(phi, theta, psi) -> np.ndarray:
-    """Rotation matrix ``R = Rz(psi) Ry(theta) Rx(phi)`` (body to world, SPEC A1).
+    """Rotation matrix ``R = Rz(psi) Ry(theta) Rx(phi)`` (body to world, choice A1, docs/errata.md#a1).
 
     Parameters
     ----------
@@ -152,7 +152,7 @@ def rotation_zyx(phi, theta, psi) -> np.ndarray:
 
 
 def thrust_direction(phi, theta, psi) -> np.ndarray:
-    """Thrust direction ``R e3`` in the world frame (SPEC §1.1).
+    """Thrust direction ``R e3`` in the world frame (docs/model.md#dynamics).
 
     Parameters
     ----------
@@ -302,7 +302,7 @@ def euler_jacobians(x, u, h: float, params: QuadrotorParams) -> tuple[np.ndarray
 
 
 def rk4_step(x, u, h: float, params: QuadrotorParams, substeps: int = 5) -> np.ndarray:
-    """Advance the plant by ``h`` with classical RK4, zero-order-hold input (SPEC §1.2).
+    """Advance the plant by ``h`` with classical RK4, zero-order-hold input (docs/model.md#euler).
 
     Parameters
     ----------

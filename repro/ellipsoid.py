@@ -1,4 +1,4 @@
-"""Error ball and outer ellipsoid of the reciprocal collision constraint (SPEC §1.13-1.14, E15).
+"""Error ball and outer ellipsoid of the reciprocal collision constraint (docs/model.md#prediction, docs/model.md#ellipsoid, E15).
 
 The collision model is ``C = {s : ||Theta^-1 s|| <= 1}`` with ``Theta = diag(theta)``; the
 neighbour's prediction error lies in the ball ``B = {s : ||s|| <= r_hat}``. Kurzhanski-Valyi gives
@@ -45,7 +45,7 @@ def _radius(r_hat, where: str) -> np.ndarray:
 def error_ball_radius(l, h: float, thrust_max: float, m_r: float) -> np.ndarray:
     """Radius of the neighbour's prediction-error ball, ``r_hat[l] = ½ T_max min(l h, M_r h)^2``.
 
-    SPEC §1.13 (E14: ``T_max`` is the thrust bound; the radius is a true bound only for l <= M_r).
+    docs/model.md#prediction (E14: ``T_max`` is the thrust bound; the radius is a true bound only for l <= M_r).
 
     Parameters
     ----------
@@ -70,7 +70,7 @@ def error_ball_radius(l, h: float, thrust_max: float, m_r: float) -> np.ndarray:
 
 
 def outer_semi_axes(theta, r_hat) -> np.ndarray:
-    """Trace-optimal outer ellipsoid of ``B(r_hat) ⊕ C(Theta)``, SPEC §1.14 (corrected eq. 13).
+    """Trace-optimal outer ellipsoid of ``B(r_hat) ⊕ C(Theta)``, docs/model.md#ellipsoid (corrected eq. 13).
 
     ``theta_tilde_k^2 = theta_k^2 + r_hat^2 + r_hat (s + theta_k^2 / s)`` with
     ``s = sqrt(tr Theta^2 / 3)``; this is ``(1 + 1/beta) r_hat^2 I + (1 + beta) Theta^2`` at
@@ -162,7 +162,7 @@ def support_margin(theta_outer, theta, r_hat, directions) -> np.ndarray:
 
 
 def ellipsoidal_distance(dp, theta) -> np.ndarray:
-    """Ellipsoidal distance ``||Theta^-1 dp||`` (SPEC §1.19; 1 on the ellipsoid's surface).
+    """Ellipsoidal distance ``||Theta^-1 dp||`` (docs/model.md#metrics; 1 on the ellipsoid's surface).
 
     Parameters
     ----------

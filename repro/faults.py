@@ -7,12 +7,12 @@ pure pieces the simulation calls:
 - :func:`predict_own_states` and :func:`delay_views`: delay compensation
   (``faults.delay_compensation``). A UAV whose measurements are d steps old rolls its own state
   forward through its prediction model (eq. 2) with the inputs it applied since, and predicts the
-  other UAVs forward by constant velocity (the paper's neighbour model, SPEC §1.13).
+  other UAVs forward by constant velocity (the paper's neighbour model, docs/model.md#prediction).
 
 - :class:`NeighbourEstimator`: each UAV's own estimate of every other UAV when neighbour
   measurements are lost with probability ``faults.drop_probability``. A lost measurement is
   replaced by the last one received, aged by constant-velocity prediction (the same prediction the
-  paper uses for neighbours, SPEC §1.13); the age is recorded. UAV i's estimate is built from what
+  paper uses for neighbours, docs/model.md#prediction); the age is recorded. UAV i's estimate is built from what
   UAV i received only (the knowledge boundary of :mod:`repro.agent`).
 - :class:`StopFault`: UAV ``faults.stop_uav`` fails at ``faults.stop_time``. In ``"hover"`` mode its
   NMPC output is replaced by a dumb position hold (:func:`hover_hold_input`) at the point where it
@@ -224,7 +224,7 @@ def hover_hold_input(x: np.ndarray, p_hold: np.ndarray, params: QuadrotorParams)
 
     A critically damped PD, ``a = -k_p (p - p_hold) - k_d v`` (norm capped at
     :data:`HOVER_ACCEL_MAX`), turned into thrust and attitude references by differential flatness
-    (SPEC §1.11, flat thrust), then clipped to the input box (eqs. 15-17). It avoids nothing.
+    (docs/model.md#flatness, flat thrust), then clipped to the input box (eqs. 15-17). It avoids nothing.
     """
     a = -HOVER_KP * (x[:3] - p_hold) - HOVER_KD * x[3:6]
     norm = float(np.linalg.norm(a))

@@ -1,4 +1,4 @@
-"""Reference attitude and thrust from a desired acceleration, by differential flatness (SPEC §1.11).
+"""Reference attitude and thrust from a desired acceleration, by differential flatness (docs/model.md#flatness).
 
 For (1b) with ZYX rotation and body-z thrust, the specific force ``f = a + D_a v + g e3`` fixes
 the thrust ``T_r = ||f||`` and, for a given yaw ``psi_r``, the roll and pitch that align
@@ -51,7 +51,7 @@ def flat_attitude(a, v, psi_r, params: QuadrotorParams) -> FlatAttitude:
     -------
     FlatAttitude
         ``phi = asin(-f_b,y / T)``, ``theta = atan2(f_b,x, f_b,z)``, ``thrust = ||f||`` with
-        ``f_b = Rz(psi_r)^T f`` (SPEC §1.11).
+        ``f_b = Rz(psi_r)^T f`` (docs/model.md#flatness).
     """
     a = np.asarray(a, dtype=float)
     v = np.asarray(v, dtype=float)
@@ -82,7 +82,7 @@ def flat_attitude(a, v, psi_r, params: QuadrotorParams) -> FlatAttitude:
 def reference_attitude(
     a, v, psi_r, params: QuadrotorParams, thrust_ref: str = "g"
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Attitude and input references of the NMPC cost, SPEC §1.11 (A4 for the thrust).
+    """Attitude and input references of the NMPC cost, docs/model.md#flatness (A4 for the thrust).
 
     Parameters
     ----------

@@ -10,7 +10,7 @@ the same single validator as a hand-written file.
   :class:`~repro.errors.ConfigError` when the request cannot be met;
 - obstacles: :func:`obstacle_field`, vertical cylinders of a given density with a guaranteed free
   gap between inflated cylinders (and to the corridor walls), none before the field starts;
-- formations: :func:`formation_shape` (ring, grid, wedge, the letters M, A, S of SPEC §3.3) and
+- formations: :func:`formation_shape` (ring, grid, wedge, the letters M, A, S of docs/scenarios.md#topologies) and
   :func:`formation_graph` (root broadcast plus the shape's stroke chain by default, in-degree <= 3),
   checked with :func:`repro.theory.check` and refused with a :class:`~repro.errors.GraphError`
   naming the failed hypothesis of Theorem 3.1.
@@ -58,7 +58,8 @@ WEDGE_HALF_ANGLE = math.radians(45.0)
 """Half-angle of the wedge's arms from the flight axis: the two arms' first UAVs are
 2 sin(45 deg) = 1.41 spacings apart, so the spacing along an arm is the minimum distance."""
 
-# SPEC §3.3 letters, UAVs 1..9 (0-based rows here), root UAV 5; stroke edges (src, dst) 1-based, without the
+# docs/scenarios.md#topologies letters, UAVs 1..9 (0-based rows here), root UAV 5; stroke edges (src, dst) 1-based,
+# without the
 # root broadcast (which formation_graph adds); polylines for drawing.
 _LETTERS = {
     "M": ([(-2.5, 2.25), (2.5, 2.25), (-1.25, 1.125), (1.25, 1.125), (0, 0), (2.5, 0), (-2.5, 0),
@@ -216,7 +217,7 @@ def free_gaps(obstacles, inflation: float) -> np.ndarray:
 def obstacle_field(rng: np.random.Generator, density: float, x_range, y_range, *,
                    radius_range=(0.35, 0.5), inflation: float = 0.30, gap: float = 1.5,
                    max_attempts: int = 20000) -> np.ndarray:
-    """Random vertical cylinders (x, y, R_cyl) with guaranteed free gaps (SPEC §3.4 design rules).
+    """Random vertical cylinders (x, y, R_cyl) with guaranteed free gaps (docs/scenarios.md#obstacles design rules).
 
     ``round(density * area)`` cylinders with radii uniform in ``radius_range`` are placed by random
     sequential addition inside the field ``x_range`` x ``y_range``. Every cylinder, inflated by
@@ -290,7 +291,7 @@ class Formation:
     ----------
     kind : str
     offsets : ndarray, shape (n, 3)
-        Slot offsets relative to the root slot [m] (z = 0: the horizontal plane, SPEC §3.2).
+        Slot offsets relative to the root slot [m] (z = 0: the horizontal plane, docs/scenarios.md#plane).
     root : int
         0-based root slot (offset 0).
     links : tuple of (int, int)
@@ -317,9 +318,10 @@ def _ring(n: int, s: float) -> Formation:
     if m:
         r = s if m <= 6 else s / (2.0 * math.sin(math.pi / m))  # chord 2 r sin(pi/m) >= r for m <= 6
         for k in range(m):
-            a = math.pi / 2 + 2.0 * math.pi * k / m  # anticlockwise from +y (SPEC hexagon: vertex on +y)
+            a = math.pi / 2 + 2.0 * math.pi * k / m  # anticlockwise from +y (docs/scenarios.md#topologies: vertex on +y)
             xy.append((r * math.cos(a), r * math.sin(a)))
-    # each ring slot listens to its clockwise neighbour: information runs anticlockwise (SPEC hexagon ring)
+    # each ring slot listens to its clockwise neighbour: information runs anticlockwise (the hexagon ring of
+    # docs/scenarios.md#topologies)
     links = tuple((k - 1, k) for k in range(2, m + 1)) + (((m, 1),) if m >= 2 else ())
     poly = (tuple(range(1, m + 1)) + (1,),) if m >= 2 else ()
     return Formation("ring", _xyz(xy), 0, links, poly)
@@ -370,7 +372,7 @@ def _wedge(n: int, s: float) -> Formation:
 
 def _letter(kind: str, n: int, spacing: float | None) -> Formation:
     if n != 9:
-        raise ConfigError(f"formation_shape: the letter {kind!r} exists for n = 9 UAVs (SPEC §3.3), got n = "
+        raise ConfigError(f"formation_shape: the letter {kind!r} exists for n = 9 UAVs (docs/scenarios.md#topologies), got n = "
                           f"{n}; use one of 'ring', 'grid', 'wedge' for other sizes")
     xy, strokes, poly = _LETTERS[kind]
     off = _xyz(xy)
@@ -389,19 +391,19 @@ def formation_shape(kind: str, n: int, spacing: float | None = None) -> Formatio
     """Slot offsets of a formation of n UAVs whose closest two slots are ``spacing`` [m] apart.
 
     - ``"ring"``: the root at the centre, n - 1 slots on a circle starting on +y (n = 7 is the
-      SPEC hexagon); radius ``spacing`` up to 6 ring slots, larger beyond so neighbours stay
+      hexagon of docs/scenarios.md#topologies); radius ``spacing`` up to 6 ring slots, larger beyond so neighbours stay
       ``spacing`` apart;
     - ``"grid"``: rows of ``ceil(sqrt(n))`` across the flight direction, a short last row centred,
       the root nearest the centre;
     - ``"wedge"``: the root at the front tip, UAVs alternating onto two arms 45 deg off the flight
       axis (-x), ``spacing`` apart along each arm;
-    - ``"M"``, ``"A"``, ``"S"`` (n = 9): the SPEC §3.3 letters, root UAV 5; ``spacing`` rescales
-      them (default: the SPEC sizes).
+    - ``"M"``, ``"A"``, ``"S"`` (n = 9): the docs/scenarios.md#topologies letters, root UAV 5; ``spacing`` rescales
+      them (default: the sizes of docs/scenarios.md#topologies).
 
     Parameters
     ----------
     spacing : float, optional
-        Minimum slot distance [m]; default 1.5 (and the SPEC size for the letters).
+        Minimum slot distance [m]; default 1.5 (and the letter sizes of docs/scenarios.md#topologies).
 
     Raises
     ------
@@ -435,7 +437,7 @@ def formation_graph(kind: str, n: int, *, gamma: float = 2.0, h: float = 0.05,
     """Directed formation graph over the slots of ``formation_shape(kind, n)``, checked against Theorem 3.1.
 
     ``"broadcast_chain"`` (default): every slot hears the root and its predecessor along the
-    shape's stroke chain (SPEC §3.3: the root broadcast keeps the transient short and collision
+    shape's stroke chain (docs/scenarios.md#topologies: the root broadcast keeps the transient short and collision
     free; Delta = 2, 3 for the A); ``"star"``: the root only (Delta = 1); ``"chain"``: the strokes only.
 
     Parameters
@@ -489,7 +491,7 @@ def assign_slots(p0, f: Formation) -> np.ndarray:
 
     The root slot goes to the UAV nearest the start centroid (horizontally; the middle of a line);
     the other slots by a minimum-cost assignment (Hungarian) of squared horizontal distances from
-    each UAV's start, relative to the root UAV, to its slot offset (SPEC §3.3 assigns the letters
+    each UAV's start, relative to the root UAV, to its slot offset (docs/scenarios.md#topologies assigns the letters
     the same way).
     """
     p0 = np.asarray(p0, dtype=float)[:, :2]
@@ -570,7 +572,7 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
         base phases.
     fit_box : bool
         Grow (never shrink) the position box to hold the start, the formation and the distance
-        flown: ``p_max.x >= x_start + |v*| T_end + 6`` (the SPEC §3.5 rule).
+        flown: ``p_max.x >= x_start + |v*| T_end + 6`` (the docs/scenarios.md#timeline rule).
 
     Raises
     ------

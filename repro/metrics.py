@@ -1,4 +1,4 @@
-"""Evaluation metrics of the paper's figures, as pure functions of trajectory arrays (SPEC §1.19).
+"""Evaluation metrics of the paper's figures, as pure functions of trajectory arrays (docs/model.md#metrics).
 
 Positions ``p`` and velocities ``v`` have shape ``(T, n, 3)`` (time, UAV, xyz); every metric is
 vectorised over time. The same functions serve simulated runs and replayed motion capture.
@@ -360,7 +360,7 @@ def formation_error_edges(p, offsets, edges, weights=None) -> np.ndarray:
 def max_pair_offset_error(p, offsets) -> np.ndarray:
     """Largest offset error ``max_ij ||p_i - p_j - delta*_ij||`` over all pairs, per time step.
 
-    Graph-independent "is the shape formed" measure (SPEC §6, time to form).
+    Graph-independent "is the shape formed" measure (docs/numerics.md#prototype, time to form).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Linearise one agent's OCP at an iterate into a sparse QP with a fixed sparsity pattern.
 
-The QP is written in a **local frame** whose origin is the UAV's measured position (SPEC §6-7:
+The QP is written in a **local frame** whose origin is the UAV's measured position (docs/numerics.md#prototype, docs/numerics.md#performance:
 OSQP's relative tolerances scale with the data, so absolute coordinates solve far-away UAVs
 loosely). Decision vector, for horizon N::
 
@@ -31,7 +31,7 @@ reciprocal     J N               a . (p_l - p_j[l]) + s/scale >= 1, flagged l >=
 =============  ================  ======================================================
 
 Obstacle and reciprocal rows exist for ``M`` obstacle and ``J`` neighbour *slots* at every stage,
-whether used or not, so the pattern never changes (STYLE §5); unused rows get infinite bounds.
+whether used or not, so the pattern never changes; unused rows get infinite bounds.
 In the paper's ``reciprocal_mode = "first"`` only the first flagged stage of each neighbour is
 given finite bounds. Position rows of stage 1 stay unbounded: p_1 = p_0 + h v_0 is fixed by the
 measured state, so a constraint there could not change (x, u) and would only force a slack.

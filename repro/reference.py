@@ -1,4 +1,4 @@
-"""Formation law and linear reference model of MRACon (eqs. 3-4, SPEC §1.4, §1.5, §1.12).
+"""Formation law and linear reference model of MRACon (eqs. 3-4, docs/model.md#reference-model, docs/model.md#law, docs/model.md#horizon).
 
 The formation law (eq. 4) computes the reference-model input ``u_f`` of every UAV from the
 measured positions and velocities (A3). The law as printed reaches consensus on ``p + delta`` and
@@ -43,7 +43,7 @@ def _sign(law: str, where: str) -> float:
         return LAWS[law]
     except (KeyError, TypeError):
         raise ConfigError(
-            f"{where}: law expected one of {sorted(LAWS)} ('corrected' = SPEC E5, 'printed' = eq. 4 as in "
+            f"{where}: law expected one of {sorted(LAWS)} ('corrected' = erratum E5, docs/errata.md#e5, 'printed' = eq. 4 as in "
             f"the paper), got {law!r}"
         ) from None
 
@@ -78,7 +78,7 @@ def formation_input(p, v, offsets, adjacency, gamma, v_star, law: str = "correct
     v_star : array_like, shape (3,) or (..., 3)
         Desired group velocity [m/s].
     law : {"corrected", "printed"}
-        Sign of ``delta*_ij`` (SPEC §1.5).
+        Sign of ``delta*_ij`` (docs/model.md#law).
 
     Returns
     -------
@@ -165,7 +165,7 @@ def reference_step(z, z_v, u_f, h) -> tuple[np.ndarray, np.ndarray]:
 
 
 def horizon_reference(z, z_v, u_f, horizon: int, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Reference over the NMPC horizon with ``u_f`` held constant (SPEC §1.12, eq. 11).
+    """Reference over the NMPC horizon with ``u_f`` held constant (docs/model.md#horizon, eq. 11).
 
     ``z[k+l] = z[k] + l h z_v[k] + l (l - 1) h^2 u_f[k] / 2`` and ``z_v[k+l] = z_v[k] + l h u_f[k]``,
     ``l = 0..N``: the exact result of ``l`` steps of eq. (3).

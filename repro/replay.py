@@ -1,4 +1,4 @@
-"""Replay a motion-capture log of a formation flight (paper Sec. V, SPEC §3.7, claim C19).
+"""Replay a motion-capture log of a formation flight (paper Sec. V, docs/scenarios.md#hardware-like, claim C19).
 
 I/O edge module (it reads TOML and Vicon files, writes CSV/JSON, may use pandas); the numerical
 core never imports it, and it never imports matplotlib (figures: :mod:`repro.plotting.replay_figures`).
@@ -16,7 +16,7 @@ What a replay does, in order:
    fit over N samples has standard deviation ``sigma sqrt(12 / (N (N^2 - 1))) rate`` per axis:
    2.8 mm/s for sigma = 1 mm, N = 25, against ``sqrt(2) sigma rate`` = 141 mm/s for a finite
    difference of raw samples. Its bias is about ``w^2 / 40 |jerk|`` for a window of w seconds
-   (1.6 mm/s per m/s^3). On the hardware-like run (SPEC §3.7) with 1 mm noise, 0.25 s gave an RMS
+   (1.6 mm/s per m/s^3). On the hardware-like run (docs/scenarios.md#hardware-like) with 1 mm noise, 0.25 s gave an RMS
    velocity error of 4.9 mm/s (3-D) after the first second and at most 12 mm/s during the start-up
    transient; 0.15 s doubles the noise, 0.35 s triples the start-up bias. C19's velocity tolerance
    is 0.02 m/s, four times that noise. The filter runs over positions bridged linearly across
@@ -130,7 +130,7 @@ __all__ = [
 ]
 
 C19_TIME_S = 28.0
-"""C19 (SPEC §4) is checked at 28 s after the start (the paper's second snapshot)."""
+"""C19 (docs/claims.md) is checked at 28 s after the start (the paper's second snapshot)."""
 C19_EPS_F_PER_EDGE_M = 0.05
 """C19: eps_f(28 s) / |E| below this [m]."""
 C19_EPS_V_MPS = 0.02
@@ -367,7 +367,7 @@ def euler_zyx_to_quaternion(angles) -> np.ndarray:
     Parameters
     ----------
     angles : array_like, shape (..., 3)
-        ``(phi, theta, psi)`` [rad], the attitude states of :mod:`repro.dynamics` (SPEC A1).
+        ``(phi, theta, psi)`` [rad], the attitude states of :mod:`repro.dynamics` (choice A1, docs/errata.md#a1).
 
     Returns
     -------
@@ -734,7 +734,7 @@ def _nan_min(a) -> float | None:
 
 
 def c19_numbers(cfg: ReplayConfig, states: ReplayStates, m: RunMetrics, at: float = C19_TIME_S) -> dict:
-    """What claim C19 (SPEC §4) needs, from a replay: values at ``at`` seconds and over the flight.
+    """What claim C19 (docs/claims.md) needs, from a replay: values at ``at`` seconds and over the flight.
 
     At ``at`` [s] after the start (or the nearest complete sample within :data:`C19_SEARCH_S`):
     eps_f / |E| and max_i eps_v^i. Over the whole replay: the largest excursion outside the

@@ -1,7 +1,7 @@
 """Real-time-iteration NMPC (eq. 18): one sparse QP per control step, per UAV.
 
 Each step, for every UAV of the batch: shift the previous optimal plan, run the paper's
-first-collision check on it (SPEC §1.15), linearise dynamics and constraints around it
+first-collision check on it (docs/model.md#collision-check), linearise dynamics and constraints around it
 (:func:`repro.qp.linearise`, vectorised over all UAVs and stages), update that UAV's own QP in
 place, warm-start and solve. ``mode = "sqp"`` iterates the same QP to convergence (full SQP) so
 RTI's suboptimality can be measured with the same code; while its steps are long (max |d| > 1e-2)
@@ -169,7 +169,7 @@ class RTIController:
         return x, u
 
     def collision_check(self, p_bar: np.ndarray, others_pred: np.ndarray, used: np.ndarray) -> np.ndarray:
-        """Stages to constrain (SPEC §1.15): (B, J, N+1) bool.
+        """Stages to constrain (docs/model.md#collision-check): (B, J, N+1) bool.
 
         ``p_bar`` (B, N+1, 3) shifted own plan, ``others_pred`` (B, J, N+1, 3) constant-velocity
         predictions. A stage l >= 1 is flagged when ||Θ̃_l^{-1}(p̄_l - p̂_j[l])|| < 1 + check_margin;

@@ -88,9 +88,9 @@ SUMMARY = "summary.csv"
 FIGURES_DIR = "figures"
 
 CONVERGED_EPS_F_PER_EDGE = 0.05
-"""C8: eps_f / |E| < 0.05 m at the end of the run (SPEC §4)."""
+"""C8: eps_f / |E| < 0.05 m at the end of the run (docs/claims.md)."""
 CONVERGED_EPS_V = 0.05
-"""C9: max_i ||v_i - v*|| < 0.05 m/s at the end of the run (SPEC §4)."""
+"""C9: max_i ||v_i - v*|| < 0.05 m/s at the end of the run (docs/claims.md)."""
 
 SUMMARY_COLUMNS = (
     "collisions", "collisions_uav", "collisions_obstacle", "min_dij", "min_dim", "min_clearance",

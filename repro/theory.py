@@ -1,4 +1,4 @@
-"""Theorem 3.1 checked: Xi, Psi, stochasticity, spectrum and the exact criterion (SPEC §1.8-1.10, §2).
+"""Theorem 3.1 checked: Xi, Psi, stochasticity, spectrum and the exact criterion (docs/model.md, docs/spectral.md).
 
 With ideal tracking the stacked error ``xi = [z~^1, y~^1, ..., z~^n, y~^n]`` obeys
 ``xi[k+1] = (Xi (x) I3) xi[k] + (Psi (x) I3) theta[k]`` (eq. 5, with the E7 drift-free z~), where
@@ -7,11 +7,11 @@ With ideal tracking the stacked error ``xi = [z~^1, y~^1, ..., z~^n, y~^n]`` obe
   ``C = [[0, 0], [0, -2 h]]``;
 - ``Xi = I (x) A - L (x) B`` and ``Psi = I (x) C - L (x) D`` (2n x 2n).
 
-By the Schur form of L, ``eig(Xi) = {1 - h gamma +/- h sqrt(gamma^2 - mu) : mu in eig(L)}`` (SPEC §1.8).
+By the Schur form of L, ``eig(Xi) = {1 - h gamma +/- h sqrt(gamma^2 - mu) : mu in eig(L)}`` (docs/model.md#xi).
 The eigenvalues of L are taken per strongly connected component (L is block-triangular in the
 condensation order), which is exact for DAGs and avoids the eps^(1/m) scatter that Jordan chains
 cause in a direct ``eig(Xi)``. The reference model converges iff ``mu = 0`` is simple (a spanning
-tree) and every other eigenvalue has modulus < 1 (SPEC §2.3); Theorem 3.1's hypotheses
+tree) and every other eigenvalue has modulus < 1 (docs/spectral.md#converse); Theorem 3.1's hypotheses
 (spanning tree, ``sqrt(Delta) <= gamma < 1/h``) are sufficient only.
 
 Numerical core: numpy and scipy; python-control is imported lazily in :func:`reference_statespace`.
@@ -49,7 +49,7 @@ __all__ = [
 
 ENTRY_TOL = 1e-12
 """Entries of Xi within this of 0 count as 0 (they are O(1) sums of a few products, rounding ~1e-16);
-so gamma = sqrt(Delta) computed in floating point gives an exact-zero entry, as in SPEC §2.2."""
+so gamma = sqrt(Delta) computed in floating point gives an exact-zero entry, as in docs/spectral.md#cases."""
 
 UNIT_CIRCLE_TOL = 1e-12
 """An eigenvalue with modulus >= 1 - UNIT_CIRCLE_TOL counts as on or outside the unit circle
@@ -72,7 +72,7 @@ def _params(gamma, h, where: str) -> tuple[float, float]:
 
 
 def paper_blocks(gamma, h) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The paper's 2x2 matrices ``A, B, C, D`` (SPEC §1.8).
+    """The paper's 2x2 matrices ``A, B, C, D`` (docs/model.md#xi).
 
     Returns
     -------
@@ -114,7 +114,7 @@ def build_psi(adjacency, gamma, h) -> np.ndarray:
 
 
 def laplacian_eigenvalues(adjacency) -> np.ndarray:
-    """Eigenvalues of L computed per strongly connected component (SPEC §2.1).
+    """Eigenvalues of L computed per strongly connected component (docs/spectral.md#report).
 
     A singleton component gives its in-degree exactly; a source component contributes exactly
     one ``mu = 0`` (its block is a Laplacian of a strongly connected graph); other components'
@@ -151,7 +151,7 @@ def _lambda_pairs(mu: np.ndarray, gamma: float, h: float) -> np.ndarray:
 
 
 def exact_eigenvalues(adjacency, gamma, h) -> np.ndarray:
-    """Eigenvalues of Xi from the mu -> lambda map (SPEC §1.8), mu per SCC of L.
+    """Eigenvalues of Xi from the mu -> lambda map (docs/model.md#xi), mu per SCC of L.
 
     Returns
     -------
@@ -184,7 +184,7 @@ def xi_graph(adjacency, gamma, h) -> Digraph:
 
 @dataclass(frozen=True)
 class SpectralReport:
-    """Everything Theorem 3.1 and the exact criterion say about one (graph, gamma, h) (SPEC §2.1).
+    """Everything Theorem 3.1 and the exact criterion say about one (graph, gamma, h) (docs/spectral.md#report).
 
     Roots are 0-based here and 1-based in :meth:`to_json_dict`.
     """
@@ -218,7 +218,7 @@ class SpectralReport:
     slem: float
     """Second-largest eigenvalue modulus (exact map); 1 when lambda = 1 is repeated."""
     slem_direct: float
-    """The same from a direct eig(Xi) (inexact with Jordan chains, SPEC §2.1)."""
+    """The same from a direct eig(Xi) (inexact with Jordan chains, docs/spectral.md#report)."""
     convergence_time_constant_s: float
     """-h / ln(SLEM) [s]; inf when SLEM >= 1."""
     theorem_hypotheses_hold: bool
@@ -289,7 +289,7 @@ def _time_constant(slem: float, h: float) -> float:
 
 
 def check(adjacency, gamma, h, *, statespace: bool = False) -> SpectralReport:
-    """Run every Theorem 3.1 check on one graph (SPEC §2.1).
+    """Run every Theorem 3.1 check on one graph (docs/spectral.md#report).
 
     Parameters
     ----------
@@ -395,12 +395,12 @@ def convergence_problem(adjacency, gamma, h) -> str | None:
 
 
 def exact_gamma_min(adjacency, h, *, rtol: float = 1e-10, grid: int = 400) -> float:
-    """Infimum of the damping gains gamma in (0, 1/h) for which the reference model converges (SPEC §2.3).
+    """Infimum of the damping gains gamma in (0, 1/h) for which the reference model converges (docs/spectral.md#converse).
 
     The exact criterion is scanned on a geometric grid of ``grid`` gains from ``1e-6/h`` to
     ``1/h``; the smallest convergent grid gain and its non-convergent predecessor are then bisected
     to relative accuracy ``rtol``. This assumes the convergent set does not have islands narrower
-    than the grid spacing (about 3.5 %) below its infimum; for every SPEC case it is one interval
+    than the grid spacing (about 3.5 %) below its infimum; for every case of docs/spectral.md#cases it is one interval
     reaching up to 1/h.
 
     Returns

@@ -1,6 +1,6 @@
-"""Communication digraphs: edge lists -> adjacency, Laplacian, in-degrees, spanning-tree roots (SPEC §1.3).
+"""Communication digraphs: edge lists -> adjacency, Laplacian, in-degrees, spanning-tree roots (docs/model.md#graph).
 
-Convention (paper §II-B, SPEC §1.3): an edge ``(src, dst)`` with 1-based ids means "dst receives
+Convention (paper §II-B, docs/model.md#graph): an edge ``(src, dst)`` with 1-based ids means "dst receives
 from src", so ``a[dst-1, src-1] = w``. Row ``i`` of the adjacency lists what UAV ``i`` hears:
 ``N_i = {j : a_ij > 0}`` (E3), ``d_i = sum_j a_ij`` is its weighted in-degree and
 ``Delta = max_i d_i``. Self-loops are rejected: the paper's ``L = D - A`` needs ``a_ii = 0`` (E4).
@@ -127,7 +127,7 @@ def _fmt_ids(nodes) -> str:
 
 @dataclass(frozen=True)
 class Digraph:
-    """A weighted communication digraph on UAVs ``1..n`` (SPEC §1.3).
+    """A weighted communication digraph on UAVs ``1..n`` (docs/model.md#graph).
 
     Build with :meth:`from_edges` (validated) or :meth:`from_adjacency`. Array properties are
     read-only and use 0-based indices.
@@ -157,7 +157,7 @@ class Digraph:
         edges : iterable of (int, int)
             ``(src, dst)``: dst receives from src, ``a[dst-1, src-1] = weight``.
         weights : sequence of float, optional
-            Positive edge weights; unit weights by default (the SPEC scenarios).
+            Positive edge weights; unit weights by default (the scenarios of docs/scenarios.md).
 
         Raises
         ------
@@ -184,7 +184,7 @@ class Digraph:
                     )
             if src == dst:
                 raise GraphError(
-                    f"graph: edge ({src}, {dst}) is a self-loop; a_ii is forced to 0 (SPEC E4: L = D - A "
+                    f"graph: edge ({src}, {dst}) is a self-loop; a_ii is forced to 0 (erratum E4, docs/errata.md#e4: L = D - A "
                     f"needs a_ii = 0 for L1 = 0, and a self-loop carries no information); remove the self-loop"
                 )
             pairs.append((src, dst))
@@ -227,7 +227,7 @@ class Digraph:
             i = int(np.flatnonzero(np.diag(a))[0])
             raise GraphError(
                 f"adjacency: a[{i}, {i}] = {a[i, i]!r} is a self-loop on UAV {i + 1}; a_ii is forced to 0 "
-                f"(SPEC E4); remove the self-loop"
+                f"(erratum E4, docs/errata.md#e4); remove the self-loop"
             )
         dst, src = np.nonzero(a)
         edges = [(int(s) + 1, int(d) + 1) for s, d in zip(src, dst, strict=True)]
@@ -333,6 +333,6 @@ def as_adjacency(graph_or_adjacency, where: str = "adjacency") -> np.ndarray:
         i = int(np.flatnonzero(diag)[0])
         raise GraphError(
             f"{where}: a[{i}, {i}] = {diag[i]!r} is a self-loop on UAV {i + 1}; a_ii is forced to 0 "
-            f"(SPEC E4); remove the self-loop"
+            f"(erratum E4, docs/errata.md#e4); remove the self-loop"
         )
     return a

@@ -1,7 +1,7 @@
 """Read and write Vicon CSV exports (Nexus and Tracker) as tidy pose tables.
 
 I/O edge module: it may import pandas and touch files; the numerical core never imports it. It
-feeds the hardware-like replay (SPEC §3.7) through the same ``metrics`` as simulated runs.
+feeds the hardware-like replay (docs/scenarios.md#hardware-like) through the same ``metrics`` as simulated runs.
 
 What the reader accepts (the layouts Vicon software writes):
 

@@ -8,7 +8,7 @@
 
 Exit status 0 whenever the check ran (whatever the verdict); bad input raises
 :class:`~repro.errors.GraphError` / :class:`~repro.errors.ConfigError`, which ``repro.cli`` turns into
-a one-line message and status 2. See SPEC §2 for what each column means.
+a one-line message and status 2. See docs/spectral.md for what each column means.
 """
 
 from __future__ import annotations

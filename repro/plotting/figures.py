@@ -19,7 +19,7 @@ label                          one run / axes            paper layout
 ``fig:formation_error_real``   (hardware-like run)       :func:`paper_error_real`
 ``fig:formation_traj_real``    :func:`trajectories`      :func:`paper_traj_real`
 ``fig:formation_scenario``     :func:`snapshot`          :func:`paper_formation_scenario`
-(ablation, SPEC §3.9, C12)     -                         :func:`crossing_ablation`
+(ablation, docs/scenarios.md#crossing, C12)     -                         :func:`crossing_ablation`
 (animation)                    -                         :func:`animate`
 ============================== ========================= ==================================
 
@@ -78,9 +78,9 @@ CONTACT_DISTANCE_M = 1.5
 Scaled down with the UAV size for small rooms: see :func:`contact_distance`."""
 
 FORMATION_TOL_PER_EDGE_M = 0.05
-"""C8: eps_f / |E| < 0.05 m at the end of a run (SPEC §4)."""
+"""C8: eps_f / |E| < 0.05 m at the end of a run (docs/claims.md)."""
 VELOCITY_TOL_MPS = 0.05
-"""C9: max_i ||v_i - v*|| < 0.05 m/s at the end of a run (SPEC §4)."""
+"""C9: max_i ||v_i - v*|| < 0.05 m/s at the end of a run (docs/claims.md)."""
 
 _THRESHOLD_COLOR = "#c0392b"
 _WINDOW_COLOR = "#f4c27a"
@@ -138,7 +138,7 @@ def contact_distance(s: Scenario) -> float:
 def contact_windows(m: RunMetrics, distance: float = CONTACT_DISTANCE_M) -> list[tuple[float, float]]:
     """Time intervals [s] in which some UAV is within ``distance`` [m] of an inflated cylinder surface.
 
-    Uses ``m.min_dim`` (min over UAVs and cylinders of d_im, SPEC §1.19); none without obstacles.
+    Uses ``m.min_dim`` (min over UAVs and cylinders of d_im, docs/model.md#metrics); none without obstacles.
     """
     close = np.asarray(m.min_dim) < distance
     if not close.any():
@@ -268,7 +268,7 @@ def draw_topology(ax, s: Scenario, phase: Phase, *, half_range: float | None = N
                   node_size_pt: float = 10.0) -> Plot:
     """One directed topology: UAVs at their offsets, shape polylines, one arrow per edge src → dst.
 
-    An edge (src, dst) means dst receives from src (SPEC conventions), drawn as an arrow from src
+    An edge (src, dst) means dst receives from src (the conventions of docs/model.md), drawn as an arrow from src
     to dst. Edges whose straight line would pass through another UAV, and the two directions of a
     reciprocal pair, are drawn as arcs so that every arrow stays visible. The root (the UAV every
     other UAV is reachable from, Assumption 3.1) is drawn larger with a thick outline.
@@ -353,7 +353,7 @@ def topology(scenarios_phases: Iterable, fig=None) -> Plot:
     for ax, (sc, ph) in zip(axes, cases, strict=True):
         plot.merge(draw_topology(ax, sc, ph, half_range=hr))
     fig.subplots_adjust(left=0.01, right=0.99, top=0.88, bottom=0.1, wspace=0.04)
-    note = ("Topologies and offsets proposed in SPEC §3.3 (the paper gives none). "
+    note = ("Topologies and offsets proposed in docs/scenarios.md#topologies (the paper gives none). "
             "Arrow src $\\rightarrow$ dst: dst receives from src; light-blue lines: the drawn shape.")
     plot.add("note", fig.text(0.5, 0.015, note, ha="center", va="bottom", fontsize=6, style="italic"))
     return plot
@@ -818,7 +818,7 @@ def paper_error_real(cases, fig=None) -> Plot:
     plot.merge(formation_error(s, res, m, ax=ax_f, legend=False, contact=contact))
     plot.merge(velocity_error(s, res, m, ax=ax_v, legend=False, contact=contact))
     ax_f.set_xlabel("")
-    ax_f.set_title(f"{s.name} (hardware-like simulation, SPEC §3.7)", fontsize=7, pad=2)
+    ax_f.set_title(f"{s.name} (hardware-like simulation, docs/scenarios.md#hardware-like)", fontsize=7, pad=2)
     _legend_right(ax_f, fontsize=6)
     _legend_right(ax_v, fontsize=6)
     fig.tight_layout(h_pad=0.5)
@@ -860,7 +860,7 @@ def paper_formation_scenario(cases, fig=None, times: Sequence[float] | None = No
 
 
 # --------------------------------------------------------------------------------------------------
-# Crossing ablation (SPEC §3.9, claim C12)
+# Crossing ablation (docs/scenarios.md#crossing, claim C12)
 
 
 def _mode_stats(s: Scenario, res: SimResult, m: RunMetrics) -> dict:
@@ -899,7 +899,7 @@ def crossing_finding(runs: Mapping[str, tuple[Scenario, SimResult, RunMetrics]])
 
 
 def crossing_ablation(runs: Mapping[str, tuple[Scenario, SimResult, RunMetrics]], fig=None) -> Plot:
-    """Reciprocal-constraint ablation on the crossing swap (SPEC §3.9, C12): ``reciprocal_mode`` per run.
+    """Reciprocal-constraint ablation on the crossing swap (docs/scenarios.md#crossing, C12): ``reciprocal_mode`` per run.
 
     Upper: min d_ij(t) of each mode with the threshold 1. Lower: reciprocal constraints per QP
     (mean over the UAVs at each step). The title states the finding computed from the runs.

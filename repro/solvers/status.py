@@ -1,4 +1,4 @@
-"""Solver-independent QP status (STYLE §4): map solver statuses by *name*, unknown means FAILED."""
+"""Solver-independent QP status: map solver statuses by *name*, unknown means FAILED."""
 
 from dataclasses import dataclass
 from enum import Enum

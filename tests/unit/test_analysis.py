@@ -1,4 +1,4 @@
-"""Tests of repro.analysis: metric time series and run summaries on hand-made trajectories (SPEC §1.19)."""
+"""Tests of repro.analysis: metric time series and run summaries on hand-made trajectories (docs/model.md#metrics)."""
 
 import json
 import tomllib

@@ -90,7 +90,7 @@ def test_every_config_topology(capsys):
     out = capsys.readouterr().out
     for name in ("hexagon", "letters"):
         assert name in out
-    assert out.count("0.98660") >= 4  # SPEC §2.2: hexagon, M, A, S all have SLEM 0.98660
+    assert out.count("0.98660") >= 4  # docs/spectral.md#cases: hexagon, M, A, S all have SLEM 0.98660
     code, rows = run_json(capsys, "--config-root", str(CONFIGS))
     assert code == 0
     phases = {(r["scenario"], r["phase"]): r for r in rows}

@@ -1,4 +1,4 @@
-"""Tests of repro.config: TOML -> validated Scenario (foundation issue; SPEC §3 scenarios).
+"""Tests of repro.config: TOML -> validated Scenario (foundation issue; docs/scenarios.md scenarios).
 
 Every bad input must raise :class:`ConfigError` naming the file, the key path and what was
 expected. Bad configs are written to ``tmp_path`` and extend the real ``configs/base.toml`` by

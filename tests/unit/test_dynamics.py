@@ -1,4 +1,4 @@
-"""Tests of repro.dynamics: eq. (1) with ZYX rotation (SPEC §1.1, A1) and its discretisations (§1.2)."""
+"""Tests of repro.dynamics: eq. (1) with ZYX rotation (docs/model.md#dynamics, A1) and its discretisations (docs/model.md#euler)."""
 
 import numpy as np
 import pytest

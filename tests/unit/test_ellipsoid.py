@@ -1,4 +1,4 @@
-"""Tests of repro.ellipsoid: error ball (SPEC §1.13) and outer ellipsoid of B ⊕ C (§1.14, E15)."""
+"""Tests of repro.ellipsoid: error ball (docs/model.md#prediction) and outer ellipsoid of B ⊕ C (docs/model.md#ellipsoid, E15)."""
 
 import numpy as np
 import pytest
@@ -26,14 +26,14 @@ def test_error_ball_radius_table_one():
     r = ellipsoid.error_ball_radius(np.arange(11), h=0.05, thrust_max=15.0, m_r=2)
     expected = np.r_[0.0, 0.5 * 15 * 0.05**2, np.full(9, 0.5 * 15 * 0.1**2)]
     np.testing.assert_allclose(r, expected, rtol=1e-15)  # same products, computed in another order
-    np.testing.assert_allclose(r[:3], [0.0, 0.01875, 0.075], rtol=1e-12)  # SPEC §1.13 (decimal literals)
+    np.testing.assert_allclose(r[:3], [0.0, 0.01875, 0.075], rtol=1e-12)  # docs/model.md#prediction (decimal literals)
     with pytest.raises(ConfigError):
         ellipsoid.error_ball_radius(-1, 0.05, 15.0, 2)
 
 
 def test_outer_semi_axes_spec_table():
     got = ellipsoid.outer_semi_axes(THETA, [R1, R2])
-    # SPEC §1.14 quotes four significant digits: half a unit of the last digit.
+    # docs/model.md#ellipsoid quotes four significant digits: half a unit of the last digit.
     np.testing.assert_allclose(got[0], [0.6188, 0.6188, 0.7389], atol=5e-5)
     np.testing.assert_allclose(got[1], [0.6752, 0.6752, 0.7954], atol=5e-5)
 
@@ -101,7 +101,7 @@ def test_outer_contains_minkowski_sum_by_sampled_points(r_hat):
 def test_shortcut_theta_plus_r_is_not_an_outer_bound():
     d = meridian()
     margin = ellipsoid.support_margin(THETA + R2, THETA, R2, d)
-    # SPEC §1.14 reports -2.8e-4 at r_hat = 0.075; -1e-4 is far beyond rounding (1e-12).
+    # docs/model.md#ellipsoid reports -2.8e-4 at r_hat = 0.075; -1e-4 is far beyond rounding (1e-12).
     assert margin.min() < -1e-4
     # The same failure seen on points: some extreme point of B ⊕ C lies outside E(Theta + r I).
     w = meridian(2001)

@@ -272,7 +272,8 @@ def _pass_a_hovering_uav(sensing_radius: float):
     s = tiny(pos, [(0, 0, 0), (4.0, 0, 0)], [(1, 2)], v_star=(1.0, 0, 0), duration=7.0, stop_uav=2,
              stop_time=0.0, stop_mode="hover")
     # "all": every flagged horizon step constrained. With the paper's "first" check UAV 1 cuts into the
-    # hovering UAV's ellipsoid (min d_ij = 0.94 here): the SPEC §3.9 finding, shown by a static intruder too.
+    # hovering UAV's ellipsoid (min d_ij = 0.94 here): the docs/scenarios.md#crossing finding, shown by a static
+    # intruder too.
     nmpc = dataclasses.replace(s.nmpc, reciprocal_mode="all", sensing_radius=sensing_radius)
     s = dataclasses.replace(s, nmpc=nmpc)
     res = simulate(s, make_backend)

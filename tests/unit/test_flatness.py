@@ -1,4 +1,4 @@
-"""Tests of repro.flatness: reference angles and thrust by differential flatness (SPEC §1.11, A4)."""
+"""Tests of repro.flatness: reference angles and thrust by differential flatness (docs/model.md#flatness, A4)."""
 
 import numpy as np
 import pytest
@@ -59,7 +59,7 @@ def test_round_trip_through_dynamics_gives_zero_attitude_rate():
 
 def test_cruise_numbers():
     x_att, u_ref = flatness.reference_attitude(np.zeros(3), [1.0, 0.0, 0.0], 0.0, PARAMS, thrust_ref="flat")
-    # SPEC §1.11 quotes 0.01019 rad and 9.81051 m/s^2 (rounded to the last digit shown).
+    # docs/model.md#flatness quotes 0.01019 rad and 9.81051 m/s^2 (rounded to the last digit shown).
     assert x_att[1] == pytest.approx(0.01019, abs=5e-6)
     assert u_ref[0] == pytest.approx(9.81051, abs=5e-6)
     assert x_att[0] == 0.0 and u_ref[3] == 0.0

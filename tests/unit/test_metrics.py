@@ -1,4 +1,4 @@
-"""Tests of repro.metrics on hand-computed cases (SPEC §1.19)."""
+"""Tests of repro.metrics on hand-computed cases (docs/model.md#metrics)."""
 
 import numpy as np
 import pytest

@@ -1,7 +1,7 @@
-"""Structure tests of the figure functions and of ``repro figures`` (STYLE §8: artists, not pixels).
+"""Structure tests of the figure functions and of ``repro figures`` (artists, not pixels).
 
 One tiny closed loop (the short hexagon, 2 s) is simulated once for the module; the figures are
-checked against the arrays they were drawn from and against facts of SPEC §3.3 (roots, edge
+checked against the arrays they were drawn from and against facts of docs/scenarios.md#topologies (roots, edge
 counts), never against stored images.
 """
 
@@ -92,14 +92,14 @@ def test_topology_has_one_arrow_per_edge_and_the_spec_roots(paper_scenarios):
     for ax, ph in zip(plot.axes, phases, strict=True):
         gids = sorted(p.get_gid() for p in ax.patches if (p.get_gid() or "").startswith("edge"))
         assert gids == sorted(f"edge {s}->{d}" for s, d in ph.edges)
-    assert len(plot.artists["arrows"]) == 12 + 14 + 16 + 14  # SPEC §3.3 edge lists
-    # SPEC §3.3: the root is UAV 4 (hexagon centre) and UAV 5 in every letter, at offset (0, 0)
+    assert len(plot.artists["arrows"]) == 12 + 14 + 16 + 14  # docs/scenarios.md#topologies edge lists
+    # docs/scenarios.md#topologies: the root is UAV 4 (hexagon centre) and UAV 5 in every letter, at offset (0, 0)
     roots = plot.artists["roots"]
     assert len(roots) == 4
     assert all(np.allclose(_xy(r), 0.0) for r in roots)
     assert [r.get_color() for r in roots] == [style.uav_color(3)] + [style.uav_color(4)] * 3
     assert len(plot.artists["labels"]) == 7 + 3 * 9
-    assert "SPEC §3.3" in plot.artists["note"][0].get_text()
+    assert "docs/scenarios.md#topologies" in plot.artists["note"][0].get_text()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -199,7 +199,7 @@ def test_contact_windows_and_phase_switches_are_marked(paper_scenarios):
     marks = F.mark_events(ax, letters, m)
     assert len(marks["windows"]) == 2
     vlines = [a for a in marks["switches"] if isinstance(a, matplotlib.lines.Line2D)]
-    assert [v.get_xdata()[0] for v in vlines] == [27.0, 54.0]  # SPEC §3.5 switch times M->A, A->S
+    assert [v.get_xdata()[0] for v in vlines] == [27.0, 54.0]  # docs/scenarios.md#timeline switch times M->A, A->S
     no_obstacles = _synthetic_metrics(letters, t, np.full(t.size, np.inf))
     assert F.contact_windows(no_obstacles) == []
 

@@ -1,7 +1,7 @@
 """Tests of repro.qp (one agent's OCP, eq. 18, linearised into a sparse QP) and its OSQP solve.
 
 The constraint matrix is rebuilt here from the documented layout and the constraint formulas of
-SPEC §1.15-1.17 (dynamics by central differences, tangent half-spaces by hand), and the tangent
+docs/model.md#collision-check, docs/model.md#obstacles, docs/model.md#limits (dynamics by central differences, tangent half-spaces by hand), and the tangent
 half-spaces are checked by sampling against the true non-convex sets.
 """
 
@@ -43,7 +43,7 @@ def col_s(l, fam):  # stage l = 1..N, family 0 area, 1 speed, 2 obstacle, 3 reci
 
 
 def cruise_state(v=1.0):
-    """Local-frame state at the origin flying +x at v with the steady drag-compensating pitch (SPEC C20)."""
+    """Local-frame state at the origin flying +x at v with the steady drag-compensating pitch (claim C20, docs/claims.md)."""
     x = np.zeros(NX)
     x[3] = v
     x[7] = np.arctan(PARAMS.drag[0] * v / PARAMS.g)
@@ -286,7 +286,7 @@ def _row(layout, vals, block, index):
 
 
 def test_obstacle_half_space_is_inside_the_true_feasible_set(layout):
-    """SPEC §1.16: n·(L_o p - c) >= r_o with n the unit normal at p_lin implies ||L_o p - c|| >= r_o."""
+    """docs/model.md#obstacles: n·(L_o p - c) >= r_o with n the unit normal at p_lin implies ||L_o p - c|| >= r_o."""
     rng = np.random.default_rng(5)
     data = make_data(rng)
     x_lin, u_lin = lin_point(rng, data)
@@ -309,7 +309,7 @@ def test_obstacle_half_space_is_inside_the_true_feasible_set(layout):
 
 
 def test_reciprocal_half_space_is_inside_the_true_feasible_set(layout):
-    """SPEC §1.15: a·(p - p_j) >= 1 with a = ŷ/Θ̃ implies ||Θ̃⁻¹(p - p_j)|| >= 1 (Cauchy-Schwarz)."""
+    """docs/model.md#collision-check: a·(p - p_j) >= 1 with a = ŷ/Θ̃ implies ||Θ̃⁻¹(p - p_j)|| >= 1 (Cauchy-Schwarz)."""
     rng = np.random.default_rng(6)
     data = make_data(rng)
     x_lin, u_lin = lin_point(rng, data)
@@ -326,14 +326,14 @@ def test_reciprocal_half_space_is_inside_the_true_feasible_set(layout):
     # tangency at the point of the ellipsoid surface with outward normal along a
     y_hat = a * th / np.linalg.norm(a * th)
     assert (pj + th * y_hat) @ a == pytest.approx(bound, abs=1e-12)
-    # Θ̃ of this stage is the trace-optimal outer ellipsoid of SPEC §1.14, written out independently
+    # Θ̃ of this stage is the trace-optimal outer ellipsoid of docs/model.md#ellipsoid, written out independently
     r = 0.5 * PARAMS.thrust_max * min(l * H, 2 * H) ** 2
     s = np.sqrt(np.sum(THETA**2) / 3)
     np.testing.assert_allclose(th, np.sqrt(THETA**2 + r**2 + r * (s + THETA**2 / s)), rtol=1e-14)
 
 
 def test_speed_row_is_an_outer_approximation(layout):
-    """SPEC §1.17: n·v <= v_lim is tangent to the ball ||v|| <= v_lim, so it *contains* the ball.
+    """docs/model.md#limits: n·v <= v_lim is tangent to the ball ||v|| <= v_lim, so it *contains* the ball.
 
     Points of the half-space may exceed the speed limit (by up to a second-order amount near the
     tangent point): the linearised constraint is an outer approximation, which is why the QP uses

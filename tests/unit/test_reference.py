@@ -1,7 +1,7 @@
-"""Tests of repro.reference: formation law (E5), reference model (eq. 3) and horizon reference (SPEC §1.12).
+"""Tests of repro.reference: formation law (E5), reference model (eq. 3) and horizon reference (docs/model.md#horizon).
 
 Oracles: explicit double loops over (i, j) for the law, repeated single steps for the horizon,
-and the SPEC §1.5 numbers for the corrected and printed laws.
+and the docs/model.md#law numbers for the corrected and printed laws.
 """
 
 import numpy as np
@@ -144,7 +144,7 @@ def test_simulation_initialises_per_a2_and_follows_eq3():
 
 
 def test_corrected_law_reaches_offsets_and_printed_law_their_mirror():
-    """SPEC §1.5 table: hexagon, 60 s of ideal tracking."""
+    """docs/model.md#law table: hexagon, 60 s of ideal tracking."""
     g = Digraph.from_edges(7, HEXAGON_EDGES)
     runs = {
         law: simulate_reference_model(g, HEXAGON_OFFSETS, LINE7, np.zeros((7, 3)), 2.0, 0.05, V_STAR, 1200,
@@ -153,10 +153,10 @@ def test_corrected_law_reaches_offsets_and_printed_law_their_mirror():
     }
     z_c, zv_c = runs["corrected"]
     z_p, zv_p = runs["printed"]
-    # SLEM 0.9866 over 1200 steps leaves ~1e-7 of the initial ~10 m error; the SPEC run reached 3e-10
+    # SLEM 0.9866 over 1200 steps leaves ~1e-7 of the initial ~10 m error; docs/errata.md#e5 reached 3e-10
     assert _max_pair(z_c[-1], HEXAGON_OFFSETS, +1) < 1e-6
     assert _max_pair(z_p[-1], HEXAGON_OFFSETS, -1) < 1e-6
-    # mirrored: the worst pair (1, 7) is 3 m apart the wrong way, an error of 6 m (SPEC §1.5)
+    # mirrored: the worst pair (1, 7) is 3 m apart the wrong way, an error of 6 m (docs/model.md#law)
     assert _max_pair(z_p[-1], HEXAGON_OFFSETS, +1) == pytest.approx(6.0, abs=1e-6)
     for zv in (zv_c, zv_p):
         np.testing.assert_allclose(zv[-1], np.tile(V_STAR, (7, 1)), atol=1e-6)

@@ -39,7 +39,7 @@ WRITE_PRECISION = 1e-8
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """A short saved run of the hardware-like scenario (SPEC §3.7) and its scenario."""
+    """A short saved run of the hardware-like scenario (docs/scenarios.md#hardware-like) and its scenario."""
     s = load_scenario(HARDWARE)
     res = simulate(s, make_backend, steps=STEPS)
     run_dir = results.save_run(tmp_path_factory.mktemp("run") / "hw", res, s)

@@ -1,4 +1,4 @@
-"""Tests of repro.rti and repro.agent: the NMPC in closed loop (eq. 18, SPEC §1.13-1.18, C11, C13).
+"""Tests of repro.rti and repro.agent: the NMPC in closed loop (eq. 18, docs/model.md, C11, C13).
 
 Closed-loop cases are small purpose-built scenarios (1-3 UAVs, a few seconds) built on the shipped
 ``configs/base.toml``, so they use the paper's weights, bounds and margins. The full-SQP case is
@@ -61,7 +61,7 @@ def single_run():
 
 
 def test_single_uav_passes_a_cylinder_without_entering(single_run):
-    """SPEC §1.16: d_im = ||L_o p - c|| - r_o with r_o = R_cyl + r_UAV must stay > 0 on the plant.
+    """docs/model.md#obstacles: d_im = ||L_o p - c|| - r_o with r_o = R_cyl + r_UAV must stay > 0 on the plant.
 
     Observed (at the time of writing): the UAV cruises at 1.00 m/s, stalls about 2 s in front of
     the cylinder (the tangent half-space is almost perpendicular to the flight line), then slips
@@ -92,7 +92,7 @@ def test_single_uav_passes_a_cylinder_without_entering(single_run):
 
 
 def head_on(mode: str, turn_deg: float = 10.0):
-    """Two UAVs 5 m apart swap places; targets turned by ``turn_deg`` (the SPEC §3.9 crossing, n = 2).
+    """Two UAVs 5 m apart swap places; targets turned by ``turn_deg`` (the docs/scenarios.md#crossing crossing, n = 2).
 
     UAV 1 starts at (-2.5, 0) and goes to R(turn) (2.5, 0); UAV 2 does the opposite. With a 10°
     turn the ideal relative path misses by 0.43 m, inside the 0.6 m semi-axis: the reciprocal
@@ -115,7 +115,7 @@ def head_on_runs():
 
 @pytest.mark.parametrize("mode", ["first", "all"])
 def test_two_uavs_head_on_pass_each_other(head_on_runs, mode):
-    """C6 in the paper-relevant geometry (SPEC §3.9 scale and 10° turn). Observed min d_ij:
+    """C6 in the paper-relevant geometry (docs/scenarios.md#crossing scale and 10° turn). Observed min d_ij:
     1.05 ("first") and 1.11 ("all"). In near-exact head-on geometries (relative miss <= 0.2 m)
     "first" does collide (min d_ij 0.07-0.6) and even "all" can (0.017 for an exact head-on
     from ±1.5 m): see the report; the paper's scenarios are not of that kind."""
@@ -219,7 +219,7 @@ def test_uav_outside_graph_and_sensing_range_does_not_change_control(three_uavs,
 
 N_SQP = 5
 H = BASE["nmpc"]["h"]
-TH_C = np.arctan(PARAMS.drag[0] * 1.0 / PARAMS.g)  # cruise pitch at 1 m/s (SPEC C20)
+TH_C = np.arctan(PARAMS.drag[0] * 1.0 / PARAMS.g)  # cruise pitch at 1 m/s (claim C20, docs/claims.md)
 X0 = np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0, 0.0, TH_C, 0.0])
 U_REF = np.array([PARAMS.g, 0.0, TH_C, 0.0])
 OBST = np.array([0.32, 0.39, 0.40])  # centre x, y and constraint radius r_o: cuts stage 5's reference
@@ -258,14 +258,14 @@ def nlp_cost(U, x_ref):
 
 
 def theta_tilde(l):
-    """SPEC §1.14 trace-optimal outer semi-axes with r̂ = ½ T_max min(lh, M_r h)² (§1.13)."""
+    """docs/model.md#ellipsoid trace-optimal outer semi-axes with r̂ = ½ T_max min(lh, M_r h)² (docs/model.md#prediction)."""
     r = 0.5 * PARAMS.thrust_max * min(l * H, BASE["nmpc"]["m_r"] * H) ** 2
     s = np.sqrt(np.sum(THETA**2) / 3)
     return np.sqrt(THETA**2 + r**2 + r * (s + THETA**2 / s))
 
 
 def first_flagged_stage():
-    """SPEC §1.15 on the k = 0 plan (roll-out of u_ref): first l >= 2 with c_l < 1."""
+    """docs/model.md#collision-check on the k = 0 plan (roll-out of u_ref): first l >= 2 with c_l < 1."""
     xb = rollout(np.tile(U_REF, N_SQP))
     c = [np.linalg.norm((xb[l, :3] - P_J) / theta_tilde(l)) for l in range(N_SQP + 1)]
     return next(l for l in range(2, N_SQP + 1) if c[l] < 1.0)

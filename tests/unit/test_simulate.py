@@ -1,4 +1,4 @@
-"""Tests of repro.simulate: the closed loop (SPEC §1.4-1.5, A2, A3; measurement and plant hooks).
+"""Tests of repro.simulate: the closed loop (docs/model.md#reference-model, docs/model.md#law, A2, A3; measurement and plant hooks).
 
 One short hexagon_short run (2.5 s, 7 UAVs) is shared by the module; the hook tests use 15-step
 runs. Eq. (1) and eq. (4) are written out here independently of the code under test.
@@ -74,7 +74,7 @@ def test_result_arrays_have_the_documented_shapes(run, hexagon):
 def test_initial_state_and_reference(run, hexagon):
     p0 = np.array(hexagon.scenario.initial_positions)
     np.testing.assert_array_equal(run.x[0, :, :3], p0)
-    np.testing.assert_array_equal(run.x[0, :, 3:], 0.0)  # hover at rest, level, yaw 0 (SPEC §1.11)
+    np.testing.assert_array_equal(run.x[0, :, 3:], 0.0)  # hover at rest, level, yaw 0 (docs/model.md#flatness)
     np.testing.assert_array_equal(run.z[0], run.x[0, :, :3])  # A2: z[0] = p[0]
     np.testing.assert_array_equal(run.z_v[0], 0.0)  # A2: z_v[0] = v[0] = 0
 

@@ -1,5 +1,5 @@
-"""Tests of repro.theory: Xi and Psi (SPEC §1.8), the SPEC §2.2 table, the exact eigenvalue map, gamma_min
-(SPEC §2.3), Xi^m -> 1 w^T (E11), the xi recursion (E7) and the python-control cross-check.
+"""Tests of repro.theory: Xi and Psi (docs/model.md#xi), the docs/spectral.md#cases table, the exact eigenvalue map, gamma_min
+(docs/spectral.md#converse), Xi^m -> 1 w^T (E11), the xi recursion (E7) and the python-control cross-check.
 
 Oracles: Xi built block by block from the paper's Gamma_ii / Gamma_ij; numpy.linalg.eigvals and
 scipy.linalg.eig; the reference model simulated step by step; closed forms for chains and DAGs.
@@ -35,7 +35,7 @@ def complete(n):
 
 
 def dag_delta3():
-    """A DAG with in-degrees 0, 1, 2, 3 (the SPEC's 'Delta = 3' rows do not name their graph; any DAG with a
+    """A DAG with in-degrees 0, 1, 2, 3 (the 'Delta = 3' rows of docs/spectral.md#cases do not name their graph; any DAG with a
     mu = 1 node and Delta = 3 gives the printed SLEM, 1 - h gamma + h sqrt(gamma^2 - 1))."""
     return Digraph.from_edges(4, [(i, j) for i in range(1, 5) for j in range(i + 1, 5)])
 
@@ -83,11 +83,11 @@ def test_psi_blocks():
                                            [[0, 0], [g.adjacency[i, j] * H / 2.0, 0]], atol=1e-16)
 
 
-# SPEC §2.2 (h = 0.05): graph, gamma, bound, tree G/Xi, Xi >= 0, min entry (None: not printed), diag > 0,
+# docs/spectral.md#cases (h = 0.05): graph, gamma, bound, tree G/Xi, Xi >= 0, min entry (None: not printed), diag > 0,
 # rows, mult(1), others < 1, SLEM (5 digits), theorem, converges, direct-eig-safe
 NO_TREE = Digraph.from_edges(5, [(1, 2), (2, 3), (4, 5)])
 T, F = True, False
-SPEC_2_2 = [
+THEORY_CASES = [
     ("chain n=6", chain(6), 2.0, T, T, T, 0.0, T, 1, T, 0.98660, T, T, F),
     ("cycle n=6", cycle(6), 2.0, T, T, T, None, T, 1, T, 0.99431, T, T, T),
     ("no spanning tree", NO_TREE, 2.0, T, F, T, None, T, 2, F, 1.00000, F, F, F),
@@ -105,7 +105,7 @@ SPEC_2_2 = [
 ]
 
 
-@pytest.mark.parametrize("row", SPEC_2_2, ids=[r[0] for r in SPEC_2_2])
+@pytest.mark.parametrize("row", THEORY_CASES, ids=[r[0] for r in THEORY_CASES])
 def test_spec_2_2_table(row):
     (_, g, gamma, bound, tree, nonneg, min_entry, diag, mult, inside, slem, thm, conv, _) = row
     r = theory.check(g, gamma, H)
@@ -124,7 +124,7 @@ def test_spec_2_2_table(row):
     assert r.converges is conv
 
 
-@pytest.mark.parametrize("row", [r for r in SPEC_2_2 if r[-1]], ids=[r[0] for r in SPEC_2_2 if r[-1]])
+@pytest.mark.parametrize("row", [r for r in THEORY_CASES if r[-1]], ids=[r[0] for r in THEORY_CASES if r[-1]])
 def test_exact_eigenvalues_match_direct_solvers_on_diagonalisable_cases(row):
     g, gamma = row[1], row[2]
     exact = theory.exact_eigenvalues(g, gamma, H)
@@ -136,12 +136,12 @@ def test_exact_eigenvalues_match_direct_solvers_on_diagonalisable_cases(row):
 
 
 def test_jordan_chain_case_uses_exact_slem():
-    """SPEC §2.1: a 5-chain has a Jordan chain at mu = 1; direct eig scatters, the exact map does not."""
+    """docs/spectral.md#report: a 5-chain has a Jordan chain at mu = 1; direct eig scatters, the exact map does not."""
     g = chain(5)
     exact = 1 - H * (2.0 - math.sqrt(3.0))  # mu = 1: 1 - h gamma + h sqrt(gamma^2 - 1)
     r = theory.check(g, 2.0, H)
     assert r.slem == pytest.approx(exact, abs=1e-15)
-    assert abs(r.slem_direct - exact) > 1e-7  # the eps^(1/4) scatter is real (SPEC: 0.986607 vs 0.986603)
+    assert abs(r.slem_direct - exact) > 1e-7  # the eps^(1/4) scatter is real (docs/model.md#xi: 0.986607 vs 0.986603)
     assert r.eig1_alg_multiplicity_numeric == 1
 
 
@@ -169,12 +169,13 @@ def test_multiplicity_is_n_minus_rank_of_laplacian():
     ("g", "expected"),
     [(HEXAGON, 0.394), (M, 0.050), (A, 0.100), (S, 0.050),
      (cycle(3), 0.394), (cycle(4), 0.531), (cycle(6), 0.634), (cycle(10), 0.689), (cycle(20), 0.712),
-     # SPEC §2.3 prints 0.719 for n = 50; the exact value is 0.71846 (see the analytic-spectrum test below)
+     # docs/spectral.md#converse prints 0.719 for n = 50; the exact value is 0.71846 (see the analytic-spectrum test
+     # below)
      (cycle(50), 0.718)],
 )
 def test_exact_gamma_min_matches_spec_2_3(g, expected):
     gm = theory.exact_gamma_min(g, H)
-    assert round(gm, 3) == pytest.approx(expected, abs=1e-12)  # SPEC prints 3 decimals
+    assert round(gm, 3) == pytest.approx(expected, abs=1e-12)  # docs/spectral.md prints 3 decimals
     # bracket: just above converges, just below does not (criterion resolution ~1e-12 / h)
     assert theory.check(g, gm * (1 + 1e-6), H).converges
     assert not theory.check(g, gm * (1 - 1e-6), H).converges
@@ -189,7 +190,7 @@ def test_cycle_gamma_min_against_analytic_spectrum(n):
         r = np.sqrt(g * g - mu)
         return max(np.abs(1 - H * g + H * r).max(), np.abs(1 - H * g - H * r).max()) < 1
 
-    lo, hi = 0.3, 0.9  # SPEC: gamma_min of cycles lies in (0.39, 0.71]
+    lo, hi = 0.3, 0.9  # docs/spectral.md: gamma_min of cycles lies in (0.39, 0.71]
     for _ in range(60):
         lo, hi = (lo, (lo + hi) / 2) if converges((lo + hi) / 2) else ((lo + hi) / 2, hi)
     # the code's criterion keeps a margin UNIT_CIRCLE_TOL = 1e-12 on |lambda|; at the critical mode of a long
@@ -198,7 +199,7 @@ def test_cycle_gamma_min_against_analytic_spectrum(n):
 
 
 def test_gamma_min_of_unit_dags_is_h_delta_over_2():
-    # DAG with unit weights: converges iff Delta < 2 gamma / h (SPEC §2.3)
+    # DAG with unit weights: converges iff Delta < 2 gamma / h (docs/spectral.md#converse)
     g = dag_delta3()
     assert theory.exact_gamma_min(g, H) == pytest.approx(H * 3 / 2, rel=1e-8)
     assert theory.exact_gamma_min(Digraph.from_edges(1, []), H) == 0.0
@@ -207,7 +208,7 @@ def test_gamma_min_of_unit_dags_is_h_delta_over_2():
 
 @pytest.mark.parametrize(("delta", "converges"), [(79, True), (80, False), (81, False)])
 def test_unit_dag_converges_iff_delta_below_2_gamma_over_h(delta, converges):
-    """SPEC §2.3: at gamma = 2, h = 0.05 a unit-weight DAG converges iff Delta < 2 gamma / h = 80."""
+    """docs/spectral.md#converse: at gamma = 2, h = 0.05 a unit-weight DAG converges iff Delta < 2 gamma / h = 80."""
     n = delta + 2  # root 1; UAVs 2..delta+1 hear the root; the last UAV hears all of them
     edges = [(1, j) for j in range(2, delta + 2)] + [(j, n) for j in range(1, delta + 2) if j != 1][: delta - 1]
     edges.append((1, n))
@@ -216,7 +217,7 @@ def test_unit_dag_converges_iff_delta_below_2_gamma_over_h(delta, converges):
     r = theory.check(g, 2.0, H)
     assert r.converges is converges
     if converges:
-        assert round(r.slem, 5) == pytest.approx(0.99875, abs=1e-12)  # sqrt(1 - 2 gamma h + h^2 Delta), SPEC
+        assert round(r.slem, 5) == pytest.approx(0.99875, abs=1e-12)  # sqrt(1 - 2 gamma h + h^2 Delta), docs/spectral.md
     else:
         assert r.slem >= 1.0 - theory.UNIT_CIRCLE_TOL
 
@@ -322,7 +323,7 @@ def test_json_dict_has_the_issue_keys_and_is_json_safe():
     d2 = theory.check(HEXAGON, 2.0, H).to_json_dict()
     assert d2["roots"] == [4]  # 1-based
     assert d2["time_constant_s"] == pytest.approx(-H / math.log(1 - H * (2 - math.sqrt(3))), rel=1e-12)
-    assert round(d2["time_constant_s"], 2) == 3.71  # SPEC §2.2
+    assert round(d2["time_constant_s"], 2) == 3.71  # docs/spectral.md#cases
 
 
 @pytest.mark.parametrize(("gamma", "h"), [(0.0, H), (-1.0, H), (2.0, 0.0), (math.nan, H), (2.0, math.inf)])

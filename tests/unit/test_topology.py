@@ -1,4 +1,4 @@
-"""Tests of repro.topology: edge convention, matrices, validation, roots and SCCs (SPEC §1.3).
+"""Tests of repro.topology: edge convention, matrices, validation, roots and SCCs (docs/model.md#graph).
 
 networkx is the independent oracle for reachability, roots and strongly connected components.
 """
@@ -20,7 +20,7 @@ from oracles import HEXAGON_EDGES
 
 
 def _nx_graph(g: Digraph) -> nx.DiGraph:
-    """Oracle graph with the SPEC's information-flow edges src -> dst (0-based)."""
+    """Oracle graph with the information-flow edges of docs/model.md#graph src -> dst (0-based)."""
     dg = nx.DiGraph()
     dg.add_nodes_from(range(g.n))
     dg.add_edges_from((s - 1, d - 1) for s, d in g.edges)
@@ -70,7 +70,7 @@ def test_arrays_are_read_only():
         ([(0, 1)], "src UAV 0 does not exist; ids are 1..3"),
         ([(1, 4)], "edge (1, 4): dst UAV 4 does not exist"),
         ([(1, 2), (2, 3), (1, 2)], "edge (1, 2) appears twice"),
-        ([(2, 2)], "self-loop; a_ii is forced to 0 (SPEC E4"),
+        ([(2, 2)], "self-loop; a_ii is forced to 0 (erratum E4, docs/errata.md#e4"),
         ([(1, 2, 3)], "is not a (src, dst) pair"),
     ],
 )
