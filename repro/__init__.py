@@ -22,8 +22,8 @@ Array conventions (used everywhere, checked at the edges):
 The numerical core (dynamics, flatness, ellipsoid, topology, reference, theory, qp, rti, agent,
 faults, plant, simulate, metrics, analysis) does no file I/O and never imports matplotlib, pandas or
 a QP solver at import time; the edges do: config (TOML), results and atomic (run directories), vicon
-and replay (motion-capture logs), sweep, plotting, solvers (the only modules that import osqp or
-clarabel), claims, bench, and cli with commands/. ``docs/model.md`` maps each equation of the paper
+and replay (motion-capture logs), sweep, plotting, solvers (the only modules that import osqp,
+daqp or clarabel), claims, bench, and cli with commands/. ``docs/model.md`` maps each equation of the paper
 to the function that implements it.
 """
 
@@ -49,6 +49,9 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "ModelPlant": ("repro.plant", "ModelPlant"),
     # results
     "summarize": ("repro.analysis", "summarize"),
+    # vehicle identification (step test or saved run)
+    "identify": ("repro.identification", "identify"),
+    "Identification": ("repro.identification", "Identification"),
     # graphs and Theorem 3.1
     "Digraph": ("repro.topology", "Digraph"),
     "check_graph": ("repro.theory", "check"),
@@ -69,6 +72,7 @@ if TYPE_CHECKING:  # static type checkers and IDEs see the real objects
     from repro.analysis import summarize
     from repro.config import Scenario, load_scenario
     from repro.errors import ConfigError, ReproError
+    from repro.identification import Identification, identify
     from repro.plant import ModelPlant, Plant
     from repro.replay import ReplayResult, replay
     from repro.simulate import SimResult, make_plant, simulate

@@ -178,9 +178,27 @@ def _fit_velocity(x: np.ndarray, u: np.ndarray, h: float, g: float):
 
 
 def identify(t: np.ndarray, x: np.ndarray, u: np.ndarray, g: float = 9.81) -> Identification:
-    """Fit the model to a record: times ``t`` (K+1,) [s], states ``x`` (K+1, n, 9), inputs ``u`` (K, n, 4).
+    """Fit the model to a record of commanded inputs and the states they produced, by least squares.
 
-    The sampling must be uniform (a step test or a saved run; a Vicon log without inputs cannot be used).
+    Per attitude axis ``a' = (K r(t - t_d) - a) / tau`` (dead time t_d, lag tau, gain K; output error over the
+    whole record), and the thrust lag and the drag from one-sample-ahead velocity predictions.
+
+    Parameters
+    ----------
+    t : array_like, shape (K+1,)
+        Uniformly spaced sample times [s] (a step test or a saved run; a Vicon log has no inputs).
+    x : array_like, shape (K+1, n, 9)
+        Measured states [p, v, phi, theta, psi] (SI, the model's ZYX convention).
+    u : array_like, shape (K, n, 4)
+        Commanded inputs [T m/s^2, phi_ref, theta_ref, psi_dot_ref], held over each sample.
+    g : float, optional
+        Gravity [m/s^2].
+
+    Returns
+    -------
+    Identification
+        The fitted parameters with their fit quality (RMS, R^2); :func:`toml_fragment` writes them as a
+        model overlay.
     """
     t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
     if x.ndim != 3 or x.shape[-1] != 9 or u.ndim != 3 or u.shape[-1] != 4:
