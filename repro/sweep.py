@@ -621,7 +621,35 @@ def summary_table(out_dir: str | Path, spec: SweepSpec | None = None, runs: list
     else:
         rows = [_row(r, results.read_meta(out / RUNS_DIR / r.key)) for r in runs
                 if (out / RUNS_DIR / r.key / results.META_FILE).exists()]
-    return pd.DataFrame(rows)
+    return label_vector_levels(pd.DataFrame(rows))
+
+
+def label_vector_levels(df):
+    """``df`` with every column that holds a vector (e.g. a wind velocity axis) as :func:`level_label` text.
+
+    A list is not hashable, so pandas cannot group, count or sort a column of them; a label per level
+    can, and it is what summary.csv holds. Number columns stay numbers.
+    """
+    for name in df.columns:
+        if df[name].dtype == object and df[name].map(lambda v: isinstance(v, list | tuple | np.ndarray)).any():
+            df[name] = df[name].map(level_label)
+    return df
+
+
+def level_label(value) -> str:
+    """A parameter level as text: vectors (lists, tuples, arrays, nested) as ``[0.71, -0.71, 0]``, numbers to
+    6 significant digits (as summary.csv writes them), anything else as ``str``.
+
+    A column holding a vector is labelled throughout, so that its runs group, sort and compare by level
+    (a list is not hashable) and summary.csv reads back the same text.
+    """
+    if isinstance(value, np.ndarray | np.generic):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(level_label(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
 
 
 def write_summary(out_dir: str | Path, df) -> Path:
@@ -731,7 +759,7 @@ def _equal(column, value) -> np.ndarray:
     """``column == value``, numbers compared to the CSV's 6 significant digits."""
     if isinstance(value, int | float) and not isinstance(value, bool):
         return np.isclose(column.to_numpy(dtype=float), float(value), rtol=1e-5, atol=0.0)
-    return (column.astype(str) == str(value)).to_numpy()
+    return (column.astype(str) == level_label(value)).to_numpy()
 
 
 def _axis_positions(values):
