@@ -54,6 +54,8 @@ HORIZONS = (5, 10, 20, 40)
 CROSSING = "configs/scenarios/crossing.toml"
 HEXAGON = "configs/scenarios/hexagon.toml"
 WALL_TIME_FILE = "results/figures_wall_time.json"
+VEHICLE_RESULTS = "results/vehicle"
+VEHICLE_SWEEP = "results/sweeps/monte_carlo_rotorpy/summary.csv"
 
 
 single_nmpc = bench.single_nmpc  # the *single* case's NMPC settings, with changes
@@ -373,6 +375,38 @@ def pipeline_wall_time(path: str | Path = WALL_TIME_FILE) -> dict:
             **{k: v for k, v in data.items() if k != "wall_time_s" and isinstance(v, str | int | float)}}
 
 
+def vehicle_runs(root: str | Path = VEHICLE_RESULTS, sweep_csv: str | Path = VEHICLE_SWEEP) -> dict:
+    """Wall time and safety of the saved third-party-vehicle flights (``make vehicle``) and the RotorPy
+    Monte Carlo, read from their run directories (these flights take minutes, so the benchmark reports the
+    runs as they were simulated instead of flying them again). Missing runs give a note."""
+    root = Path(root)
+    runs = []
+    for meta_path in sorted(root.glob("*/meta.json")):
+        try:
+            meta = json.loads(meta_path.read_text())
+            summ = meta["summary"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        runs.append({"run": meta_path.parent.name, "plant": summ.get("plant"), "git_revision": meta.get("git_revision"),
+                     **{k: summ.get(k) for k in ("wall_time_s", "steps", "n_agents", "min_dij", "min_dim",
+                                                 "failed_solves", "input_saturation_fraction")}})
+    out: dict = {"runs": runs, "source": str(root)}
+    if not runs:
+        out["note"] = f"no saved vehicle runs under {root} (run `make vehicle`)"
+    sweep_csv = Path(sweep_csv)
+    try:
+        import pandas as pd
+
+        df = pd.read_csv(sweep_csv)
+        out["monte_carlo"] = {"source": str(sweep_csv), "runs": int(len(df)),
+                              "wall_time_s_sum": float(df["wall_time_s"].sum()),
+                              "wall_time_s_median": float(df["wall_time_s"].median()),
+                              "collided": int((~df["safe"].astype(bool)).sum()) if "safe" in df else None}
+    except (OSError, ValueError, KeyError):
+        out["monte_carlo"] = {"note": f"not run ({sweep_csv} is missing or unreadable)"}
+    return out
+
+
 # --------------------------------------------------------------------------------------------------
 # targets
 
@@ -518,6 +552,7 @@ def bench_all(quick: bool = False, figures_dir: str | Path | None = None, repeat
     if "ipopt" in out["solver_comparison"]["single"]:
         out["ipopt_profile"] = ipopt_profile(out["solver_comparison"]["single"]["ipopt"])
     out["pipeline"] = pipeline_wall_time()
+    out["vehicle"] = vehicle_runs()
     if figures_dir is not None:
         out["figures"] = plot_all(out, figures_dir)
     out["suite_wall_s"] = time.perf_counter() - t0
@@ -641,6 +676,29 @@ def render_markdown_sections(result: dict) -> str:
         L += ["## Whole pipeline (`make figures`)", "",
               f"Wall time: {pl['wall_time_s']:.1f} s (from `{pl['source']}`)." if pl.get("measured")
               else f"Wall time: {pl['note']}.", ""]
+    veh = result.get("vehicle")
+    if veh:
+        L += ["## Third-party vehicle flights (`make vehicle`, RotorPy Crazyflie)", "",
+              f"Read from the saved runs under `{veh['source']}` (each flight simulated once by `make vehicle`; "
+              "RotorPy integrates at its native 0.01 s step, so these take minutes, not seconds).", ""]
+        if veh.get("runs"):
+            L += ["| run | UAVs | control steps | wall s | min d_ij | min d_im m | failed QPs | attitude commands at limit |",
+                  "|---|---|---|---|---|---|---|---|"]
+            for r in veh["runs"]:
+                sat = r["input_saturation_fraction"]
+                L.append(f"| {r['run']} | {r['n_agents']} | {r['steps']} | {_f(r['wall_time_s'], 1)} | "
+                         f"{_f(r['min_dij'], 3)} | {_f(r['min_dim'], 4)} | {r['failed_solves']} | "
+                         f"{_f(None if sat is None else 100 * sat, 2)} % |")
+        else:
+            L += [f"Note: {veh['note']}."]
+        mc = veh.get("monte_carlo", {})
+        L += [""]
+        if "runs" in mc:
+            L += [f"RotorPy Monte Carlo (`{mc['source']}`): {mc['runs']} flights, {mc['wall_time_s_sum']:.0f} s of "
+                  f"run wall time in all (median {mc['wall_time_s_median']:.0f} s per flight, two workers), "
+                  f"{mc['collided']} unsafe.", ""]
+        else:
+            L += [f"RotorPy Monte Carlo: {mc.get('note')}.", ""]
     figs = result.get("figures")
     if figs:
         L += ["Figures: " + ", ".join(f"`{f}`" for f in figs), ""]

@@ -185,3 +185,26 @@ def test_probe_is_skipped_with_a_note_when_absent(tmp_path):
 
     r = bench.run_probe(tmp_path)
     assert "median_ms" not in r and "not found" in r["note"]
+
+
+def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
+    """The vehicle section reports what the saved runs recorded, and says so when there are none."""
+    import json
+
+    from repro import bench_suite
+
+    assert "make vehicle" in bench_suite.vehicle_runs(tmp_path / "none", tmp_path / "no.csv")["note"]
+    run = tmp_path / "vehicle" / "hexagon"
+    run.mkdir(parents=True)
+    summary = {"plant": "rotorpy", "wall_time_s": 61.5, "steps": 800, "n_agents": 7, "min_dij": 1.28,
+               "min_dim": 0.0165, "failed_solves": 0, "input_saturation_fraction": 0.032}
+    (run / "meta.json").write_text(json.dumps({"summary": summary, "git_revision": "abc"}))
+    csv = tmp_path / "summary.csv"
+    csv.write_text("key,safe,wall_time_s\na,True,40\nb,False,60\nc,True,50\n")
+    veh = bench_suite.vehicle_runs(tmp_path / "vehicle", csv)
+    assert veh["runs"][0]["wall_time_s"] == 61.5 and veh["runs"][0]["steps"] == 800
+    assert veh["monte_carlo"] == {"source": str(csv), "runs": 3, "wall_time_s_sum": 150.0,
+                                  "wall_time_s_median": 50.0, "collided": 1}
+    md = bench_suite.render_markdown_sections({"vehicle": veh})
+    assert "| hexagon | 7 | 800 | 61.5 | 1.280 | 0.0165 | 0 | 3.20 % |" in md
+    assert "3 flights" in md and "1 unsafe" in md
