@@ -742,8 +742,12 @@ def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
              "The hexagon and letters flights of `configs/vehicle/` (`make vehicle`): RotorPy 3's Crazyflie with "
              "motor dynamics, aerodynamics and its own attitude loop as the plant, the NMPC with a model identified "
              "from it (`repro steptest`, `repro identify`), dead-time compensation and an input-rate weight. "
-             "Measured on the plant's positions.", "",
-             "| claim | where | paper says | code gives | holds |", "|---|---|---|---|---|"]
+             "Measured on the plant's positions.", ""]
+    results = list(results)
+    if all(r.holds is None for r in results):
+        lines += ["Not evaluated here: there are no saved vehicle runs. Run `make vehicle` (minutes of CPU: RotorPy "
+                  "steps at 0.01 s), then `make figures` again.", ""]
+    lines += ["| claim | where | paper says | code gives | holds |", "|---|---|---|---|---|"]
     lines += [f"| {r.id} | {_cell(r.where)} | {_cell(r.paper_says)} | {_cell(r.code_gives)} | {_holds(r.holds)} |"
               for r in results]
     return "\n".join(lines) + "\n"
