@@ -401,7 +401,10 @@ def vehicle_runs(root: str | Path = VEHICLE_RESULTS, sweep_csv: str | Path = VEH
         out["monte_carlo"] = {"source": str(sweep_csv), "runs": int(len(df)),
                               "wall_time_s_sum": float(df["wall_time_s"].sum()),
                               "wall_time_s_median": float(df["wall_time_s"].median()),
-                              "collided": int((~df["safe"].astype(bool)).sum()) if "safe" in df else None}
+                              "collided": int((df["collisions"] > 0).sum()) if "collisions" in df else None,
+                              "unsafe": int((df["verdict"] != "safe").sum()) if "verdict" in df else None,
+                              "max_box_violation_m": float(df["box_violation_m"].max())
+                              if "box_violation_m" in df else None}
     except (OSError, ValueError, KeyError):
         out["monte_carlo"] = {"note": f"not run ({sweep_csv} is missing or unreadable)"}
     return out
@@ -695,8 +698,9 @@ def render_markdown_sections(result: dict) -> str:
         L += [""]
         if "runs" in mc:
             L += [f"RotorPy Monte Carlo (`{mc['source']}`): {mc['runs']} flights, {mc['wall_time_s_sum']:.0f} s of "
-                  f"run wall time in all (median {mc['wall_time_s_median']:.0f} s per flight, two workers), "
-                  f"{mc['collided']} unsafe.", ""]
+                  f"run wall time in all (median {mc['wall_time_s_median']:.0f} s per flight, two workers); "
+                  f"{mc['collided']} with a collision, {mc['unsafe']} with an UNSAFE verdict (largest box "
+                  f"violation {_f(mc['max_box_violation_m'], 3)} m).", ""]
         else:
             L += [f"RotorPy Monte Carlo: {mc.get('note')}.", ""]
     figs = result.get("figures")

@@ -200,11 +200,13 @@ def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
                "min_dim": 0.0165, "failed_solves": 0, "input_saturation_fraction": 0.032}
     (run / "meta.json").write_text(json.dumps({"summary": summary, "git_revision": "abc"}))
     csv = tmp_path / "summary.csv"
-    csv.write_text("key,safe,wall_time_s\na,True,40\nb,False,60\nc,True,50\n")
+    csv.write_text("key,collisions,verdict,box_violation_m,wall_time_s\na,0,safe,0,40\nb,2,UNSAFE,0,60\n"
+                   "c,0,UNSAFE,0.0642,50\n")
     veh = bench_suite.vehicle_runs(tmp_path / "vehicle", csv)
     assert veh["runs"][0]["wall_time_s"] == 61.5 and veh["runs"][0]["steps"] == 800
     assert veh["monte_carlo"] == {"source": str(csv), "runs": 3, "wall_time_s_sum": 150.0,
-                                  "wall_time_s_median": 50.0, "collided": 1}
+                                  "wall_time_s_median": 50.0, "collided": 1, "unsafe": 2,
+                                  "max_box_violation_m": 0.0642}
     md = bench_suite.render_markdown_sections({"vehicle": veh})
     assert "| hexagon | 7 | 800 | 61.5 | 1.280 | 0.0165 | 0 | 3.20 % |" in md
-    assert "3 flights" in md and "1 unsafe" in md
+    assert "3 flights" in md and "1 with a collision, 2 with an UNSAFE verdict" in md and "0.064 m" in md
