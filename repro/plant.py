@@ -78,6 +78,15 @@ class Plant(Protocol):
         ...
 
 
+def freeze_vehicle(plant, i: int, x: np.ndarray) -> None:
+    """:meth:`Plant.freeze` for a plant that keeps its true state in ``plant._x`` (n, 9) and the pinned
+    vehicles in ``plant._frozen`` (index -> (9,) state), which its ``step`` writes back after each step."""
+    xi = np.array(x, dtype=float, copy=True)
+    xi[3:6] = 0.0  # a static obstacle: at rest where it failed
+    plant._frozen[int(i)] = xi
+    plant._x[int(i)] = xi
+
+
 class ModelPlant:
     """The toolkit's own model as the plant: eq. (1) integrated by RK4 with zero-order-hold input
     (``integrator = "rk4"``, ``substeps`` sub-steps per control period) or by one forward-Euler step
@@ -131,11 +140,7 @@ class ModelPlant:
         self._x = x
         return x.copy()
 
-    def freeze(self, i: int, x: np.ndarray) -> None:
-        xi = np.array(x, dtype=float, copy=True)
-        xi[3:6] = 0.0  # a static obstacle: at rest where it failed
-        self._frozen[int(i)] = xi
-        self._x[int(i)] = xi
+    freeze = freeze_vehicle
 
     def close(self) -> None:
         pass

@@ -32,6 +32,7 @@ import numpy as np
 from repro import attitude
 from repro.errors import ConfigError, ReproError
 from repro.faults import Gust
+from repro.plant import freeze_vehicle
 from repro.wind import Wind
 
 __all__ = ["RotorPyPlant", "crazyflie_params"]
@@ -131,11 +132,7 @@ class RotorPyPlant:
         self._x = x
         return x.copy()
 
-    def freeze(self, i: int, x: np.ndarray) -> None:
-        xi = np.array(x, dtype=float, copy=True)
-        xi[3:6] = 0.0  # a static obstacle: at rest where it failed
-        self._frozen[int(i)] = xi
-        self._x[int(i)] = xi
+    freeze = freeze_vehicle
 
     def close(self) -> None:
         pass
