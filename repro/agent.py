@@ -131,7 +131,8 @@ def formation_input(obs: Observation, z_v_own: np.ndarray, gamma: float, v_star:
 
 def tracking_reference(z: np.ndarray, z_v: np.ndarray, u_f: np.ndarray, horizon: int, h: float, params,
                        thrust_ref: str):
-    """Horizon reference x_r[l|k] (B, N+1, 9) and u_r (B, 4) from the reference models (eq. 11, docs/model.md#flatness, docs/model.md#horizon).
+    """Horizon reference x_r[l|k] (B, N+1, 9) and u_r (B, 4) from the reference models (eq. 11, docs/model.md#flatness,
+    docs/model.md#horizon).
 
     The flat attitude references are computed once from u_f[k] and z_v[k] and held over the horizon.
     """

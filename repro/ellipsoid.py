@@ -1,4 +1,5 @@
-"""Error ball and outer ellipsoid of the reciprocal collision constraint (docs/model.md#prediction, docs/model.md#ellipsoid, E15).
+"""Error ball and outer ellipsoid of the reciprocal collision constraint (docs/model.md#prediction,
+docs/model.md#ellipsoid, E15).
 
 The collision model is ``C = {s : ||Theta^-1 s|| <= 1}`` with ``Theta = diag(theta)``; the
 neighbour's prediction error lies in the ball ``B = {s : ||s|| <= r_hat}``. Kurzhanski-Valyi gives

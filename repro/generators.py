@@ -318,7 +318,8 @@ def _ring(n: int, s: float) -> Formation:
     if m:
         r = s if m <= 6 else s / (2.0 * math.sin(math.pi / m))  # chord 2 r sin(pi/m) >= r for m <= 6
         for k in range(m):
-            a = math.pi / 2 + 2.0 * math.pi * k / m  # anticlockwise from +y (docs/scenarios.md#topologies: vertex on +y)
+            # anticlockwise from +y (docs/scenarios.md#topologies: vertex on +y)
+            a = math.pi / 2 + 2.0 * math.pi * k / m
             xy.append((r * math.cos(a), r * math.sin(a)))
     # each ring slot listens to its clockwise neighbour: information runs anticlockwise (the hexagon ring of
     # docs/scenarios.md#topologies)

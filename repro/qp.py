@@ -1,6 +1,7 @@
 """Linearise one agent's OCP at an iterate into a sparse QP with a fixed sparsity pattern.
 
-The QP is written in a **local frame** whose origin is the UAV's measured position (docs/numerics.md#prototype, docs/numerics.md#performance:
+The QP is written in a **local frame** whose origin is the UAV's measured position (docs/numerics.md#prototype,
+docs/numerics.md#performance:
 OSQP's relative tolerances scale with the data, so absolute coordinates solve far-away UAVs
 loosely). Decision vector, for horizon N::
 

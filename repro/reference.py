@@ -1,4 +1,5 @@
-"""Formation law and linear reference model of MRACon (eqs. 3-4, docs/model.md#reference-model, docs/model.md#law, docs/model.md#horizon).
+"""Formation law and linear reference model of MRACon (eqs. 3-4, docs/model.md#reference-model, docs/model.md#law,
+docs/model.md#horizon).
 
 The formation law (eq. 4) computes the reference-model input ``u_f`` of every UAV from the
 measured positions and velocities (A3). The law as printed reaches consensus on ``p + delta`` and

@@ -395,7 +395,8 @@ def convergence_problem(adjacency, gamma, h) -> str | None:
 
 
 def exact_gamma_min(adjacency, h, *, rtol: float = 1e-10, grid: int = 400) -> float:
-    """Infimum of the damping gains gamma in (0, 1/h) for which the reference model converges (docs/spectral.md#converse).
+    """Infimum of the damping gains gamma in (0, 1/h) for which the reference model converges
+    (docs/spectral.md#converse).
 
     The exact criterion is scanned on a geometric grid of ``grid`` gains from ``1e-6/h`` to
     ``1/h``; the smallest convergent grid gain and its non-convergent predecessor are then bisected

@@ -138,7 +138,8 @@ def load_manifest(path: str | Path) -> Manifest:
         if missing := [r for r in names if r not in runs]:
             raise ConfigError(f"{where}.runs: {missing} not defined in [[runs]]; defined: {sorted(runs)}")
         log = replay_config = None
-        if uses == "log":  # a recorded flight replayed (docs/scenarios.md#hardware-like): a log file and its replay config
+        # a recorded flight replayed (docs/scenarios.md#hardware-like): a log file and its replay config
+        if uses == "log":
             log = path.parent / _text(item, "log", where)
             replay_config = path.parent / _text(item, "replay_config", where)
         figures.append(FigureSpec(stem, _text(item, "label", where, required=False, default="-"), kind,

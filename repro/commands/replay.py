@@ -1,4 +1,5 @@
-"""``repro replay LOG.csv [--config CFG] --out DIR``: replay a Vicon log (paper Sec. V, docs/scenarios.md#hardware-like).
+"""``repro replay LOG.csv [--config CFG] --out DIR``: replay a Vicon log (paper Sec. V,
+docs/scenarios.md#hardware-like).
 
 Without a config: parse the log, write ``trajectories.csv`` and ``gaps.csv`` and draw each
 subject's path. With a replay config (``configs/replay/*.toml``): also states on the control grid,

@@ -899,7 +899,8 @@ def crossing_finding(runs: Mapping[str, tuple[Scenario, SimResult, RunMetrics]])
 
 
 def crossing_ablation(runs: Mapping[str, tuple[Scenario, SimResult, RunMetrics]], fig=None) -> Plot:
-    """Reciprocal-constraint ablation on the crossing swap (docs/scenarios.md#crossing, C12): ``reciprocal_mode`` per run.
+    """Reciprocal-constraint ablation on the crossing swap (docs/scenarios.md#crossing, C12): ``reciprocal_mode`` per
+    run.
 
     Upper: min d_ij(t) of each mode with the threshold 1. Lower: reciprocal constraints per QP
     (mean over the UAVs at each step). The title states the finding computed from the runs.

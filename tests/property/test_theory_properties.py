@@ -1,4 +1,5 @@
-"""Property tests of Theorem 3.1's machinery on random digraphs (hypothesis; docs/model.md#stochastic, docs/model.md#theorem-31, docs/spectral.md#converse).
+"""Property tests of Theorem 3.1's machinery on random digraphs (hypothesis; docs/model.md#stochastic,
+docs/model.md#theorem-31, docs/spectral.md#converse).
 
 Oracles: networkx for spanning trees of G and of the 2n-node graph of Xi, numpy.linalg.eigvals
 for the spectrum, numpy.linalg.matrix_rank for the multiplicity. Small n and bounded examples keep

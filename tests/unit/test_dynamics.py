@@ -1,4 +1,5 @@
-"""Tests of repro.dynamics: eq. (1) with ZYX rotation (docs/model.md#dynamics, A1) and its discretisations (docs/model.md#euler)."""
+"""Tests of repro.dynamics: eq. (1) with ZYX rotation (docs/model.md#dynamics, A1) and its discretisations
+(docs/model.md#euler)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,5 @@
-"""Tests of repro.ellipsoid: error ball (docs/model.md#prediction) and outer ellipsoid of B ⊕ C (docs/model.md#ellipsoid, E15)."""
+"""Tests of repro.ellipsoid: error ball (docs/model.md#prediction) and outer ellipsoid of B ⊕ C
+(docs/model.md#ellipsoid, E15)."""
 
 import numpy as np
 import pytest

@@ -1,7 +1,8 @@
 """Tests of repro.faults and their hooks in repro.simulate: each fault has the effect it names on a tiny case,
 and with every fault off the loop is, bit for bit, the fault-free loop as it was before the hooks.
 
-Oracles: the plant step, reference model and formation law written from the paper's equations; the broadcast of fresh measurements as "views"; sample
+Oracles: the plant step, reference model and formation law written from the paper's equations; the broadcast of fresh
+measurements as "views"; sample
 statistics of the noise; constant-velocity prediction by hand; the formation law evaluated by hand
 from the logged states; scipy's solve_ivp for the gust-driven plant; the 1 - cos gust's closed-form
 integral.

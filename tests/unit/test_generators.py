@@ -249,7 +249,8 @@ def test_random_scenario_grows_the_swarm_with_a_generated_formation():
     assert s.n_agents == 12 and len(s.phases) == 1 and len(s.phases[0].edges) == 11
     p0 = np.asarray(s.scenario.initial_positions)
     assert np.all(p0 >= np.asarray(s.scenario.p_min)) and np.all(p0 <= np.asarray(s.scenario.p_max))
-    assert s.scenario.p_max[0] >= p0[:, 0].mean() + s.sim.duration * 1.0 + 6.0 - ROUND  # docs/scenarios.md#timeline box rule
+    # docs/scenarios.md#timeline box rule
+    assert s.scenario.p_max[0] >= p0[:, 0].mean() + s.sim.duration * 1.0 + 6.0 - ROUND
     formed = gen.random_scenario(base(), np.random.default_rng(1), n=9, formation="wedge",
                                  positions={"kind": "formed", "x": 1.0, "y": 0.0, "z": 1.5, "jitter": 0.1})
     s = scenario_from_dict(formed)

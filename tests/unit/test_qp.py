@@ -1,7 +1,8 @@
 """Tests of repro.qp (one agent's OCP, eq. 18, linearised into a sparse QP) and its OSQP solve.
 
 The constraint matrix is rebuilt here from the documented layout and the constraint formulas of
-docs/model.md#collision-check, docs/model.md#obstacles, docs/model.md#limits (dynamics by central differences, tangent half-spaces by hand), and the tangent
+docs/model.md#collision-check, docs/model.md#obstacles, docs/model.md#limits (dynamics by central differences, tangent
+half-spaces by hand), and the tangent
 half-spaces are checked by sampling against the true non-convex sets.
 """
 
@@ -43,7 +44,8 @@ def col_s(l, fam):  # stage l = 1..N, family 0 area, 1 speed, 2 obstacle, 3 reci
 
 
 def cruise_state(v=1.0):
-    """Local-frame state at the origin flying +x at v with the steady drag-compensating pitch (claim C20, docs/claims.md)."""
+    """Local-frame state at the origin flying +x at v with the steady drag-compensating pitch (claim C20,
+    docs/claims.md)."""
     x = np.zeros(NX)
     x[3] = v
     x[7] = np.arctan(PARAMS.drag[0] * v / PARAMS.g)

@@ -258,7 +258,8 @@ def nlp_cost(U, x_ref):
 
 
 def theta_tilde(l):
-    """docs/model.md#ellipsoid trace-optimal outer semi-axes with r̂ = ½ T_max min(lh, M_r h)² (docs/model.md#prediction)."""
+    """docs/model.md#ellipsoid trace-optimal outer semi-axes with r̂ = ½ T_max min(lh, M_r h)²
+    (docs/model.md#prediction)."""
     r = 0.5 * PARAMS.thrust_max * min(l * H, BASE["nmpc"]["m_r"] * H) ** 2
     s = np.sqrt(np.sum(THETA**2) / 3)
     return np.sqrt(THETA**2 + r**2 + r * (s + THETA**2 / s))

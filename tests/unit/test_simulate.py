@@ -1,4 +1,5 @@
-"""Tests of repro.simulate: the closed loop (docs/model.md#reference-model, docs/model.md#law, A2, A3; measurement and plant hooks).
+"""Tests of repro.simulate: the closed loop (docs/model.md#reference-model, docs/model.md#law, A2, A3; measurement and
+plant hooks).
 
 One short hexagon_short run (2.5 s, 7 UAVs) is shared by the module; the hook tests use 15-step
 runs. Eq. (1) and eq. (4) are written out here independently of the code under test.

@@ -1,4 +1,5 @@
-"""Tests of repro.theory: Xi and Psi (docs/model.md#xi), the docs/spectral.md#cases table, the exact eigenvalue map, gamma_min
+"""Tests of repro.theory: Xi and Psi (docs/model.md#xi), the docs/spectral.md#cases table, the exact eigenvalue map,
+gamma_min
 (docs/spectral.md#converse), Xi^m -> 1 w^T (E11), the xi recursion (E7) and the python-control cross-check.
 
 Oracles: Xi built block by block from the paper's Gamma_ii / Gamma_ij; numpy.linalg.eigvals and
@@ -35,7 +36,8 @@ def complete(n):
 
 
 def dag_delta3():
-    """A DAG with in-degrees 0, 1, 2, 3 (the 'Delta = 3' rows of docs/spectral.md#cases do not name their graph; any DAG with a
+    """A DAG with in-degrees 0, 1, 2, 3 (the 'Delta = 3' rows of docs/spectral.md#cases do not name their graph; any
+    DAG with a
     mu = 1 node and Delta = 3 gives the printed SLEM, 1 - h gamma + h sqrt(gamma^2 - 1))."""
     return Digraph.from_edges(4, [(i, j) for i in range(1, 5) for j in range(i + 1, 5)])
 
@@ -217,7 +219,8 @@ def test_unit_dag_converges_iff_delta_below_2_gamma_over_h(delta, converges):
     r = theory.check(g, 2.0, H)
     assert r.converges is converges
     if converges:
-        assert round(r.slem, 5) == pytest.approx(0.99875, abs=1e-12)  # sqrt(1 - 2 gamma h + h^2 Delta), docs/spectral.md
+        # sqrt(1 - 2 gamma h + h^2 Delta), docs/spectral.md
+        assert round(r.slem, 5) == pytest.approx(0.99875, abs=1e-12)
     else:
         assert r.slem >= 1.0 - theory.UNIT_CIRCLE_TOL
 
