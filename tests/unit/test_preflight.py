@@ -5,25 +5,23 @@ its spectrum taken with numpy.linalg.eigvals, spanning trees come from networkx,
 brute-force all-pairs loops.
 """
 
+import functools
 import math
-from pathlib import Path
 
 import networkx as nx
 import numpy as np
+import cli_runs
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from repro import preflight, theory
-from repro.cli import main
 from repro.config import load_scenario, scenario_from_dict
 from repro.errors import ConfigError
 from repro.simulate import simulate
 from repro.solvers.osqp_backend import make_backend
 
-ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "configs" / "hexagon_short.toml"
-FEW_STEPS = ["--set", "sim.duration=0.15", "--set", "scenario.snapshot_times=[]", "--no-progress"]
+SHORT = cli_runs.SHORT
 
 
 @pytest.fixture(scope="module")
@@ -37,10 +35,7 @@ def with_data(s, edit):
     return scenario_from_dict(data, source="test")
 
 
-def run_cli(capsys, tmp_path, *argv):
-    code = main(["simulate", str(SHORT), "--out", str(tmp_path / "run"), *FEW_STEPS, *argv])
-    out, err = capsys.readouterr()
-    return code, out, err
+run_cli = functools.partial(cli_runs.run_simulate, duration=0.15)  # (capsys, tmp_path, *argv) -> code, out, err
 
 
 # --------------------------------------------------------------------------------------------------

@@ -4,14 +4,14 @@ Every class is driven through the real loop: any :class:`repro.plant.Plant` that
 a gust of 1e6 m/s^2 on the model plant, QPs that cannot be solved, a box violation under --strict.
 """
 
+import functools
 import json
-from pathlib import Path
 
 import numpy as np
+import cli_runs
 import pytest
 
 from repro import analysis
-from repro.cli import main
 from repro.config import load_scenario
 from repro.errors import PlantDiverged, ShapeError
 from repro.plant import ModelPlant
@@ -19,9 +19,7 @@ from repro.simulate import FAR_OUTSIDE_MIN_M, blow_up, make_plant, simulate
 from repro.solvers.osqp_backend import make_backend
 from repro.verdict import BOX_TOL_M, EXIT_FAILED, EXIT_UNSAFE, verdict
 
-ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "configs" / "hexagon_short.toml"
-FEW_STEPS = ["--set", "sim.duration=1.0", "--set", "scenario.snapshot_times=[]", "--no-progress"]
+SHORT = cli_runs.SHORT
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +27,7 @@ def hexagon():
     return load_scenario(SHORT)
 
 
-def run_cli(capsys, tmp_path, *argv):
-    code = main(["simulate", str(SHORT), "--out", str(tmp_path / "run"), *FEW_STEPS, *argv])
-    out, err = capsys.readouterr()
-    return code, out, err
+run_cli = functools.partial(cli_runs.run_simulate, duration=1.0)  # (capsys, tmp_path, *argv) -> code, out, err
 
 
 SAFE = {"collisions_uav": 0, "collisions_obstacle": 0, "failed_solves": 0, "fallback_solves": 3, "solves": 70,
