@@ -8,9 +8,9 @@ brute-force all-pairs loops.
 import functools
 import math
 
+import cli_runs
 import networkx as nx
 import numpy as np
-import cli_runs
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st

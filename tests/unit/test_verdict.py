@@ -7,8 +7,8 @@ a gust of 1e6 m/s^2 on the model plant, QPs that cannot be solved, a box violati
 import functools
 import json
 
-import numpy as np
 import cli_runs
+import numpy as np
 import pytest
 
 from repro import analysis
