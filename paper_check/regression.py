@@ -42,15 +42,15 @@ TOLERANCES: dict[str, tuple[float, str]] = {
 
 def manifest_runs() -> dict:
     """``name -> (config path, overrides)`` of the figure runs."""
-    from repro.commands.figures import load_manifest
+    from repro.io.manifest import load_manifest
 
     return {name: (spec.config, list(spec.overrides)) for name, spec in load_manifest(MANIFEST).runs.items()}
 
 
 def simulate_runs(results: Path, names=None) -> dict[str, Path]:
     """Simulate every figure run (or ``names``) into ``results/<name>``, reusing finished ones."""
-    from repro.config import load_scenario
-    from repro.runner import run_scenario
+    from repro.io.config import load_scenario
+    from repro.io.runner import run_scenario
 
     runs = manifest_runs()
     out = {}
@@ -62,7 +62,7 @@ def simulate_runs(results: Path, names=None) -> dict[str, Path]:
 
 def summary_numbers(run_dirs: dict[str, Path]) -> dict[str, dict[str, float]]:
     """The :data:`TOLERANCES` keys of each run's stored summary (``meta.json``)."""
-    from repro.results import read_meta
+    from repro.io.results import read_meta
 
     return {name: {k: read_meta(d)["summary"][k] for k in TOLERANCES} for name, d in sorted(run_dirs.items())}
 
@@ -83,7 +83,7 @@ def compare(stored: dict[str, dict], now: dict[str, dict]) -> list[str]:
 
 
 def provenance() -> dict:
-    from repro.results import git_revision, versions
+    from repro.io.results import git_revision, versions
 
     return {"git_revision": git_revision(ROOT), "versions": versions(),
             "command": "python paper_check/regression.py --results RESULTS --write"}
@@ -94,8 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, required=True, help="run directories (reused when complete)")
     parser.add_argument("--write", action="store_true", help=f"store the numbers in {EXPECTED.name}")
     args = parser.parse_args(argv)
-    from repro.atomic import atomic_write_text
     from repro.errors import ReproError
+    from repro.io.atomic import atomic_write_text
 
     existing = next(p for p in (args.results, *args.results.parents) if p.exists())
     if not existing.is_dir():  # checked before minutes of simulation, not after

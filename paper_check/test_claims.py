@@ -1,6 +1,6 @@
 """One test per evaluated paper claim (docs/claims.md): "paper says X, code gives Y".
 
-Each test asserts on the evaluator's result from :mod:`repro.claims`; where the paper is wrong
+Each test asserts on the evaluator's result from :mod:`repro.experiments.claims`; where the paper is wrong
 (C17, erratum E5) it asserts that the code demonstrates what docs/errata.md says instead.
 """
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from repro import claims
 from repro.errors import ConfigError
+from repro.experiments import claims
 
 ROOT = Path(__file__).resolve().parents[1]
 

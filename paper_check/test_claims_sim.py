@@ -1,4 +1,4 @@
-"""Claims C6-C16 and C20 evaluated on saved runs (the evaluators of :mod:`repro.claims_sim`).
+"""Claims C6-C16 and C20 evaluated on saved runs (the evaluators of :mod:`repro.experiments.claims_sim`).
 
 The default test run cannot afford the 90 s letters flight, so these tests save *short* runs of the
 real scenarios (same configs, `sim.duration` shortened) under the run names the evaluators read and
@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from repro import analysis, claims, results
-from repro.config import load_scenario
-from repro.simulate import simulate
+from repro.core import analysis
+from repro.experiments import claims
+from repro.io import results
+from repro.io.config import load_scenario
+from repro.sim.simulate import simulate
 from repro.solvers.osqp_backend import make_backend
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +52,7 @@ def _one(ctx, cid):
 
 
 def _min_scaled_pair_distance(x, theta) -> float:
-    """min over samples and pairs i < j of ||Theta^-1 (p_i - p_j)||, by scipy's pdist (not repro.metrics)."""
+    """min over samples and pairs i < j of ||Theta^-1 (p_i - p_j)||, by scipy's pdist (not repro.core.metrics)."""
     p = np.asarray(x)[..., :3] / np.asarray(theta, float)
     return min(pdist(pk).min() for pk in p)
 

@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from repro import claims, results
+from repro.experiments import claims
+from repro.io import results
 
 pytestmark = pytest.mark.slow
 
@@ -55,7 +56,7 @@ def ctx(run_dirs) -> claims.ClaimContext:
 @pytest.fixture(scope="module")
 def runs(run_dirs):
     """name -> (Scenario from the run's own meta.json, SimResult)."""
-    from repro.config import scenario_from_dict
+    from repro.io.config import scenario_from_dict
 
     out = {}
     for name in PAPER_RUNS:

@@ -1,7 +1,7 @@
 """mracon-repro: reproduce the MRACon-NMPC leaderless UAV formation paper.
 
 The public API is the names in ``__all__``; everything else is reachable through its module
-(``repro.dynamics.f``, ``repro.theory.build_xi``, ...). A first simulation::
+(``repro.core.dynamics.f``, ``repro.core.theory.build_xi``, ...). A first simulation::
 
     import repro
     s = repro.load_scenario("configs/hexagon_short.toml", overrides={"sim.duration": 2.0})
@@ -9,7 +9,7 @@ The public API is the names in ``__all__``; everything else is reachable through
     print(repro.summarize(s, result)["min_dij"])
 
 The names are imported lazily, on first use, so ``import repro`` loads no numpy, no solver and no
-plotting; ``repro.simulate`` then loads the numerical core, and OSQP only when it solves.
+plotting; ``repro.sim.simulate`` then loads the numerical core, and OSQP only when it solves.
 
 Array conventions (used everywhere, checked at the edges):
 
@@ -19,12 +19,10 @@ Array conventions (used everywhere, checked at the edges):
 - an edge ``(src, dst)`` means "dst receives from src", giving ``a[dst-1, src-1] = 1``;
 - everything is SI: metres, seconds, radians, mass-normalised thrust in m/s^2.
 
-The numerical core (dynamics, flatness, ellipsoid, topology, reference, theory, qp, rti, agent,
-faults, plant, simulate, metrics, analysis) does no file I/O and never imports matplotlib, pandas or
-a QP solver at import time; the edges do: config (TOML), results and atomic (run directories), vicon
-and replay (motion-capture logs), sweep, plotting, solvers (the only modules that import osqp,
-daqp or clarabel), claims, bench, and cli with commands/. ``docs/model.md`` maps each equation of the paper
-to the function that implements it.
+The package is layered by kind (README "Layout"): ``repro.core`` (numerics only: no file I/O, no
+plotting, no QP solver), ``repro.solvers``, ``repro.sim`` (the closed loop), ``repro.io`` (configs and other
+files), ``repro.replays``, ``repro.plotting``, ``repro.experiments``, ``repro.fly``, ``repro.benchmarks`` and
+``repro.cli``. ``docs/model.md`` maps each equation of the paper to the function that implements it.
 """
 
 from __future__ import annotations
@@ -39,28 +37,28 @@ __version__ = "0.1.0"
 #: public name -> (module, attribute); resolved on first access by :func:`__getattr__`
 _EXPORTS: dict[str, tuple[str, str]] = {
     # scenarios
-    "load_scenario": ("repro.config", "load_scenario"),
-    "Scenario": ("repro.config", "Scenario"),
+    "load_scenario": ("repro.io.config", "load_scenario"),
+    "Scenario": ("repro.io.config", "Scenario"),
     # the closed loop
-    "simulate": ("repro.simulate", "simulate"),
-    "SimResult": ("repro.simulate", "SimResult"),
-    "make_plant": ("repro.simulate", "make_plant"),
-    "Plant": ("repro.plant", "Plant"),
-    "ModelPlant": ("repro.plant", "ModelPlant"),
+    "simulate": ("repro.sim.simulate", "simulate"),
+    "SimResult": ("repro.sim.simulate", "SimResult"),
+    "make_plant": ("repro.sim.simulate", "make_plant"),
+    "Plant": ("repro.core.plant", "Plant"),
+    "ModelPlant": ("repro.core.plant", "ModelPlant"),
     # results
-    "summarize": ("repro.analysis", "summarize"),
+    "summarize": ("repro.core.analysis", "summarize"),
     # vehicle identification (step test or saved run)
-    "identify": ("repro.identification", "identify"),
-    "Identification": ("repro.identification", "Identification"),
+    "identify": ("repro.core.identification", "identify"),
+    "Identification": ("repro.core.identification", "Identification"),
     # graphs and Theorem 3.1
-    "Digraph": ("repro.topology", "Digraph"),
-    "check_graph": ("repro.theory", "check"),
-    "SpectralReport": ("repro.theory", "SpectralReport"),
+    "Digraph": ("repro.core.topology", "Digraph"),
+    "check_graph": ("repro.core.theory", "check"),
+    "SpectralReport": ("repro.core.theory", "SpectralReport"),
     # motion-capture logs
-    "read_vicon": ("repro.vicon", "read_vicon"),
-    "ViconLog": ("repro.vicon", "ViconLog"),
-    "replay": ("repro.replay", "replay"),
-    "ReplayResult": ("repro.replay", "ReplayResult"),
+    "read_vicon": ("repro.io.vicon", "read_vicon"),
+    "ViconLog": ("repro.io.vicon", "ViconLog"),
+    "replay": ("repro.replays.pipeline", "replay"),
+    "ReplayResult": ("repro.replays.pipeline", "ReplayResult"),
     # errors
     "ReproError": ("repro.errors", "ReproError"),
     "ConfigError": ("repro.errors", "ConfigError"),
@@ -69,17 +67,17 @@ _EXPORTS: dict[str, tuple[str, str]] = {
 __all__ = ["__version__", *_EXPORTS]
 
 if TYPE_CHECKING:  # static type checkers and IDEs see the real objects
-    from repro.analysis import summarize
-    from repro.config import Scenario, load_scenario
+    from repro.core.analysis import summarize
+    from repro.core.identification import Identification, identify
+    from repro.core.plant import ModelPlant, Plant
+    from repro.core.theory import SpectralReport
+    from repro.core.theory import check as check_graph
+    from repro.core.topology import Digraph
     from repro.errors import ConfigError, ReproError
-    from repro.identification import Identification, identify
-    from repro.plant import ModelPlant, Plant
-    from repro.replay import ReplayResult, replay
-    from repro.simulate import SimResult, make_plant, simulate
-    from repro.theory import SpectralReport
-    from repro.theory import check as check_graph
-    from repro.topology import Digraph
-    from repro.vicon import ViconLog, read_vicon
+    from repro.io.config import Scenario, load_scenario
+    from repro.io.vicon import ViconLog, read_vicon
+    from repro.replays.pipeline import ReplayResult, replay
+    from repro.sim.simulate import SimResult, make_plant, simulate
 
 
 def __getattr__(name: str):
@@ -98,12 +96,12 @@ def __dir__() -> list[str]:
 
 
 class _Package(types.ModuleType):
-    """The package module, keeping ``repro.simulate`` and ``repro.replay`` the public functions.
+    """The package module, keeping ``repro.sim.simulate`` and ``repro.replays.pipeline`` the public functions.
 
     Importing a submodule binds it as an attribute of its package, and two submodules share their
-    name with a public function. Without this guard ``repro.simulate`` would be the function or the
+    name with a public function. Without this guard ``repro.sim.simulate`` would be the function or the
     module depending on import order. Code that needs such a module imports from it by name
-    (``from repro.simulate import Swarm``) or through ``importlib.import_module("repro.simulate")``.
+    (``from repro.sim.simulate import Swarm``) or through ``importlib.import_module("repro.sim.simulate")``.
     """
 
     def __setattr__(self, name: str, value) -> None:

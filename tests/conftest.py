@@ -30,7 +30,7 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture
 def eq1():
-    """Eq. (1) for one sample, ``f(x (9,), u (4,), params) -> xdot (9,)``, independent of repro.dynamics."""
+    """Eq. (1) for one sample, ``f(x (9,), u (4,), params) -> xdot (9,)``, independent of repro.core.dynamics."""
     return oracles.f_eq1
 
 

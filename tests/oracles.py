@@ -61,8 +61,8 @@ HEXAGON_OFFSETS = np.array([[0, 1.5, 0], [_S3, 0.75, 0], [-_S3, 0.75, 0], [0, 0,
 
 
 def paper_digraph(name: str):
-    """The named topology as a :class:`repro.topology.Digraph` (built from the typed-in edges above)."""
-    from repro.topology import Digraph
+    """The named topology as a :class:`repro.core.topology.Digraph` (built from the typed-in edges above)."""
+    from repro.core.topology import Digraph
 
     n, edges = PAPER_GRAPHS[name]
     return Digraph.from_edges(n, edges)

@@ -12,8 +12,8 @@ One small module per concept:
 - :mod:`~repro.fly.supervisor` -- the pure safety supervisor;
 - :mod:`~repro.fly.clock` -- the wall clock and a virtual clock for tests;
 - :mod:`~repro.fly.flightlog` -- the log written as the flight goes;
-- :mod:`~repro.fly.plant` -- the :class:`~repro.plant.Plant` that is the swarm of Crazyflies;
-- :mod:`~repro.fly.flight` -- one flight: build the pieces, run :func:`repro.simulate.simulate` on them.
+- :mod:`~repro.fly.plant` -- the :class:`~repro.core.plant.Plant` that is the swarm of Crazyflies;
+- :mod:`~repro.fly.flight` -- one flight: build the pieces, run :func:`repro.sim.simulate.simulate` on them.
 
 cflib and motioncapture are optional (the ``[fly]`` extra); only the link, the emulator's driver and
 the real pose backends import them, and only when used.

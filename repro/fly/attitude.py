@@ -2,7 +2,7 @@
 
 The model's attitude is ZYX Euler angles (phi, theta, psi), R = Rz(psi) Ry(theta) Rx(phi); motion
 capture gives unit quaternions, here scalar first (w, x, y, z) as everywhere in the toolkit. Kept
-apart from :mod:`repro.replay` (which holds the same conversions) because that module imports
+apart from :mod:`repro.replays.pipeline` (which holds the same conversions) because that module imports
 pandas and scipy.signal, seconds of start-up on every flight and emulated vehicle.
 """
 

@@ -16,7 +16,7 @@ The firmware facts it reproduces (crazyflie-firmware, as gathered for this emula
 - the wire pitch is the negated cflib pitch; a positive cflib pitch is nose down (toward body +x);
 - the yaw-rate sign of this emulated firmware is a constructor argument (it differs between versions).
 
-Its vehicle is the toolkit's own model (:class:`repro.plant.ModelPlant`, one UAV) with a flat floor at
+Its vehicle is the toolkit's own model (:class:`repro.core.plant.ModelPlant`, one UAV) with a flat floor at
 z = 0, stepped at the control period on the caller's clock (:meth:`EmulatedCrazyflie.advance_to`);
 its poses feed the ``sim`` pose source. The motor map of the emulated vehicle is its own "true" one
 (``thrust``), which a test may make differ from the robot file's assumed map.
@@ -32,10 +32,10 @@ import threading
 
 import numpy as np
 
-from repro.dynamics import QuadrotorParams
+from repro.core.dynamics import QuadrotorParams
+from repro.core.plant import ModelPlant
 from repro.fly.attitude import quaternion_from_euler
 from repro.fly.setpoint import THRUST_CLAMP, THRUST_DEAD, ThrustMap
-from repro.plant import ModelPlant
 
 PROTOCOL_VERSION = 12
 SCHEME = "emu"

@@ -1,8 +1,8 @@
 """One flight: build link, pose source, supervisor, log and plant, then run the toolkit's closed loop.
 
-:func:`fly` is what ``repro fly`` calls. The controller is :func:`repro.simulate.simulate` with a
+:func:`fly` is what ``repro fly`` calls. The controller is :func:`repro.sim.simulate.simulate` with a
 :class:`~repro.fly.plant.CrazyfliePlant` as its plant, so the flight runs the same
-:class:`~repro.simulate.Swarm` as every simulation, at the scenario's h. The flight directory gets the
+:class:`~repro.sim.simulate.Swarm` as every simulation, at the scenario's h. The flight directory gets the
 streaming log (:mod:`repro.fly.flightlog`), ``meta.json`` (config, robots, versions, git revision,
 options), ``replay.toml`` (``repro replay DIR/poses.csv --config DIR/replay.toml`` replays the flight)
 and, when the scenario ran to its end, ``run/`` (the run arrays, as ``repro simulate`` writes them).
@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from repro.config import Scenario
 from repro.errors import ConfigError
 from repro.fly.clock import VirtualClock, WallClock
 from repro.fly.flightlog import FlightLog
@@ -26,6 +25,7 @@ from repro.fly.poses import EmulatedSource, FaultyPoses, MocapSource, PoseFaults
 from repro.fly.robots import Robot, emulated_robots, load_robots, robot_table
 from repro.fly.setpoint import Limits, ThrustMap
 from repro.fly.supervisor import SafetyLimits, Supervisor
+from repro.io.config import Scenario
 
 MOCAP_KINDS = ("vicon", "optitrack", "qualisys", "vrpn")
 LINKS = ("radio", "udp", "sim")
@@ -173,9 +173,10 @@ def replay_config_text(s: Scenario, robots: list[Robot], start_s: float) -> str:
 
 def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, progress=None) -> FlightResult:
     """Fly scenario ``s``; the log goes to ``out_dir`` as the flight goes. See the module docstring."""
-    from repro import analysis, results
+    from repro.core import analysis
     from repro.fly.link import SwarmLink
-    from repro.simulate import simulate
+    from repro.io import results
+    from repro.sim.simulate import simulate
 
     _check_scenario(s)
     robots = robots_for(s, opts)
@@ -214,7 +215,7 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
                                opts.link != "sim" else 0.0)
         link = poses = log = None  # the plant owns and closes them now
         if backend_factory is None:
-            from repro.runner import default_backend
+            from repro.io.runner import default_backend
 
             backend_factory = default_backend()
         try:

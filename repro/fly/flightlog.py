@@ -4,7 +4,7 @@ Files in the flight directory (all CSV, one header row unless stated):
 
 - ``poses.csv`` -- the accepted motion-capture poses as a Vicon Tracker export (``Objects`` section,
   rate 1/h, ``Global Angle <name>:<name>`` groups with quaternion ``RX,RY,RZ,RW`` (x, y, z, w) and
-  ``TX,TY,TZ`` [mm]; frame k + 1 is tick k), readable by :func:`repro.vicon.read_vicon` and so by
+  ``TX,TY,TZ`` [mm]; frame k + 1 is tick k), readable by :func:`repro.io.vicon.read_vicon` and so by
   ``repro replay``. A tick without an accepted pose is an empty (occluded) cell group.
 - ``commands.csv`` -- ``t_s, uav, mode, T_mps2, phi_ref_rad, theta_ref_rad, psi_dot_ref_rad_s, roll_deg,
   pitch_deg, yawrate_dps, thrust``: the model input each vehicle was given (after the supervisor) and

@@ -1,12 +1,12 @@
-"""The swarm of Crazyflies as a :class:`repro.plant.Plant`: the closed loop flies it like any plant.
+"""The swarm of Crazyflies as a :class:`repro.core.plant.Plant`: the closed loop flies it like any plant.
 
 ``reset(x0)`` runs the pre-flight (unlock, battery check, poses of all vehicles) and a take-off to
 the scenario's initial positions; ``step(u, t)`` hands each vehicle's NMPC input to the supervisor,
 sends the setpoints, waits for the next tick of the fixed-rate schedule ``t_k = t_start + k h`` and
 returns the state measured by motion capture; ``close()`` lands what still flies (a short descent),
 notifies every firmware of the setpoint stop and closes the links. Being a plant is the point:
-:func:`repro.simulate.simulate` drives it, so the flight's controller is the toolkit's
-:class:`~repro.simulate.Swarm` unchanged, and its rate is the scenario's h.
+:func:`repro.sim.simulate.simulate` drives it, so the flight's controller is the toolkit's
+:class:`~repro.sim.simulate.Swarm` unchanged, and its rate is the scenario's h.
 
 The state returned is measured, not true: position and ZYX Euler angles from the latest accepted pose,
 velocity by backward difference of the last two accepted poses (over their time stamps).
@@ -19,14 +19,13 @@ import time
 
 import numpy as np
 
-from repro import faults
-from repro.dynamics import QuadrotorParams
+from repro.core import faults
+from repro.core.dynamics import QuadrotorParams
 from repro.errors import ReproError
 from repro.fly.attitude import euler_from_quaternion
 from repro.fly.flightlog import FlightLog
 from repro.fly.setpoint import Limits, Setpoint, to_setpoint
 from repro.fly.supervisor import Mode, Supervisor, battery_check
-
 
 #: after the take-off ramp, hold the initial positions until within this distance [m] (at most TAKEOFF_SETTLE_S)
 TAKEOFF_TOLERANCE_M = 0.05

@@ -7,7 +7,7 @@ old (the supervisor, not the source, decides what is stale). Three sources:
 - :class:`MocapSource` -- a real system through ``motioncapture`` (vicon, optitrack, qualisys, vrpn),
   read in a child process: with no server, vicon and optitrack block forever inside the library
   (holding the interpreter lock), so the connection gets a deadline and ``read`` never waits;
-- :class:`ReplaySource` -- a Vicon CSV (:func:`repro.vicon.read_vicon`) streamed as if live: at clock
+- :class:`ReplaySource` -- a Vicon CSV (:func:`repro.io.vicon.read_vicon`) streamed as if live: at clock
   time t it gives the log's sample at ``t_first + t``;
 - :class:`EmulatedSource` -- the poses of emulated Crazyflies (:mod:`repro.fly.emulator`), which it
   steps to the clock's time.
@@ -145,7 +145,7 @@ class ReplaySource:
     """
 
     def __init__(self, path, clock, *, rotation: str = "helical"):
-        from repro.vicon import read_vicon
+        from repro.io.vicon import read_vicon
 
         log = read_vicon(path, rotation=rotation)
         self.clock = clock

@@ -21,9 +21,9 @@ import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from repro.config import read_toml
 from repro.errors import ConfigError
 from repro.fly.setpoint import ThrustMap
+from repro.io.config import read_toml
 
 #: URI schemes each --link accepts
 LINK_SCHEMES = {"radio": ("radio",), "udp": ("udp",), "sim": ("emu",)}

@@ -1,7 +1,7 @@
 """One function per simulation figure of the paper, drawn from a run's arrays (never simulating).
 
-Every function takes a :class:`~repro.config.Scenario`, a :class:`~repro.simulate.SimResult` and
-its :class:`~repro.analysis.RunMetrics` (or, for `fig:Topology`, scenarios and phases only),
+Every function takes a :class:`~repro.io.config.Scenario`, a :class:`~repro.sim.simulate.SimResult` and
+its :class:`~repro.core.analysis.RunMetrics` (or, for `fig:Topology`, scenarios and phases only),
 draws into the axes it is given (or a new styled figure) and returns a :class:`Plot`: the figure,
 its axes and the artists grouped by name, so tests can check structure rather than pixels.
 
@@ -39,12 +39,12 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Patch
 from matplotlib.transforms import ScaledTranslation
 
-from repro.analysis import RunMetrics
-from repro.atomic import atomic_path
-from repro.config import Phase, Scenario
+from repro.core.analysis import RunMetrics
+from repro.core.topology import Digraph
+from repro.io.atomic import atomic_path
+from repro.io.config import Phase, Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
-from repro.simulate import SimResult
-from repro.topology import Digraph
+from repro.sim.simulate import SimResult
 
 __all__ = [
     "CONTACT_DISTANCE_M",

@@ -1,8 +1,8 @@
 """Figures of a replayed motion-capture log: the paper's hardware figures (Sec. V) and replay diagnostics.
 
 The three paper figures are drawn by the *same* functions as the simulated hardware-like run
-(:mod:`repro.plotting.figures`), fed with :class:`repro.replay.ReplayStates` (which carries ``t``,
-``x`` and ``phase`` like a SimResult) and :func:`repro.replay.replay_metrics`, so replayed and
+(:mod:`repro.plotting.figures`), fed with :class:`repro.replays.pipeline.ReplayStates` (which carries ``t``,
+``x`` and ``phase`` like a SimResult) and :func:`repro.replays.pipeline.replay_metrics`, so replayed and
 simulated figures cannot drift apart. Only what a log needs on top is added here: views that
 tolerate missing samples, snapshot times moved off occlusions, the safety ellipses, the title
 naming the log, and two figures of the replay itself.
@@ -30,8 +30,8 @@ import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Patch
 
-from repro.analysis import RunMetrics
-from repro.config import Scenario
+from repro.core.analysis import RunMetrics
+from repro.io.config import Scenario
 from repro.plotting import (
     figures,
     style,  # noqa: I001  (forces the Agg backend before pyplot)
@@ -91,7 +91,7 @@ def fig_subject_trajectories(log, fig=None) -> Plot:
 
     Parameters
     ----------
-    log : repro.vicon.ViconLog
+    log : repro.io.vicon.ViconLog
         Occluded samples are NaN and show as breaks in the lines.
     fig : Figure, optional
     """
@@ -218,13 +218,13 @@ def fig_controller_disagreement(states, ctrl, fig=None) -> Plot:
     """Per UAV: the tilt the NMPC would have commanded against the tilt the log shows.
 
     Tilt = angle of the thrust axis from vertical, acos(cos phi cos theta) [deg]. Solid: commanded
-    (open-loop controller replay, :func:`repro.replay.controller_replay`); thin grey: logged
+    (open-loop controller replay, :func:`repro.replays.pipeline.controller_replay`); thin grey: logged
     attitude; dotted: the reference the logged attitude implies through (1c)-(1d),
     (phi + tau phi_dot) / K. The attitude loop lags its reference by tau = 0.116 s, so the logged
     tilt trails the command; the implied reference does not. Shaded: steps at which an input bound
     of the QP was active (saturated command). Each panel also states how far the replayed
     reference model drifted from the logged position (max and final ||z - p||): commands that
-    grow with that drift come from the open-loop replay, not from the flight (:mod:`repro.replay`).
+    grow with that drift come from the open-loop replay, not from the flight (:mod:`repro.replays.pipeline`).
     """
     K, n = ctrl.u.shape[:2]
     if fig is None:
@@ -279,7 +279,7 @@ def fig_controller_disagreement(states, ctrl, fig=None) -> Plot:
 
 
 def draw_replay_figures(result, out_dir: str | Path) -> list[Path]:
-    """Draw and save every figure a :class:`repro.replay.ReplayResult` supports; return the files.
+    """Draw and save every figure a :class:`repro.replays.pipeline.ReplayResult` supports; return the files.
 
     Always ``replay_trajectories``; with a config also ``fig_formation_error_real``,
     ``fig_formation_traj_real`` and ``fig_formation_scenario`` (snapshot times of the replay config);
@@ -321,6 +321,6 @@ def hardware_figures(log_path: str | Path = "data/simulated_hardware_tracker.csv
     ``controller_disagreement`` with ``controller=True``, which runs the NMPC at every step) into
     ``out_dir``.
     """
-    from repro.replay import replay
+    from repro.replays.pipeline import replay
 
     return draw_replay_figures(replay(log_path, config_path, controller=controller), out_dir)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import matplotlib
 
-from repro.atomic import atomic_path
+from repro.io.atomic import atomic_path
 
 matplotlib.use("Agg")  # before pyplot: no display, same output on every machine
 

@@ -4,13 +4,13 @@
 ADMM; ``"daqp"``: the input-condensed QP by a dual active-set method), importing it only then.
 """
 
-from repro.solvers.status import QPStatus
+from repro.core.status import QPStatus
 
 __all__ = ["QPStatus", "make_backend"]
 
 
 def make_backend(P, A, settings):
-    """Backend factory ``(P, A, settings) -> backend`` for :class:`repro.rti.RTIController`."""
+    """Backend factory ``(P, A, settings) -> backend`` for :class:`repro.core.rti.RTIController`."""
     name = getattr(settings, "backend", "osqp")
     if name == "daqp":
         from repro.solvers import daqp_backend

@@ -14,7 +14,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from repro.solvers.status import QPStatus
+from repro.core.status import QPStatus
 
 _FROM_CLARABEL = {"Solved": QPStatus.SOLVED, "AlmostSolved": QPStatus.INACCURATE,
                   "PrimalInfeasible": QPStatus.INFEASIBLE, "MaxIterations": QPStatus.MAX_ITER}

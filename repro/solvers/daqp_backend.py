@@ -1,6 +1,6 @@
 """DAQP backend: the only module that imports ``daqp`` (a dual active-set solver for small dense QPs).
 
-It solves the input-condensed QP of :mod:`repro.condense`::
+It solves the input-condensed QP of :mod:`repro.core.condense`::
 
     min ½ zᵀ H z + fᵀ z   s.t.  z_lo <= z <= z_hi  (inputs, slacks >= 0),   lo <= C z <= hi
 
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 
-from repro.solvers.status import QPStatus
+from repro.core.status import QPStatus
 
 #: DAQP's ``sense`` flags (DAQP documentation, "parameters")
 ACTIVE, LOWER = 1, 2
@@ -71,7 +71,7 @@ class DAQPBackend:
 
     Parameters
     ----------
-    settings : repro.config.SolverConfig
+    settings : repro.io.config.SolverConfig
         ``daqp_iter_limit`` if present; DAQP's own tolerances otherwise.
     """
 
@@ -90,7 +90,7 @@ class DAQPBackend:
         """Solve one condensed QP exactly.
 
         ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). ``rows`` (R,) and
-        ``cols`` (nz,) bool (from :func:`repro.condense.screen`) name the rows and variables to hand
+        ``cols`` (nz,) bool (from :func:`repro.core.condense.screen`) name the rows and variables to hand
         to DAQP; every other finite row is checked at the solution and added if violated (then
         solved again). That is exact: a solution of a relaxation that satisfies the rows left out
         solves the full QP. Without ``rows`` every row with a finite bound is used. ``finite``
@@ -162,5 +162,5 @@ class DAQPBackend:
 
 
 def make_backend(P=None, A=None, settings=None) -> DAQPBackend:
-    """Factory passed into :mod:`repro.rti` (same signature as the OSQP one; P and A are not needed)."""
+    """Factory passed into :mod:`repro.core.rti` (same signature as the OSQP one; P and A are not needed)."""
     return DAQPBackend(settings)

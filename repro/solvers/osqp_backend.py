@@ -13,8 +13,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from repro.core.status import QPSolution, QPStatus
 from repro.errors import ConfigError
-from repro.solvers.status import QPSolution, QPStatus
 
 _FROM_OSQP = {
     "OSQP_SOLVED": QPStatus.SOLVED,
@@ -45,7 +45,7 @@ class OSQPBackend:
         Constant Hessian (upper triangle is used).
     A : scipy.sparse.csc_matrix
         Constraint matrix whose pattern stays fixed.
-    settings : object with the attributes named in ``_SETTINGS`` (a :class:`repro.config.SolverConfig`).
+    settings : object with the attributes named in ``_SETTINGS`` (a :class:`repro.io.config.SolverConfig`).
     """
 
     def __init__(self, P: sp.csc_matrix, A: sp.csc_matrix, settings):
@@ -109,5 +109,5 @@ class OSQPBackend:
 
 
 def make_backend(P, A, settings) -> OSQPBackend:
-    """Factory passed into :mod:`repro.rti` (the core never imports osqp)."""
+    """Factory passed into :mod:`repro.core.rti` (the core never imports osqp)."""
     return OSQPBackend(P, A, settings)

@@ -1,4 +1,4 @@
-"""Tests of repro.analysis: metric time series and run summaries on hand-made trajectories (docs/model.md#metrics)."""
+"""Tests of repro.core.analysis: metric time series and run summaries on hand-made trajectories (docs/model.md#metrics)."""
 
 import json
 import tomllib
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from repro.analysis import run_metrics, summarize
-from repro.config import load_scenario, scenario_from_dict
-from repro.simulate import SimResult
+from repro.core.analysis import run_metrics, summarize
+from repro.io.config import load_scenario, scenario_from_dict
+from repro.sim.simulate import SimResult
 
 ROOT = Path(__file__).resolve().parents[2]
 with (ROOT / "configs" / "base.toml").open("rb") as _fh:

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from repro import attitude, dynamics
+from repro.core import attitude, dynamics
 
 
 def _quaternion_from_matrix(r: np.ndarray) -> np.ndarray:

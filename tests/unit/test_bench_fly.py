@@ -4,7 +4,7 @@ import pytest
 
 pytest.importorskip("cflib")
 
-from repro.bench_fly import fly_benchmark, render_markdown  # noqa: E402
+from repro.benchmarks.fly_loop import fly_benchmark, render_markdown  # noqa: E402
 
 
 def test_quick_fly_benchmark_reports_every_formation_tick(repo_root, monkeypatch):

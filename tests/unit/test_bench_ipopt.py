@@ -1,8 +1,8 @@
-"""The CasADi NLP of repro.bench_ipopt is the NLP our QP linearises, so the IPOPT comparison is fair.
+"""The CasADi NLP of repro.benchmarks.ipopt is the NLP our QP linearises, so the IPOPT comparison is fair.
 
 Checks, independently of the benchmark loops: (1) the NLP's cost equals our QP's objective
-(½wᵀPw + qᵀw + const from repro.qp) on random feasible trajectories; (2) its dynamics rows equal
-repro.dynamics' Euler step; (3) its constraint residuals equal those of our QP rows linearised at
+(½wᵀPw + qᵀw + const from repro.core.qp) on random feasible trajectories; (2) its dynamics rows equal
+repro.core.dynamics' Euler step; (3) its constraint residuals equal those of our QP rows linearised at
 the same point (same constraints, same stages, same bounds); (4) one IPOPT solve of a tiny horizon
 reaches the optimum our full SQP reaches on the same ControllerInput.
 """
@@ -15,10 +15,11 @@ import casadi as ca  # in the [test] extra: these tests must run, not skip, wher
 import numpy as np
 import pytest
 
-from repro import bench_ipopt, dynamics
-from repro.config import NMPCConfig, SolverConfig
-from repro.qp import NS, NX, QPData, QPLayout, QPWeights, linearise
-from repro.rti import ControllerInput, RTIController
+from repro.benchmarks import ipopt as bench_ipopt
+from repro.core import dynamics
+from repro.core.qp import NS, NX, QPData, QPLayout, QPWeights, linearise
+from repro.core.rti import ControllerInput, RTIController
+from repro.io.config import NMPCConfig, SolverConfig
 
 PARAMS = dynamics.QuadrotorParams()
 H = 0.05

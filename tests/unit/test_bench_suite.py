@@ -1,4 +1,4 @@
-"""Smoke and logic tests of repro.bench_suite on tiny inputs (no full benchmark run)."""
+"""Smoke and logic tests of repro.benchmarks.suite on tiny inputs (no full benchmark run)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from repro import bench_suite
-from repro.config import SolverConfig
+from repro.benchmarks import suite as bench_suite
+from repro.io.config import SolverConfig
 
 
 def _row(median, p95, cost, **extra):
@@ -159,7 +159,7 @@ def _nmpc_row(median, p95, cost=8774.8, clearance=0.0):
 
 
 def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
-    from repro.commands import bench as cmd
+    from repro.cli import bench as cmd
 
     out = {"probe": {"median_ms": 0.6, "p95_ms": 0.7, "script": "probe.py"},
            "single": {"per_uav": _nmpc_row(0.6, 1.2), "per_uav_daqp": _nmpc_row(0.3, 0.9, cost=8800.0,
@@ -181,7 +181,7 @@ def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
 
 
 def test_probe_is_skipped_with_a_note_when_absent(tmp_path):
-    from repro import bench
+    from repro.benchmarks import nmpc as bench
 
     r = bench.run_probe(tmp_path)
     assert "median_ms" not in r and "not found" in r["note"]
@@ -191,7 +191,7 @@ def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
     """The vehicle section reports what the saved runs recorded, and says so when there are none."""
     import json
 
-    from repro import bench_suite
+    from repro.benchmarks import suite as bench_suite
 
     assert "make vehicle" in bench_suite.vehicle_runs(tmp_path / "none", tmp_path / "no.csv")["note"]
     run = tmp_path / "vehicle" / "hexagon"

@@ -1,4 +1,4 @@
-"""Tests of the condensed QP (repro.condense), its DAQP solve, and the exact-penalty slack formulation.
+"""Tests of the condensed QP (repro.core.condense), its DAQP solve, and the exact-penalty slack formulation.
 
 Oracles are independent of the code under test: the sparse QP's own rows evaluated on expanded
 points (the condensing is a change of variables, so every row and the cost must agree at sampled
@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from repro.condense import CondensedLayout, condense, expand, screen
-from repro.config import SolverConfig, load_scenario
-from repro.qp import NS, QPLayout, linearise_coo
-from repro.simulate import simulate
+from repro.core.condense import CondensedLayout, condense, expand, screen
+from repro.core.qp import NS, QPLayout, linearise_coo
+from repro.core.status import QPStatus
+from repro.io.config import SolverConfig, load_scenario
+from repro.sim.simulate import simulate
 from repro.solvers import make_backend
 from repro.solvers.daqp_backend import DAQPBackend
-from repro.solvers.status import QPStatus
 
 from .test_qp import PARAMS, WEIGHTS, H, J, M, N, lin_point, make_data
 

@@ -1,4 +1,4 @@
-"""Tests of repro.config: TOML -> validated Scenario (foundation issue; docs/scenarios.md scenarios).
+"""Tests of repro.io.config: TOML -> validated Scenario (foundation issue; docs/scenarios.md scenarios).
 
 Every bad input must raise :class:`ConfigError` naming the file, the key path and what was
 expected. Bad configs are written to ``tmp_path`` and extend the real ``configs/base.toml`` by
@@ -11,11 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from repro.config import Scenario, load_scenario, scenario_from_dict, scenario_paths
-from repro.errors import ConfigError
-
 from oracles import dump_toml
+
+from repro.errors import ConfigError
+from repro.io.config import Scenario, load_scenario, scenario_from_dict, scenario_paths
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"

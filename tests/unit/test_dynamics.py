@@ -1,15 +1,14 @@
-"""Tests of repro.dynamics: eq. (1) with ZYX rotation (docs/model.md#dynamics, A1) and its discretisations
+"""Tests of repro.core.dynamics: eq. (1) with ZYX rotation (docs/model.md#dynamics, A1) and its discretisations
 (docs/model.md#euler)."""
 
 import numpy as np
 import pytest
+from oracles import f_eq1, rot_zyx
 from scipy.integrate import solve_ivp
 
-from repro import dynamics
-from repro.dynamics import QuadrotorParams
+from repro.core import dynamics
+from repro.core.dynamics import QuadrotorParams
 from repro.errors import ConfigError, ShapeError
-
-from oracles import f_eq1, rot_zyx
 
 PARAMS = QuadrotorParams()
 

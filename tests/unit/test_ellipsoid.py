@@ -1,11 +1,11 @@
-"""Tests of repro.ellipsoid: error ball (docs/model.md#prediction) and outer ellipsoid of B ⊕ C
+"""Tests of repro.core.ellipsoid: error ball (docs/model.md#prediction) and outer ellipsoid of B ⊕ C
 (docs/model.md#ellipsoid, E15)."""
 
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from repro import ellipsoid
+from repro.core import ellipsoid
 from repro.errors import ConfigError, ShapeError
 
 THETA = np.array([0.6, 0.6, 0.72])  # Table I

@@ -1,4 +1,4 @@
-"""Tests of repro.faults and their hooks in repro.simulate: each fault has the effect it names on a tiny case,
+"""Tests of repro.core.faults and their hooks in repro.sim.simulate: each fault has the effect it names on a tiny case,
 and with every fault off the loop is, bit for bit, the fault-free loop as it was before the hooks.
 
 Oracles: the plant step, reference model and formation law written from the paper's equations; the broadcast of fresh
@@ -14,16 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles import HEXAGON_OFFSETS, PAPER_GRAPHS, f_eq1
 from scipy.integrate import solve_ivp
 
-from repro import dynamics, faults, reference
-from repro.config import load_scenario, scenario_from_dict
+from repro.core import dynamics, faults, reference
+from repro.core.topology import Digraph
 from repro.errors import ConfigError
-from repro.simulate import Swarm, _measure, plant_params, simulate
+from repro.io.config import load_scenario, scenario_from_dict
+from repro.sim.simulate import Swarm, _measure, plant_params, simulate
 from repro.solvers.osqp_backend import make_backend
-from repro.topology import Digraph
-
-from oracles import HEXAGON_OFFSETS, PAPER_GRAPHS, f_eq1
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "configs" / "hexagon_short.toml"

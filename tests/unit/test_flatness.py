@@ -1,15 +1,14 @@
-"""Tests of repro.flatness: reference angles and thrust by differential flatness (docs/model.md#flatness, A4)."""
+"""Tests of repro.core.flatness: reference angles and thrust by differential flatness (docs/model.md#flatness, A4)."""
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from repro import dynamics, flatness
-from repro.dynamics import QuadrotorParams
-from repro.errors import ConfigError, ShapeError
-
 from oracles import acceleration_eq1b
+
+from repro.core import dynamics, flatness
+from repro.core.dynamics import QuadrotorParams
+from repro.errors import ConfigError, ShapeError
 
 PARAMS = QuadrotorParams()
 E3 = np.array([0.0, 0.0, 1.0])

@@ -5,7 +5,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from repro.fly.attitude import euler_from_quaternion, quaternion_from_euler
-from repro.replay import euler_zyx_to_quaternion, quaternion_to_euler_zyx
+from repro.replays.pipeline import euler_zyx_to_quaternion, quaternion_to_euler_zyx
 
 angle = st.floats(-3.1, 3.1)
 

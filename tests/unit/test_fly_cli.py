@@ -37,9 +37,9 @@ def test_emulated_flight_from_the_cli(tmp_path, capsys):
 
 
 def test_check_signs_reads_back_every_axis(capsys):
-    from repro.config import load_scenario
     from repro.fly.flight import FlightOptions
     from repro.fly.signs import check_signs
+    from repro.io.config import load_scenario
 
     lines = check_signs(load_scenario(TRIANGLE), FlightOptions(), hold_s=0.15)
     assert len(lines) == 9 and all("(agrees)" in ln for ln in lines), lines

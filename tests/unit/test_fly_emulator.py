@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("cflib")
 
-from repro.dynamics import QuadrotorParams  # noqa: E402
+from repro.core.dynamics import QuadrotorParams  # noqa: E402
 from repro.fly import emulator  # noqa: E402
 from repro.fly.link import LinkError, SwarmLink  # noqa: E402
 from repro.fly.setpoint import Limits, Setpoint, ThrustMap, to_setpoint  # noqa: E402

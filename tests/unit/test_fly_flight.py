@@ -10,16 +10,16 @@ import pytest
 
 pytest.importorskip("cflib")
 
-from repro import analysis  # noqa: E402
-from repro.config import load_scenario  # noqa: E402
+from repro.core import analysis  # noqa: E402
 from repro.fly import emulator  # noqa: E402
 from repro.fly.clock import VirtualClock  # noqa: E402
 from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
 from repro.fly.plant import TakeoffRefused  # noqa: E402
 from repro.fly.poses import PoseFaults, ReplaySource  # noqa: E402
 from repro.fly.supervisor import SafetyLimits  # noqa: E402
-from repro.replay import replay as replay_log  # noqa: E402
-from repro.vicon import read_vicon, write_vicon  # noqa: E402
+from repro.io.config import load_scenario  # noqa: E402
+from repro.io.vicon import read_vicon, write_vicon  # noqa: E402
+from repro.replays.pipeline import replay as replay_log  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 TRIANGLE = ROOT / "configs/fly/triangle.toml"

@@ -24,9 +24,9 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from repro import config
 from repro.cli import main
-from repro.verdict import BOX_TOL_M, verdict
+from repro.core.verdict import BOX_TOL_M, verdict
+from repro.io import config
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "configs" / "hexagon_short.toml"

@@ -1,4 +1,4 @@
-"""Tests of repro.generators: spacing of start positions, free gaps of cylinder fields, formation shapes
+"""Tests of repro.experiments.generators: spacing of start positions, free gaps of cylinder fields, formation shapes
 and graphs (spanning tree, Theorem 3.1), refusal of graphs the theorem does not cover, whole scenarios.
 
 Oracles: pairwise distances by explicit loops, networkx reachability for spanning trees, in-degrees
@@ -20,13 +20,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from repro import generators as gen
-from repro.cli import main as cli_main
-from repro.config import load_scenario, scenario_from_dict
-from repro.errors import ConfigError, GraphError
-
 from oracles import dump_toml
+
+from repro.cli import main as cli_main
+from repro.errors import ConfigError, GraphError
+from repro.experiments import generators as gen
+from repro.io.config import load_scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 HEXAGON = ROOT / "configs" / "scenarios" / "hexagon.toml"

@@ -5,12 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from repro import identification as idn
 from repro.cli import main
-from repro.config import load_scenario, read_toml
-from repro.dynamics import QuadrotorParams
+from repro.core import identification as idn
+from repro.core.dynamics import QuadrotorParams
+from repro.core.plant import ModelPlant
 from repro.errors import DataFormatError
-from repro.plant import ModelPlant
+from repro.io.config import load_scenario, read_toml
 
 H = 0.01
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from repro.qp import NU, QPLayout, QPWeights, input_rate_hessian, input_rate_linear
+from repro.core.qp import NU, QPLayout, QPWeights, input_rate_hessian, input_rate_linear
 
 N = 6
 
@@ -39,7 +39,7 @@ def test_layout_adds_the_term_and_zero_weight_leaves_eq_18():
 
 
 def test_condensed_layout_carries_the_rate_term():
-    from repro.condense import CondensedLayout
+    from repro.core.condense import CondensedLayout
 
     du = np.array([20.0, 1000.0, 1000.0, 50.0])
     assert CondensedLayout(QPLayout(N, 2, 3, _weights(None))).pu_extra is None

@@ -3,7 +3,7 @@
 Classes tested (each through ``repro.cli.main`` in-process, as a user would meet it):
 
 - paths derived from data (manifest run names and figure stems, sweep keys) never leave the
-  folders the user named (:func:`repro.paths.contained`);
+  folders the user named (:func:`repro.io.paths.contained`);
 - ``--out`` that is a file, ``/dev/null``, or cannot be created, in simulate, replay, sweep,
   export-vicon and figures;
 - config files that are missing, a directory, a device, not UTF-8, not TOML (path named once),
@@ -20,9 +20,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from repro import cli, sweep, vicon
+from repro import cli
 from repro.errors import ConfigError
-from repro.paths import contained
+from repro.experiments import sweep
+from repro.io import vicon
+from repro.io.paths import contained
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "configs" / "hexagon_short.toml"
@@ -170,7 +172,7 @@ def test_extends_chain_of_1200_files_is_one_line(tmp_path, capsys):
 
 
 def test_a_short_extends_chain_still_works(tmp_path):
-    from repro.config import load_scenario
+    from repro.io.config import load_scenario
 
     (tmp_path / "a.toml").write_text('extends = "b.toml"\n[nmpc]\nhorizon = 7\n')
     (tmp_path / "b.toml").write_text(f'extends = "{SHORT}"\n[nmpc]\nhorizon = 9\n[law]\ngamma = 1.5\n')

@@ -1,52 +1,69 @@
-"""The numerical core imports only numpy, scipy, the standard library and other core modules.
+"""The package layering of ``repro/``, checked on package paths.
 
-Checked two ways: statically, on the import statements of each core module's source (found by
-module path through ``importlib.util.find_spec``, never executed), and dynamically, in a fresh
-interpreter that imports the whole core and then lists which edge packages got loaded.
+The sub-packages form layers, lowest first; a module may import (at import time or deferred into a function) only
+its own package or a lower one, so that no import runs back up and there are no cycles between packages. The
+numerical core additionally imports nothing but numpy, scipy and the standard library. Checked statically on the
+import statements of every module's source (found by file path, never executed) and, for the core, dynamically in a
+fresh interpreter. Imports under ``if TYPE_CHECKING:`` are annotations only and never run, so they are exempt.
 """
 
 from __future__ import annotations
 
 import ast
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-CORE = ("repro.dynamics", "repro.flatness", "repro.ellipsoid", "repro.topology", "repro.reference", "repro.theory",
-        "repro.qp", "repro.condense", "repro.sqp", "repro.rti", "repro.agent", "repro.faults", "repro.plant",
-        "repro.simulate", "repro.metrics", "repro.analysis", "repro.preflight", "repro.verdict", "repro.wind",
-        "repro.attitude", "repro.identification")
-#: repro modules the core may use besides itself: the exception types, the validated scenario dataclasses
-#: (config reads TOML with the standard library only, checking its input files with repro.paths, which is
-#: standard library only too) and the solver-independent status enum
-CORE_MAY_USE = {"repro", "repro.errors", "repro.config", "repro.paths", "repro.solvers", "repro.solvers.status"}
-THIRD_PARTY_ALLOWED = {"numpy", "scipy"}
-EDGE_ONLY = ("matplotlib", "pandas", "osqp", "clarabel", "daqp", "threadpoolctl", "control", "casadi", "tqdm", "rotorpy")
-#: deferred imports inside a function, each with its reason; any other one fails the test
+import repro
+
+ROOT = Path(repro.__file__).resolve().parent
+#: the layers, lowest first: errors (the exception types everyone raises), the numerical core, the QP solver backends,
+#: the closed loop, files, motion-capture replay, plotting (drawing from data handed in), experiments and paper
+#: checks, flying real vehicles, benchmarks, and the command line on top
+LAYERS = ("errors", "core", "solvers", "sim", "io", "replays", "plotting", "experiments", "fly", "benchmarks", "cli")
+THIRD_PARTY_IN_CORE = {"numpy", "scipy"}
+#: deferred imports that run up a layer or leave the core's third-party set, each with its reason; any other fails
 DEFERRED_ALLOWED = {
-    ("repro.simulate", "repro.solvers"): "the default backend factory of simulate() (it picks s.solver.backend), "
-                                         "loaded when used",
-    ("repro.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
-    ("repro.simulate", "repro.rotorpy_plant"): "the optional third-party plant ([vehicle] extra), built only when "
-                                               "plant.kind = 'rotorpy'",
+    ("repro.core.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
 }
+SOLVER_PACKAGES = {"osqp", "daqp", "clarabel"}
+#: modules outside plotting/ that still import matplotlib; the list may only shrink
+MATPLOTLIB_OUTSIDE_PLOTTING = {"repro.benchmarks.suite", "repro.experiments.scale", "repro.experiments.sweep",
+                               "repro.cli.figures"}
 
 
-def _source(module: str) -> str:
-    spec = importlib.util.find_spec(module)
-    assert spec is not None and spec.origin is not None, module
-    return Path(spec.origin).read_text(encoding="utf-8")
+def _modules() -> dict[str, Path]:
+    """Every module of the package by dotted name (``repro.core.dynamics`` -> its file)."""
+    out = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(("repro", *parts))] = path
+    return out
+
+
+MODULES = _modules()
+CORE = sorted(m for m in MODULES if m.startswith("repro.core"))
+
+
+def _layer(module: str) -> str | None:
+    """The layer of a repro module (``repro.core.qp`` -> ``core``), None for the package root."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
 
 
 def _imports(module: str) -> list[tuple[str, bool]]:
-    return _imports_in(_source(module))
+    return _imports_in(MODULES[module].read_text(encoding="utf-8"))
 
 
 def _imports_in(text: str) -> list[tuple[str, bool]]:
-    """``(imported module, deferred)`` for every import statement; ``from repro import x`` names repro.x."""
+    """``(imported module, deferred)`` for every import statement that can run; ``from repro import x`` names repro.x.
+
+    Imports under a top-level ``if TYPE_CHECKING:`` are left out: they are annotations for type checkers only.
+    """
     tree = ast.parse(text)
     top = set(map(id, tree.body))
     found = []
@@ -60,7 +77,9 @@ def _imports_in(text: str) -> list[tuple[str, bool]]:
                 names = [node.module]
         else:
             continue
-        deferred = id(node) not in top and not _in_type_checking(tree, node)
+        if _in_type_checking(tree, node):
+            continue
+        deferred = id(node) not in top
         found += [(name, deferred) for name in names]
     return found
 
@@ -74,45 +93,67 @@ def _in_type_checking(tree: ast.Module, node: ast.AST) -> bool:
     return False
 
 
-def _allowed_at_import(name: str) -> bool:
+def _allowed_in_core(name: str) -> bool:
     root = name.split(".")[0]
     if root == "repro":
-        return name in CORE or name in CORE_MAY_USE
-    return root in THIRD_PARTY_ALLOWED or root in sys.stdlib_module_names or root == "__future__"
+        return name == "repro" or name == "repro.errors" or name.startswith("repro.core")
+    return root in THIRD_PARTY_IN_CORE or root in sys.stdlib_module_names or root == "__future__"
+
+
+def _repro_names(module: str):
+    return [(name, deferred) for name, deferred in _imports(module) if name.split(".")[0] == "repro"]
+
+
+def test_every_module_belongs_to_a_layer():
+    stray = [m for m in MODULES if m != "repro" and _layer(m) not in LAYERS]
+    assert stray == [], f"modules outside the layers {LAYERS}: {stray}"
+
+
+@pytest.mark.parametrize("module", [m for m in MODULES if m != "repro"])
+def test_imports_go_only_to_the_same_or_a_lower_layer(module):
+    mine = LAYERS.index(_layer(module))
+    up = [name for name, _ in _repro_names(module)
+          if _layer(name) is not None and _layer(name) in LAYERS and LAYERS.index(_layer(name)) > mine]
+    assert up == [], f"{module} ({_layer(module)}) imports a higher layer: {up}"
 
 
 @pytest.mark.parametrize("module", CORE)
 def test_core_module_imports_only_numerics_and_core(module):
-    bad = [name for name, deferred in _imports(module) if not deferred and not _allowed_at_import(name)]
-    assert bad == [], f"{module} imports {bad} at import time"
+    bad = [name for name, deferred in _imports(module) if not _allowed_in_core(name)
+           and not (deferred and (module, name.split(".")[0]) in DEFERRED_ALLOWED)]
+    assert bad == [], f"{module} imports {bad}"
 
 
-@pytest.mark.parametrize("module", CORE)
-def test_deferred_imports_of_the_core_are_the_listed_ones(module):
-    deferred = {name for name, d in _imports(module) if d and not _allowed_at_import(name)}
-    assert deferred <= {dep for mod, dep in DEFERRED_ALLOWED if mod == module}
+def test_only_the_solver_backends_import_a_qp_solver():
+    found = [(m, name) for m in MODULES for name, _ in _imports(m)
+             if name.split(".")[0] in SOLVER_PACKAGES and _layer(m) != "solvers"]
+    assert found == []
 
 
-def test_the_modules_the_core_may_use_import_nothing_outside_it():
-    # config, errors and solvers.status are imported by the core, so they obey the same rule
-    for module in sorted(CORE_MAY_USE - {"repro"}):
-        bad = [name for name, deferred in _imports(module) if not deferred and not _allowed_at_import(name)]
-        assert bad == [], f"{module} imports {bad}"
+def test_matplotlib_only_in_plotting():
+    found = {m for m in MODULES for name, _ in _imports(m)
+             if name.split(".")[0] == "matplotlib" and _layer(m) != "plotting"}
+    assert found <= MATPLOTLIB_OUTSIDE_PLOTTING, f"new matplotlib imports outside plotting/: {found - MATPLOTLIB_OUTSIDE_PLOTTING}"
 
 
 def test_the_import_scan_sees_a_forbidden_import():
-    # the scanner itself can fail: pandas and plotting at import time, osqp deferred into a function
-    text = "import numpy as np\nimport pandas as pd\nfrom repro import plotting\n\ndef f():\n    import osqp\n"
+    # the scanner itself can fail: pandas and plotting at import time, osqp deferred into a function, and a
+    # TYPE_CHECKING import that must not count
+    text = ("from typing import TYPE_CHECKING\nimport numpy as np\nimport pandas as pd\nfrom repro import plotting\n"
+            "if TYPE_CHECKING:\n    from repro.io import config\n\ndef f():\n    import osqp\n")
     names = _imports_in(text)
     assert ("pandas", False) in names and ("repro.plotting", False) in names and ("osqp", True) in names
-    assert not _allowed_at_import("pandas") and not _allowed_at_import("repro.plotting")
-    assert _allowed_at_import("numpy") and _allowed_at_import("repro.dynamics")
+    assert all(not n.startswith("repro.io") for n, _ in names)
+    assert not _allowed_in_core("pandas") and not _allowed_in_core("repro.plotting")
+    assert _allowed_in_core("numpy") and _allowed_in_core("repro.core.dynamics")
+    assert _layer("repro.sim.simulate") == "sim" and LAYERS.index("io") > LAYERS.index("core")
 
 
 def test_core_is_free_of_io_and_solver_imports_when_run():
     # a fresh interpreter: other tests have long imported matplotlib into this one
-    code = (f"import sys; import {', '.join(CORE)};"
-            f"print(sorted(m for m in {EDGE_ONLY!r} if m in sys.modules))")
+    edge = ("matplotlib", "pandas", "osqp", "clarabel", "daqp", "threadpoolctl", "control", "casadi", "tqdm",
+            "rotorpy", "repro.io", "repro.solvers", "repro.sim", "repro.plotting")
+    code = f"import sys; import {', '.join(CORE)}; print(sorted(m for m in {edge!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

@@ -1,9 +1,9 @@
-"""Tests of repro.metrics on hand-computed cases (docs/model.md#metrics)."""
+"""Tests of repro.core.metrics on hand-computed cases (docs/model.md#metrics)."""
 
 import numpy as np
 import pytest
 
-from repro import metrics
+from repro.core import metrics
 from repro.errors import ShapeError
 
 THETA = np.array([0.6, 0.6, 0.72])

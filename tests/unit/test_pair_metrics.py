@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from repro import metrics
+from repro.core import metrics
 
 THETA = np.array([0.6, 0.6, 0.72])
 
@@ -93,8 +93,8 @@ def test_colliding_obstacles_lists_each_uav_cylinder_pair_once():
 @given(n=st.integers(1, 9), seed=st.integers(0, 2**31 - 1))
 def test_swarm_neighbour_lists_from_edges_equal_the_adjacency_rows(n, seed):
     """Each UAV's N_i and a_ij, built from the edge list without an (n, n) array, as row i of the adjacency."""
-    from repro.simulate import _neighbour_lists
-    from repro.topology import Digraph
+    from repro.core.topology import Digraph
+    from repro.sim.simulate import _neighbour_lists
 
     rng = np.random.default_rng(seed)
     edges = [(a, b) for a in range(1, n + 1) for b in range(1, n + 1) if a != b and rng.random() < 0.4]

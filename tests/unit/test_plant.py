@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from repro import dynamics
-from repro.config import load_scenario
-from repro.plant import ModelPlant, Plant
-from repro.simulate import make_plant, plant_params, simulate
+from repro.core import dynamics
+from repro.core.plant import ModelPlant, Plant
+from repro.io.config import load_scenario
+from repro.sim.simulate import make_plant, plant_params, simulate
 from repro.solvers.osqp_backend import make_backend
 
 HEX = "configs/scenarios/hexagon.toml"

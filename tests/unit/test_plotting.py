@@ -19,15 +19,15 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from repro.analysis import RunMetrics, run_metrics  # noqa: E402
+from repro.cli import figures as cmd  # noqa: E402
 from repro.cli import main  # noqa: E402
-from repro.commands import figures as cmd  # noqa: E402
-from repro.config import load_scenario  # noqa: E402
+from repro.core.analysis import RunMetrics, run_metrics  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
+from repro.io.config import load_scenario  # noqa: E402
+from repro.io.results import save_run  # noqa: E402
 from repro.plotting import figures as F  # noqa: E402
 from repro.plotting import style  # noqa: E402
-from repro.results import save_run  # noqa: E402
-from repro.simulate import simulate  # noqa: E402
+from repro.sim.simulate import simulate  # noqa: E402
 from repro.solvers.osqp_backend import make_backend  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -312,7 +312,7 @@ def test_cli_needs_either_a_run_dir_or_all(tmp_path, capsys):
 
 def test_command_module_does_not_import_matplotlib():
     # repro.cli imports every command to build its parser: `repro check` must not pay for matplotlib
-    code = "import sys, repro.commands.figures; print('matplotlib' in sys.modules)"
+    code = "import sys, repro.cli.figures; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -352,3 +352,10 @@ def test_paper_trajectories_add_a_side_row_for_z_offsets(tiny):
     plot = F.paper_trajectories([(s3, res3, m)])
     assert len(plot.axes) == 2 and plot.axes[1].get_title(loc="left") == "side view"
     assert len(plot.artists["side_paths"]) == s.n_agents
+
+
+def test_every_manifest_kind_has_a_drawing_routine_and_no_more():
+    # the manifest (repro.io.manifest) validates kinds by name; the CLI holds the routines: the two must agree
+    from repro.io.manifest import FIGURE_KINDS
+
+    assert set(cmd.KINDS) == set(FIGURE_KINDS) and len(FIGURE_KINDS) == len(set(FIGURE_KINDS))

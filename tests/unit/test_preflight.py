@@ -15,10 +15,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from repro import preflight, theory
-from repro.config import load_scenario, scenario_from_dict
+from repro.core import preflight, theory
 from repro.errors import ConfigError
-from repro.simulate import simulate
+from repro.io.config import load_scenario, scenario_from_dict
+from repro.sim.simulate import simulate
 from repro.solvers.osqp_backend import make_backend
 
 SHORT = cli_runs.SHORT
@@ -218,7 +218,7 @@ def test_feasible_scenarios_pass_unchanged(hexagon):
 
 
 def test_a_generated_swarm_of_a_million_is_refused_before_generation(hexagon):
-    from repro import generators
+    from repro.experiments import generators
 
     with pytest.raises(ConfigError, match=r"run size: .* TiB of memory"):
         generators.random_scenario(hexagon, np.random.default_rng(0), n=10**6)

@@ -91,10 +91,10 @@ def test_every_public_name_resolves_and_is_listed():
 def test_simulate_and_replay_stay_functions_after_their_modules_are_imported():
     import importlib
 
-    importlib.import_module("repro.simulate")
-    importlib.import_module("repro.replay")
+    importlib.import_module("repro.sim.simulate")
+    importlib.import_module("repro.replays.pipeline")
     assert inspect.isfunction(repro.simulate) and inspect.isfunction(repro.replay)
-    assert repro.simulate.__module__ == "repro.simulate"
+    assert repro.simulate.__module__ == "repro.sim.simulate"
 
 
 @pytest.mark.parametrize("name,obj", list(_public_callables()), ids=[n for n, _ in _public_callables()])

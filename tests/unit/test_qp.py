@@ -1,4 +1,4 @@
-"""Tests of repro.qp (one agent's OCP, eq. 18, linearised into a sparse QP) and its OSQP solve.
+"""Tests of repro.core.qp (one agent's OCP, eq. 18, linearised into a sparse QP) and its OSQP solve.
 
 The constraint matrix is rebuilt here from the documented layout and the constraint formulas of
 docs/model.md#collision-check, docs/model.md#obstacles, docs/model.md#limits (dynamics by central differences, tangent
@@ -9,12 +9,12 @@ half-spaces are checked by sampling against the true non-convex sets.
 import numpy as np
 import pytest
 
-from repro import dynamics, ellipsoid
-from repro.config import NMPCConfig, SolverConfig
-from repro.dynamics import QuadrotorParams
-from repro.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
+from repro.core import dynamics, ellipsoid
+from repro.core.dynamics import QuadrotorParams
+from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
+from repro.core.status import QPStatus
+from repro.io.config import NMPCConfig, SolverConfig
 from repro.solvers.osqp_backend import make_backend
-from repro.solvers.status import QPStatus
 
 PARAMS = QuadrotorParams()
 H = 0.05

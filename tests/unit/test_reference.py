@@ -1,4 +1,4 @@
-"""Tests of repro.reference: formation law (E5), reference model (eq. 3) and horizon reference (docs/model.md#horizon).
+"""Tests of repro.core.reference: formation law (E5), reference model (eq. 3) and horizon reference (docs/model.md#horizon).
 
 Oracles: explicit double loops over (i, j) for the law, repeated single steps for the horizon,
 and the docs/model.md#law numbers for the corrected and printed laws.
@@ -6,18 +6,17 @@ and the docs/model.md#law numbers for the corrected and printed laws.
 
 import numpy as np
 import pytest
+from oracles import HEXAGON_EDGES, HEXAGON_OFFSETS
 
-from repro.errors import ConfigError, ShapeError
-from repro.reference import (
+from repro.core.reference import (
     formation_input,
     formation_input_local,
     horizon_reference,
     reference_step,
     simulate_reference_model,
 )
-from repro.topology import Digraph
-
-from oracles import HEXAGON_EDGES, HEXAGON_OFFSETS
+from repro.core.topology import Digraph
+from repro.errors import ConfigError, ShapeError
 
 LINE7 = np.column_stack([np.zeros(7), [4.5, 3.0, 1.5, 0.0, -1.5, -3.0, -4.5], np.full(7, 1.5)])
 V_STAR = np.array([1.0, 0.0, 0.0])

@@ -1,4 +1,4 @@
-"""Tests of repro.replay, `repro replay` and `repro export-vicon`: log -> CSVs, Savitzky-Golay
+"""Tests of repro.replays.pipeline, `repro replay` and `repro export-vicon`: log -> CSVs, Savitzky-Golay
 velocities, resampling with gaps, time alignment, attitude conversions, export -> read round trip,
 the open-loop controller replay against the run it was made from, config errors, and C19."""
 
@@ -16,15 +16,15 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from repro import results, vicon
 from repro.cli import main
-from repro.config import load_scenario
-from repro.dynamics import rotation_zyx
+from repro.core.dynamics import rotation_zyx
 from repro.errors import ConfigError
-from repro.simulate import Swarm, simulate
+from repro.io import results, vicon
+from repro.io.config import load_scenario
+from repro.sim.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import make_backend
 
-rp = importlib.import_module("repro.replay")  # the module (repro.replay is the public function)
+rp = importlib.import_module("repro.replays.pipeline")  # the module (repro.replays.pipeline is the public function)
 
 ROOT = Path(__file__).resolve().parents[2]
 HARDWARE = ROOT / "configs" / "scenarios" / "hardware.toml"
@@ -176,7 +176,7 @@ def test_euler_quaternion_conversions_match_the_dynamics_rotation():
     rng = np.random.default_rng(3)
     ang = np.column_stack([rng.uniform(-1.2, 1.2, 200), rng.uniform(-1.4, 1.4, 200), rng.uniform(-3, 3, 200)])
     q = rp.euler_zyx_to_quaternion(ang)
-    # independent oracle: scipy's rotation of the quaternion against R = Rz Ry Rx of repro.dynamics
+    # independent oracle: scipy's rotation of the quaternion against R = Rz Ry Rx of repro.core.dynamics
     r_scipy = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
     np.testing.assert_allclose(r_scipy, rotation_zyx(ang[:, 0], ang[:, 1], ang[:, 2]), atol=1e-12)
     np.testing.assert_allclose(rp.quaternion_to_euler_zyx(q), ang, atol=1e-9)  # |theta| < pi/2: unique
@@ -356,13 +356,13 @@ def test_cli_replay_with_config_writes_metrics_controller_and_summary(run, tmp_p
 
 
 def test_c19_holds_on_the_shipped_simulated_log():
-    import repro.claims_replay  # noqa: F401  (registers C19)
-    from repro.claims import ClaimContext, evaluate
+    import repro.experiments.claims_replay  # noqa: F401  (registers C19)
+    from repro.experiments.claims import ClaimContext, evaluate
 
     assert SHIPPED_LOG.is_file() and SHIPPED_LOG.stat().st_size < 2_000_000
     ctx = ClaimContext(config_root=ROOT / "configs", claims_path=ROOT / "paper_check" / "claims.toml")
     (r,) = evaluate(["C19"], ctx)
-    c = repro.claims_replay.hardware_replay(ctx).summary["c19"]
+    c = repro.experiments.claims_replay.hardware_replay(ctx).summary["c19"]
     assert r.holds is True and "simulated" in r.code_gives
     assert c["eps_f_per_edge_m"] < rp.C19_EPS_F_PER_EDGE_M and c["max_eps_v_mps"] < rp.C19_EPS_V_MPS
     assert c["min_dim_m"] > 0 and c["box_excursion_m"] == 0.0

@@ -1,4 +1,4 @@
-"""Tests of repro.results: run directories (run.npz + meta.json), provenance, no pickle, atomic writes."""
+"""Tests of repro.io.results: run directories (run.npz + meta.json), provenance, no pickle, atomic writes."""
 
 import dataclasses
 import json
@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from repro import results
-from repro.analysis import summarize
-from repro.config import load_scenario
+from repro.core.analysis import summarize
 from repro.errors import DataFormatError
-from repro.results import META_FILE, RUN_FILE, is_complete, load_run, read_meta, save_run
-from repro.simulate import SimResult, simulate
+from repro.io import results
+from repro.io.config import load_scenario
+from repro.io.results import META_FILE, RUN_FILE, is_complete, load_run, read_meta, save_run
+from repro.sim.simulate import SimResult, simulate
 from repro.solvers.osqp_backend import make_backend
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,7 +88,7 @@ def test_meta_records_provenance(saved, scenario):
     assert meta["wall_time_s"] == 1.5 and meta["n_steps"] == 40
     assert meta["flag"] is True and meta["vec"] == [0, 1, 2]
     # the config in meta.json is plain data that rebuilds the same scenario
-    from repro.config import scenario_from_dict
+    from repro.io.config import scenario_from_dict
 
     assert scenario_from_dict(meta["config"]).digest() == scenario.digest()
 

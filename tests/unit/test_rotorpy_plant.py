@@ -8,15 +8,15 @@ import pytest
 
 pytest.importorskip("rotorpy")
 
-from repro import attitude  # noqa: E402
-from repro.config import load_scenario  # noqa: E402
+from repro.core import attitude  # noqa: E402
+from repro.core.faults import Gust  # noqa: E402
+from repro.core.plant import Plant  # noqa: E402
+from repro.core.wind import Wind  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
-from repro.faults import Gust  # noqa: E402
-from repro.plant import Plant  # noqa: E402
-from repro.rotorpy_plant import RotorPyPlant  # noqa: E402
-from repro.simulate import make_plant, simulate  # noqa: E402
+from repro.io.config import load_scenario  # noqa: E402
+from repro.sim.rotorpy_plant import RotorPyPlant  # noqa: E402
+from repro.sim.simulate import make_plant, simulate  # noqa: E402
 from repro.solvers.osqp_backend import make_backend  # noqa: E402
-from repro.wind import Wind  # noqa: E402
 
 G = 9.81
 

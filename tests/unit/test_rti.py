@@ -1,4 +1,4 @@
-"""Tests of repro.rti and repro.agent: the NMPC in closed loop (eq. 18, docs/model.md, C11, C13).
+"""Tests of repro.core.rti and repro.core.agent: the NMPC in closed loop (eq. 18, docs/model.md, C11, C13).
 
 Closed-loop cases are small purpose-built scenarios (1-3 UAVs, a few seconds) built on the shipped
 ``configs/base.toml``, so they use the paper's weights, bounds and margins. The full-SQP case is
@@ -13,18 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles import f_eq1
 from scipy.optimize import minimize
 
-from repro import agent, metrics
-from repro.config import NMPCConfig, SolverConfig, load_scenario, scenario_from_dict
-from repro.dynamics import QuadrotorParams
+from repro.core import agent, metrics
+from repro.core.dynamics import QuadrotorParams
+from repro.core.rti import ControllerInput, RTIController
+from repro.core.status import STATUS_CODES, QPStatus
 from repro.errors import SolverFailure
-from repro.rti import ControllerInput, RTIController
-from repro.simulate import Swarm, simulate
+from repro.io.config import NMPCConfig, SolverConfig, load_scenario, scenario_from_dict
+from repro.sim.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import QPSolution, make_backend
-from repro.solvers.status import STATUS_CODES, QPStatus
-
-from oracles import f_eq1
 
 ROOT = Path(__file__).resolve().parents[2]
 with (ROOT / "configs" / "base.toml").open("rb") as _fh:
@@ -130,7 +129,7 @@ def test_two_uavs_head_on_pass_each_other(head_on_runs, mode):
 
 def test_head_on_reference_alone_would_collide():
     """The ideal (reference-only) paths of the head-on case come closer than d_ij = 1."""
-    from repro.reference import simulate_reference_model
+    from repro.core.reference import simulate_reference_model
 
     s = head_on("first")
     ph = s.phases[0]

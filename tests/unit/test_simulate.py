@@ -1,4 +1,4 @@
-"""Tests of repro.simulate: the closed loop (docs/model.md#reference-model, docs/model.md#law, A2, A3; measurement and
+"""Tests of repro.sim.simulate: the closed loop (docs/model.md#reference-model, docs/model.md#law, A2, A3; measurement and
 plant hooks).
 
 One short hexagon_short run (2.5 s, 7 UAVs) is shared by the module; the hook tests use 15-step
@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from repro.config import load_scenario, scenario_from_dict
-from repro.simulate import SimResult, plant_params, simulate
-from repro.solvers.osqp_backend import make_backend
-
 from oracles import f_eq1
+
+from repro.io.config import load_scenario, scenario_from_dict
+from repro.sim.simulate import SimResult, plant_params, simulate
+from repro.solvers.osqp_backend import make_backend
 
 ROOT = Path(__file__).resolve().parents[2]
 STEPS = 50

@@ -1,4 +1,4 @@
-"""The merit function and line search of full SQP (repro.sqp), checked against repro.qp's own QP.
+"""The merit function and line search of full SQP (repro.core.sqp), checked against repro.core.qp's own QP.
 
 (1) At a dynamically consistent iterate the merit equals the QP's objective at that point with the
 slacks at their smallest feasible value: the QP's tangent rows are exact at their own point, so the
@@ -13,8 +13,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from repro import dynamics, sqp
-from repro.qp import NS, NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.core import dynamics, sqp
+from repro.core.qp import NX, QPData, QPLayout, QPWeights, linearise_coo
 from repro.solvers.osqp_backend import make_backend
 
 PARAMS = dynamics.QuadrotorParams()
@@ -76,7 +76,7 @@ def test_violations_match_hand_computation():
 def test_qp_step_is_a_descent_direction_of_the_merit():
     lay, data, x, u = _case(0.05)
     vals, q, lo, hi = linearise_coo(lay, data, x, u, PARAMS, H)
-    settings = dataclasses.replace(__import__("repro.config", fromlist=["SolverConfig"]).SolverConfig(),
+    settings = dataclasses.replace(__import__("repro.io.config", fromlist=["SolverConfig"]).SolverConfig(),
                                    eps_abs=1e-9, eps_rel=1e-9, max_iter=100000)
     be = make_backend(lay.P, lay.pattern(), settings)
     sol = be.solve(q[0], lo[0], hi[0], vals[0, lay.csc_perm])

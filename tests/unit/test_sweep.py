@@ -1,4 +1,4 @@
-"""Tests of repro.sweep and `repro sweep`: sweep files, expansion to keyed runs, resume after a killed worker,
+"""Tests of repro.experiments.sweep and `repro sweep`: sweep files, expansion to keyed runs, resume after a killed worker,
 Dask LocalCluster against the process pool, the summary table, figures and the fault report.
 
 Oracles: run counts by hand (products of axis lengths), the digests of the resolved scenarios, files on
@@ -18,9 +18,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from repro import results, sweep
+from repro.core.verdict import verdict
 from repro.errors import ConfigError
-from repro.verdict import verdict
+from repro.experiments import sweep
+from repro.io import results
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "configs" / "sweeps" / "smoke.toml"

@@ -1,4 +1,4 @@
-"""Tests of repro.theory: Xi and Psi (docs/model.md#xi), the docs/spectral.md#cases table, the exact eigenvalue map,
+"""Tests of repro.core.theory: Xi and Psi (docs/model.md#xi), the docs/spectral.md#cases table, the exact eigenvalue map,
 gamma_min
 (docs/spectral.md#converse), Xi^m -> 1 w^T (E11), the xi recursion (E7) and the python-control cross-check.
 
@@ -12,13 +12,12 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-
-from repro import theory
-from repro.errors import ConfigError, GraphError
-from repro.reference import formation_input, reference_step, simulate_reference_model
-from repro.topology import Digraph
-
 from oracles import paper_digraph
+
+from repro.core import theory
+from repro.core.reference import formation_input, reference_step, simulate_reference_model
+from repro.core.topology import Digraph
+from repro.errors import ConfigError, GraphError
 
 H = 0.05
 

@@ -1,4 +1,4 @@
-"""Tests of repro.topology: edge convention, matrices, validation, roots and SCCs (docs/model.md#graph).
+"""Tests of repro.core.topology: edge convention, matrices, validation, roots and SCCs (docs/model.md#graph).
 
 networkx is the independent oracle for reachability, roots and strongly connected components.
 """
@@ -6,17 +6,16 @@ networkx is the independent oracle for reachability, roots and strongly connecte
 import networkx as nx
 import numpy as np
 import pytest
+from oracles import HEXAGON_EDGES
 
-from repro.errors import GraphError, ShapeError
-from repro.topology import (
+from repro.core.topology import (
     Digraph,
     as_adjacency,
     parse_edges,
     source_components,
     strongly_connected_components,
 )
-
-from oracles import HEXAGON_EDGES
+from repro.errors import GraphError, ShapeError
 
 
 def _nx_graph(g: Digraph) -> nx.DiGraph:

@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
-from repro import claims
-from repro.commands import figures as cmd
+from repro.cli import figures as cmd
+from repro.experiments import claims
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 CLAIMS = CONFIGS.parent / "paper_check" / "claims.toml"

@@ -1,6 +1,6 @@
 """Run verdicts, blow-up aborts and exit codes of ``repro simulate`` (and the healthy-UAV metrics of fault runs).
 
-Every class is driven through the real loop: any :class:`repro.plant.Plant` that returns a bad state,
+Every class is driven through the real loop: any :class:`repro.core.plant.Plant` that returns a bad state,
 a gust of 1e6 m/s^2 on the model plant, QPs that cannot be solved, a box violation under --strict.
 """
 
@@ -11,13 +11,13 @@ import cli_runs
 import numpy as np
 import pytest
 
-from repro import analysis
-from repro.config import load_scenario
+from repro.core import analysis
+from repro.core.plant import ModelPlant
+from repro.core.verdict import BOX_TOL_M, EXIT_FAILED, EXIT_UNSAFE, verdict
 from repro.errors import PlantDiverged, ShapeError
-from repro.plant import ModelPlant
-from repro.simulate import FAR_OUTSIDE_MIN_M, blow_up, make_plant, simulate
+from repro.io.config import load_scenario
+from repro.sim.simulate import FAR_OUTSIDE_MIN_M, blow_up, make_plant, simulate
 from repro.solvers.osqp_backend import make_backend
-from repro.verdict import BOX_TOL_M, EXIT_FAILED, EXIT_UNSAFE, verdict
 
 SHORT = cli_runs.SHORT
 

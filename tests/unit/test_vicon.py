@@ -1,4 +1,4 @@
-"""Tests of repro.vicon: Vicon layouts and quirks, error messages, orientation conversions
+"""Tests of repro.io.vicon: Vicon layouts and quirks, error messages, orientation conversions
 (checked against scipy.spatial.transform as an independent oracle), gap filling, and the
 write -> read round trip."""
 
@@ -18,7 +18,7 @@ from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation, Slerp
 
 from repro.errors import ConfigError, DataFormatError, ShapeError
-from repro.vicon import (
+from repro.io.vicon import (
     FRAME_COLUMNS,
     GAP_COLUMNS,
     TRAJECTORY_CSV_COLUMNS,

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from repro.config import load_scenario
-from repro.dynamics import QuadrotorParams
-from repro.plant import ModelPlant
-from repro.simulate import make_plant
-from repro.wind import Wind
+from repro.core.dynamics import QuadrotorParams
+from repro.core.plant import ModelPlant
+from repro.core.wind import Wind
+from repro.io.config import load_scenario
+from repro.sim.simulate import make_plant
 
 HEX = "configs/scenarios/hexagon.toml"
 

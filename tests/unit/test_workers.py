@@ -1,4 +1,4 @@
-"""Killing only a sweep's main process leaves no worker and no resource tracker behind (repro.workers).
+"""Killing only a sweep's main process leaves no worker and no resource tracker behind (repro.experiments.workers).
 
 Oracle: the kernel's process table (/proc). The children of the sweep's main process are listed
 while its runs are in flight, the main process is SIGKILLed (no handler can run), and every child

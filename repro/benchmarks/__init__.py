@@ -1,0 +1,2 @@
+"""`repro bench` and `make bench`: timing, solver comparisons and profiles, measured side by side.
+"""

@@ -1,0 +1,177 @@
+"""NMPC benchmark cases (``repro bench nmpc``): fixed closed loops measured per UAV step.
+
+*single*: one UAV, Table I model, Euler plant = prediction model, flying a +x reference at 1 m/s
+past two cylinders (radius used directly as r_o) and two UAVs that really fly at constant velocity;
+r̂ = 0 and a reciprocal constraint at every horizon step; 30 warm-up steps, then 200 measured.
+*hexagon*: the 7-UAV hexagon scenario, 200 steps, batched and per-UAV paths.
+Every path runs with each QP backend (``solver.backend``: OSQP on the sparse QP, DAQP on the
+input-condensed one). :func:`run_probe` runs the external yardstick (``../shared/bench``) in the
+same benchmark run, so times can be reported as ratios to it.
+
+The functions return plain dicts of numbers; the CLI writes JSON and BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from repro.core import dynamics, metrics
+from repro.core.rti import ControllerInput, RTIController
+from repro.io.config import NMPCConfig, SolverConfig, load_scenario
+from repro.sim.simulate import simulate
+
+SINGLE = {
+    "x0": [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    "v_max": 2.0,
+    "p_min": [-2.0, -3.0, 0.3],
+    "p_max": [20.0, 3.0, 3.0],
+    "cylinders": [[3.0, 0.15, 0.5], [6.5, -0.20, 0.6]],  # (x, y, r_o)
+    "others_p0": [[0.0, -1.2, 1.0], [4.8, 3.84, 1.1]],
+    "others_v": [[1.0, 0.0, 0.0], [0.0, -0.8, 0.0]],
+    "warmup": 30,
+    "steps": 200,
+}
+
+
+def single_nmpc(**changes) -> NMPCConfig:
+    """The *single* case's NMPC settings: r̂ = 0 (M_r = 0), a reciprocal constraint at every stage, no
+    speed margin (the exact constraint of the comparison runs), plus ``changes``."""
+    return dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0, **changes)
+
+
+def _stage_cost(x, u, x_ref, u_ref, q, qu):
+    dx, du = x - x_ref, u - u_ref
+    return float(np.sum(dx * dx * q) + np.sum(du * du * qu))
+
+
+def run_single(solver: SolverConfig | None = None, nmpc: NMPCConfig | None = None, backend_factory=None,
+               params=None) -> dict:
+    """Closed loop of the *single* case; per-step wall time of the whole controller step."""
+    from repro.solvers import make_backend
+
+    c = SINGLE
+    solver = solver or SolverConfig()
+    nmpc = nmpc or single_nmpc()
+    params = params or dynamics.QuadrotorParams()
+    ctrl = RTIController(batch=1, params=params, nmpc=nmpc, solver=solver, p_min=c["p_min"], p_max=c["p_max"],
+                         v_max=c["v_max"], n_obstacles=len(c["cylinders"]), n_neighbours=len(c["others_p0"]),
+                         backend_factory=backend_factory or make_backend)
+    h, N = nmpc.h, nmpc.horizon
+    q, qu = np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float)
+    u_ref = np.array([params.g, 0.0, 0.0, 0.0])
+    x = np.asarray(c["x0"], float)
+    op0, ov = np.asarray(c["others_p0"], float), np.asarray(c["others_v"], float)
+    cyl = np.asarray(c["cylinders"], float)
+    total = c["warmup"] + c["steps"]
+    times, iters, costs, slack, fails, xs = [], [], [], [], [], [x.copy()]
+    for k in range(total):
+        t = k * h
+        x_ref = np.zeros((1, N + 1, 9))
+        x_ref[0, :, 0] = t + np.arange(N + 1) * h
+        x_ref[0, :, 2] = 1.0
+        x_ref[0, :, 3] = 1.0
+        inp = ControllerInput(x=x[None], x_ref=x_ref, u_ref=u_ref[None], obstacles=cyl[None],
+                              obstacle_used=np.ones((1, len(cyl)), bool), others_p=(op0 + t * ov)[None],
+                              others_v=ov[None], others_used=np.ones((1, len(op0)), bool))
+        t0 = time.perf_counter()
+        out = ctrl.step(inp)
+        wall = time.perf_counter() - t0
+        u = out.u[0]
+        if k >= c["warmup"]:
+            times.append(wall)
+            iters.append(int(out.stats.iterations[0]))
+            costs.append(_stage_cost(x, u, x_ref[0, 0], u_ref, q, qu))
+            slack.append(float(out.stats.max_slack[0]))
+            fails.append(bool(out.stats.failed[0]))
+        x = dynamics.euler_step(x, u, h, params)
+        xs.append(x.copy())
+    xs = np.asarray(xs)
+    p = xs[:, None, :3]
+    others = (op0[None] + np.arange(total + 1)[:, None, None] * h * ov[None])  # (T, 2, 3)
+    dij = np.linalg.norm((p - others) / np.asarray(nmpc.theta), axis=-1).min()
+    clearance = (np.linalg.norm(p[:, :, :2] - cyl[None, :, :2], axis=-1) - cyl[None, :, 2]).min()
+    return _timing_summary(times, iters) | {
+        "cost": float(np.sum(costs)),
+        "failed_solves": int(np.sum(fails)),
+        "max_slack": float(np.max(slack)),
+        "min_clearance_m": float(clearance),
+        "min_dij": float(dij),
+        "max_speed": float(np.linalg.norm(xs[:, 3:6], axis=1).max()),
+    }
+
+
+def _timing_summary(times, iters) -> dict:
+    t = 1e3 * np.asarray(times)
+    return {
+        "median_ms": float(np.median(t)),
+        "p95_ms": float(np.percentile(t, 95)),
+        "max_ms": float(np.max(t)),
+        "median_iterations": float(np.median(iters)),
+        "p95_iterations": float(np.percentile(iters, 95)),
+        "max_iterations": int(np.max(iters)),
+        "samples": int(len(t)),
+    }
+
+
+#: where the yardstick probe lives, relative to the repository root (not part of the repository)
+PROBE = Path("..") / "shared" / "bench" / "osqp_rti_probe.py"
+
+
+def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
+    """Run the yardstick probe (a plain one-UAV OSQP RTI, eps 1e-4) once; its per-step timing.
+
+    Returns ``{"median_ms": ..., "p95_ms": ...}``, or ``{"note": ...}`` when the probe is absent or
+    fails (the benchmark then reports absolute times only). The probe is run as a separate Python
+    process of this benchmark run, on the same interpreter, and its JSON read back (data only).
+    """
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    script = (Path(root) / PROBE).resolve()
+    if not script.is_file():
+        return {"note": f"yardstick probe not found at {script}: ratios to it skipped"}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "probe.json"
+        try:
+            subprocess.run([sys.executable, str(script), "--configs", "eps1e-4", "--json", str(out)], check=True,
+                           capture_output=True, timeout=timeout_s, cwd=script.parent)
+            res = json.loads(out.read_text())["results"][0]["per_step_total"]
+        except (OSError, ValueError, KeyError, IndexError, subprocess.SubprocessError) as exc:
+            return {"note": f"yardstick probe {script} failed ({type(exc).__name__}): ratios to it skipped"}
+    return {"median_ms": float(res["median_ms"]), "p95_ms": float(res["p95_ms"]), "script": str(PROBE)}
+
+
+def with_backend(solver: SolverConfig | None, backend: str) -> SolverConfig:
+    """``solver`` (default settings if None) with ``backend`` as its QP backend."""
+    return dataclasses.replace(solver or SolverConfig(), backend=backend)
+
+
+def run_hexagon(batched: bool, config: str = "configs/scenarios/hexagon.toml", steps: int = 200,
+                overrides=None) -> dict:
+    """The hexagon scenario for ``steps`` steps; per-UAV step time = controller wall time / n."""
+    from repro.solvers import make_backend
+
+    s = load_scenario(config, overrides=overrides)
+    res = simulate(s, make_backend, steps=steps, batched=batched)
+    p = res.x[..., :3]
+    theta = np.asarray(s.nmpc.theta, float)
+    obs = s.obstacles_array()
+    q, qu = np.asarray(s.nmpc.q_diag, float), np.asarray(s.nmpc.qu_diag, float)
+    # closed-loop cost against the reference model's own states (the NMPC's tracking target)
+    dz = np.concatenate([p[:-1] - res.z[:-1], res.x[:-1, :, 3:6] - res.z_v[:-1]], axis=-1)
+    cost = float(np.sum(dz * dz * q[:6]) + np.sum((res.u[..., 0] - s.model.g) ** 2 * qu[0]))
+    out = _timing_summary(res.step_time_s.ravel(), res.iterations.ravel())
+    return out | {
+        "cost": cost,
+        "failed_solves": int(res.failed.sum()),
+        "max_slack": float(res.max_slack.max()),
+        "min_clearance_m": float(metrics.min_obstacle_distance(p, obs, s.scenario.r_uav).min()) if obs.size else None,
+        "min_dij": float(metrics.min_pair_distance(p, theta).min()),
+        "n_agents": s.n_agents,
+    }

@@ -1,0 +1,247 @@
+"""``repro bench nmpc|scale|all``: measured benchmarks, written as JSON and as BENCHMARKS.md.
+
+Every number is measured in the same process run, side by side; medians and ratios are reported,
+never asserted. ``make bench`` runs ``repro bench all``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import os
+import platform
+from pathlib import Path
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
+    p.add_argument("which", choices=["nmpc", "scale", "fly", "all", "render"],
+                   help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
+    p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
+    p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
+    p.add_argument("--figures", default="figures", help="directory for benchmark plots")
+    p.add_argument("--quick", action="store_true", help="fewer steps (smoke test of the benchmark itself)")
+    p.set_defaults(func=run)
+
+
+def machine() -> dict:
+    from repro.io.results import git_revision, versions
+
+    try:
+        cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                    if ln.startswith("model name")), platform.processor())
+    except OSError:
+        cpu = platform.processor()
+    return {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "cpu": cpu,
+            "cores": os.cpu_count(), "git_revision": git_revision(), "versions": versions()}
+
+
+def nmpc_benchmark(quick: bool = False) -> dict:
+    """Every NMPC path with every QP backend, and the yardstick probe, in one run.
+
+    Layout: ``case -> path -> metrics``; the paths of the DAQP backend carry a ``_daqp`` suffix
+    (``per_uav_daqp``, ``batched_daqp``) beside OSQP's. ``probe`` holds the yardstick's median.
+    """
+    from repro.benchmarks import nmpc as bench
+    from repro.io.config import SolverConfig
+
+    single_nmpc = bench.single_nmpc()
+    daqp = bench.with_backend(None, "daqp")
+    sqp = dataclasses.replace(SolverConfig(), mode="sqp")
+    out = {"probe": bench.run_probe(), "single": {}, "hexagon": {}}
+    out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
+    out["single"]["per_uav_daqp"] = bench.run_single(solver=daqp, nmpc=single_nmpc)
+    out["single"]["full_sqp"] = bench.run_single(solver=sqp, nmpc=single_nmpc)
+    out["single"]["full_sqp_daqp"] = bench.run_single(solver=bench.with_backend(sqp, "daqp"), nmpc=single_nmpc)
+    steps = 40 if quick else 200
+    for backend, sfx in (("osqp", ""), ("daqp", "_daqp")):
+        over = {"solver.backend": backend}
+        out["hexagon"]["batched" + sfx] = bench.run_hexagon(True, steps=steps, overrides=over)
+        out["hexagon"]["per_uav" + sfx] = bench.run_hexagon(False, steps=steps, overrides=over)
+        out["hexagon"]["full_sqp" + sfx] = bench.run_hexagon(True, steps=steps,
+                                                             overrides=over | {"solver.mode": "sqp"})
+    probe_ms = out["probe"].get("median_ms")
+    if probe_ms:
+        for case in ("single", "hexagon"):
+            for r in out[case].values():
+                r["ratio_to_probe"] = float(r["median_ms"] / probe_ms)
+    out["targets"] = nmpc_targets(out)
+    return out
+
+
+#: (case, path, max ratio of the median to the probe, max p95 / median): the fast path and the OSQP default
+NMPC_TARGETS = (("single", "per_uav_daqp", 0.35, 2.0), ("hexagon", "batched_daqp", 0.25, None),
+                ("single", "per_uav", 1.0, 3.0), ("hexagon", "batched", 0.5, 3.0))
+#: the exact RTI's closed-loop cost on *single* and the accepted relative deviation
+SINGLE_EXACT_COST, COST_REL_TOL, VIOLATION_TOL_M = 8774.8, 1e-3, 1e-6
+
+
+def nmpc_targets(out: dict) -> list[dict]:
+    """The speed and accuracy targets against one run's numbers: measured, goal, met, and by how much."""
+    rows = []
+    probe_ms = out.get("probe", {}).get("median_ms")
+    for case, path, ratio, p95 in NMPC_TARGETS:
+        r = out.get(case, {}).get(path)
+        if r is None:
+            continue
+        if probe_ms:
+            x = r["median_ms"] / probe_ms
+            rows.append({"what": f"{case} {path}: median per UAV-step / probe", "value": x, "goal": f"<= {ratio}",
+                         "met": bool(x <= ratio),
+                         "by": f"{x:.2f}x" + ("" if x <= ratio else f" ({x / ratio:.1f}x over)")})
+        if p95:
+            x = r["p95_ms"] / r["median_ms"]
+            rows.append({"what": f"{case} {path}: p95 / median", "value": x, "goal": f"<= {p95}",
+                         "met": bool(x <= p95), "by": f"{x:.1f}" + ("" if x <= p95 else f" ({x / p95:.1f}x over)")})
+    for path in ("per_uav", "per_uav_daqp"):
+        r = out.get("single", {}).get(path)
+        if r is None:
+            continue
+        d = r["cost"] / SINGLE_EXACT_COST - 1.0
+        rows.append({"what": f"single {path}: closed-loop cost vs the exact RTI ({SINGLE_EXACT_COST})", "value": d,
+                     "goal": f"within {100 * COST_REL_TOL:.1f} %", "met": bool(abs(d) <= COST_REL_TOL),
+                     "by": f"{100 * d:+.4f} %"})
+        v = max(-r["min_clearance_m"], 0.0)
+        rows.append({"what": f"single {path}: cylinder constraint violation [m]", "value": v,
+                     "goal": f"<= {VIOLATION_TOL_M:g}", "met": bool(v <= VIOLATION_TOL_M), "by": f"{v:.1e}"})
+    return rows
+
+
+def _fmt(v, nd=3):
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def render_markdown(result: dict) -> str:
+    m = result["machine"]
+    lines = ["# Benchmarks", "",
+             "Generated by `make bench` (`repro bench all --json benchmarks.json --markdown BENCHMARKS.md`); "
+             "do not edit by hand.", "",
+             f"- date: {m['date']}", f"- machine: {m['cpu']}, {m['cores']} cores",
+             f"- git revision: `{m['git_revision']}`",
+             "- versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items() if k != "platform"), ""]
+    if "nmpc" in result:
+        nm = result["nmpc"]
+        probe = nm.get("probe", {})
+        lines += ["## NMPC per-UAV step (`repro bench nmpc`)", "",
+                  "Wall time of the whole controller step per UAV (linearisation, condensing for DAQP, QP update, "
+                  "solve, fallback), medians and p95 over the measured steps of one run. Paths ending in `_daqp` "
+                  "use `solver.backend = \"daqp\"` (the input-condensed QP by DAQP), the others OSQP.", ""]
+        if probe.get("median_ms"):
+            lines += [f"Yardstick probe (`{probe['script']}`, run in this benchmark run): median "
+                      f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms. `× probe` is the "
+                      "path's median over the probe's.", ""]
+        elif probe.get("note"):
+            lines += [f"Note: {probe['note']}.", ""]
+        lines += ["| case | path | median ms | × probe | p95 ms | p95/median | max ms | median it | cost | failed | "
+                  "max slack | min clearance m | min d_ij |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for case in ("single", "hexagon"):
+            for path, r in nm.get(case, {}).items():
+                ratio = r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None
+                lines.append(f"| {case} | {path} | {_fmt(r['median_ms'])} | {_fmt(ratio, 2)} | "
+                             f"{_fmt(r['p95_ms'])} | {_fmt(r['p95_ms'] / r['median_ms'], 1)} | {_fmt(r['max_ms'])} | "
+                             f"{_fmt(r['median_iterations'], 0)} | {_fmt(r['cost'], 1)} | {r['failed_solves']} | "
+                             f"{_fmt(r['max_slack'], 4)} | {_fmt(r['min_clearance_m'], 4)} | "
+                             f"{_fmt(r['min_dij'], 4)} |")
+        single = nm["single"]
+        if "per_uav" in single and "full_sqp" in single:
+            rti, sqp = single["per_uav"]["cost"], single["full_sqp"]["cost"]
+            lines += ["", f"RTI closed-loop cost on *single* is {100 * (rti / sqp - 1):+.2f} % against our full "
+                      "SQP (iterated to convergence) in the same run."]
+        if nm.get("targets"):
+            lines += ["", "| target | measured | goal | met |", "|---|---|---|---|"]
+            lines += [f"| {t['what']} | {t['by']} | {t['goal']} | {'yes' if t['met'] else '**no**'} |"
+                      for t in nm["targets"]]
+            missed = [t for t in nm["targets"] if not t["met"]]
+            if missed:
+                lines += ["", "Missed targets: see the profiles below for where the time goes (linearisation, "
+                          "condensing and the controller's preparation are numpy on small arrays; their Python "
+                          "overhead, not the QP solve, dominates the condensed path)."]
+        lines.append("")
+    if "suite" in result:
+        from repro.benchmarks import suite as bench_suite
+
+        lines.append(bench_suite.render_markdown_sections(result["suite"]))
+    for key in ("scale", "scale_osqp"):
+        if key not in result:
+            continue
+        sc = result[key]
+        lines += [f"## Swarm scaling (`repro bench scale`, backend {sc.get('backend', 'osqp')})", ""]
+        rows = sc.get("rows", [])
+        if rows:
+            order = ("n", "median_ms_per_step", "p95_ms_per_step", "max_ms_per_step", "median_ms_per_uav",
+                     "median_nmpc_ms_per_step", "realtime_factor")
+            keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order)
+            lines += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+            lines += ["| " + " | ".join(_fmt(r[k]) for k in keys) + " |" for r in rows]
+            big = max(rows, key=lambda r: r["n"])
+            if "realtime_factor" in big:
+                met = "met" if big["realtime_factor"] >= 3.0 else f"missed by {3.0 / big['realtime_factor']:.2f}x"
+                lines += ["", f"Largest swarm: n = {big['n']} at {big['realtime_factor']:.2f}x real time "
+                          f"({_fmt(big['median_ms_per_step'])} ms per 50 ms control step on one core); target "
+                          f">= 3x (<= 16.7 ms): {met}. Log-log slope of time against n: "
+                          f"{_fmt(sc.get('loglog_slope'), 2)} (1 = linear)."
+                          + (" Plot: `figures/bench_scale.png`." if key == "scale" else "")]
+        lines.append("")
+    if "fly" in result:
+        from repro.benchmarks import fly_loop as bench_fly
+
+        lines.append(bench_fly.render_markdown(result["fly"]))
+    return "\n".join(lines) + "\n"
+
+
+def run(args) -> int:
+    from repro.io.results import atomic_write_json, atomic_write_text
+
+    if args.which == "render":  # re-render the report from saved measurements (nothing is re-measured)
+        import json as _json
+
+        from repro.errors import DataFormatError
+        from repro.io.results import atomic_write_text
+
+        if not args.json_path or not args.markdown:
+            raise DataFormatError("bench render needs --json FILE (saved by a benchmark run) and --markdown FILE")
+        try:
+            saved = _json.loads(Path(args.json_path).read_text())
+        except (OSError, ValueError) as exc:
+            raise DataFormatError(f"{args.json_path}: cannot read saved benchmark numbers ({exc})") from exc
+        atomic_write_text(args.markdown, render_markdown(saved))
+        print(f"wrote {args.markdown} from {args.json_path}")
+        return 0
+    result = {"machine": machine()}
+    if args.which in ("nmpc", "all"):
+        result["nmpc"] = nmpc_benchmark(quick=args.quick)
+    if args.which in ("scale", "all"):
+        try:
+            from repro.experiments import scale
+        except ImportError:
+            result["scale"] = {"note": "repro.experiments.scale is not available in this version"}
+        else:
+            ns = (7, 25) if args.quick else (7, 25, 50, 100)
+            result["scale"] = scale.scale_benchmark(ns=ns, backend="daqp")
+            result["scale_osqp"] = scale.scale_benchmark(ns=ns, backend="osqp")
+            scale.plot_scale(result["scale"], args.figures)
+    if args.which in ("fly", "all"):
+        from repro.benchmarks import fly_loop as bench_fly
+
+        result["fly"] = bench_fly.fly_benchmark(quick=args.quick)
+    if args.which == "all":
+        from repro.benchmarks import suite as bench_suite
+
+        result["suite"] = bench_suite.bench_all(quick=args.quick, figures_dir=args.figures)
+    if args.json_path:
+        atomic_write_json(args.json_path, result)
+    md = render_markdown(result)
+    if args.markdown:
+        atomic_write_text(args.markdown, md)
+    print(md if not args.markdown else f"wrote {args.markdown}")
+    if args.json_path:
+        print(f"wrote {args.json_path}")
+    return 0
+
+
+__all__ = ["add_parser", "run", "machine", "nmpc_benchmark", "render_markdown"]

@@ -1,0 +1,62 @@
+"""``repro steptest CONFIG --out DIR``: an open-loop step test of the scenario's plant, for ``repro identify``.
+
+One vehicle of the configured plant (``[plant]``, with its wind and gust) starts at hover at the
+scenario's first initial position and flies a doublet on phi_ref, theta_ref and the thrust
+(:class:`repro.core.identification.StepTestPlan`), sampled every ``--period`` seconds. Writes
+``DIR/steptest.npz`` (t, x, u; no pickle) and ``DIR/meta.json`` (config, plan, versions, git revision).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+def add_parser(sub):
+    p = sub.add_parser("steptest", help="open-loop step test of a scenario's plant (input for `repro identify`)")
+    p.add_argument("config", help="scenario TOML file; its [plant] section chooses the vehicle")
+    p.add_argument("--out", required=True, help="directory to write (steptest.npz, meta.json)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, VALUE parsed as TOML (e.g. plant.kind=rotorpy)")
+    p.add_argument("--period", type=float, default=0.01,
+                   help="sample period [s] (default 0.01: RotorPy's native step; resolves a ~30 ms dead time)")
+    p.add_argument("--angle-step", type=float, default=0.1, help="phi_ref / theta_ref doublet amplitude [rad]")
+    p.add_argument("--thrust-step", type=float, default=1.0, help="thrust doublet amplitude [m/s^2]")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from repro.core import identification
+    from repro.errors import ConfigError
+    from repro.io import results
+    from repro.io.atomic import atomic_write
+    from repro.io.config import load_scenario
+    from repro.sim.simulate import make_plant
+
+    s = load_scenario(args.config, overrides=args.set)
+    if not (0 < args.period <= s.nmpc.h) or (s.plant.kind == "rotorpy" and
+                                               abs(args.period / s.plant.dt - round(args.period / s.plant.dt)) > 1e-9):
+        raise ConfigError(f"--period: expected a multiple of plant.dt = {s.plant.dt} s and at most nmpc.h = "
+                          f"{s.nmpc.h} s, got {args.period}")
+    m = s.model.params()
+    for name, amp, limit in (("--angle-step", args.angle_step, m.angle_max),
+                             ("--thrust-step", args.thrust_step, min(m.g - m.thrust_min, m.thrust_max - m.g))):
+        if not 0 < amp <= limit:
+            raise ConfigError(f"{name}: expected a value in (0, {limit:.3g}] (inside the input box), got {amp}")
+    plan = identification.StepTestPlan(angle_step=args.angle_step, thrust_step=args.thrust_step)
+    u = identification.step_test_inputs(plan, args.period, 1, m.g)
+    x0 = np.zeros((1, 9))
+    x0[0, :3] = s.scenario.initial_positions[0]
+    t, x = identification.run_step_test(make_plant(s, h=args.period, n_agents=1), x0, u)
+    out = Path(args.out)
+    atomic_write(out / "steptest.npz", lambda fh: np.savez_compressed(fh, t=t, x=x, u=u))
+    results.atomic_write_json(out / "meta.json", {
+        "kind": "steptest", "plant": s.plant.kind, "period_s": args.period, "plan": dataclasses.asdict(plan),
+        "source": s.source, "config": s.to_dict(), "versions": results.versions(),
+        "git_revision": results.git_revision()})
+    print(f"{s.name}: step test of the {s.plant.kind} plant ({u.shape[0]} samples of {args.period} s) -> "
+          f"{out / 'steptest.npz'}")
+    return 0

@@ -1,1 +1,0 @@
-"""One module per CLI subcommand; each exposes ``add_parser(subparsers)`` and ``run(args) -> int``."""

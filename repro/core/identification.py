@@ -1,0 +1,244 @@
+"""System identification of a vehicle for the NMPC's model: dead time, tau and K per attitude axis,
+the thrust lag and the linear drag, by least squares (:func:`scipy.optimize.least_squares`).
+
+Data: a record of commanded inputs ``u`` (K, n, 4) and true or measured states ``x`` (K+1, n, 9)
+sampled every ``h`` seconds (a step test, :func:`step_test_inputs`, or any closed-loop run that
+saved its inputs). Every UAV of the record contributes to one fit (they are the same vehicle type).
+
+Models fitted (inputs held constant over each sample, as the plant receives them):
+
+- attitude axis ``a`` in (phi, theta), commanded ``r`` = phi_ref or theta_ref:
+  ``a'(t) = (K r(t - t_d) - a(t)) / tau``. The delayed zero-order-hold input switches inside a
+  sample; both pieces are integrated exactly (:func:`lag_response`), so the fit is exact on a
+  plant that is this model (the toolkit's own, with ``t_d = 0``) and smooth in ``t_d``. Output
+  error: the response is simulated over the whole record from the first measured angle.
+- thrust lag and drag, from the velocity: the delivered specific thrust ``T_e' = (T - T_e) / tau_T``
+  and ``v' = R(phi, theta, psi) e3 T_e - g e3 - D_a v``, with the measured attitude. Equation
+  error: one-sample-ahead predictions of v (open-loop integration of a double integrator would
+  drift and swamp the drag).
+
+Quality: per fitted signal the RMS residual and ``R^2 = 1 - SS_res / SS_tot``.
+
+Numerical core: numpy/scipy only, no files, no prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from repro.core import dynamics
+from repro.errors import DataFormatError
+
+__all__ = ["StepTestPlan", "step_test_inputs", "run_step_test", "lag_response", "AxisFit", "Identification", "identify",
+           "toml_fragment"]
+
+
+@dataclass(frozen=True)
+class StepTestPlan:
+    """An open-loop doublet per input channel around hover: roll, pitch, then thrust.
+
+    Each doublet is ``+amp`` for ``hold`` s, ``-amp`` for ``hold`` s, then ``rest`` s at the trim.
+    """
+
+    angle_step: float = 0.1  # rad
+    thrust_step: float = 1.0  # m/s^2
+    hold: float = 1.0  # s: long enough for the attitude to settle (the K fit needs the steady state)
+    rest: float = 1.0  # s
+    lead: float = 0.5  # s at hover before the first doublet
+
+
+def step_test_inputs(plan: StepTestPlan, h: float, n: int, g: float) -> np.ndarray:
+    """The step-test inputs (K, n, 4) [m/s^2, rad, rad, rad/s] at period ``h`` [s] for ``n`` vehicles."""
+    def seg(seconds):
+        return int(round(seconds / h))
+
+    rows = [np.tile([g, 0.0, 0.0, 0.0], (seg(plan.lead), 1))]
+    for channel, amp in ((1, plan.angle_step), (2, plan.angle_step), (0, plan.thrust_step)):
+        for sign, seconds in ((1.0, plan.hold), (-1.0, plan.hold), (0.0, plan.rest)):
+            block = np.tile([g, 0.0, 0.0, 0.0], (seg(seconds), 1))
+            block[:, channel] += sign * amp
+            rows.append(block)
+    u = np.concatenate(rows)
+    return np.repeat(u[:, None, :], n, axis=1)
+
+
+def run_step_test(plant, x0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fly the open-loop inputs ``u`` (K, n, 4) on ``plant`` (:class:`repro.core.plant.Plant`) from ``x0`` (n, 9):
+    times (K+1,) [s] and true states (K+1, n, 9)."""
+    x = np.empty((u.shape[0] + 1,) + np.shape(x0))
+    x[0] = plant.reset(x0)
+    try:
+        for k in range(u.shape[0]):
+            x[k + 1] = plant.step(u[k], k * plant.h)
+    finally:
+        plant.close()
+    return np.arange(u.shape[0] + 1) * plant.h, x
+
+
+def lag_response(r: np.ndarray, y0, h: float, tau: float, gain: float, dead_time: float) -> np.ndarray:
+    """Exact samples (K+1, ...) of ``y' = (gain r(t - dead_time) - y) / tau`` for a zero-order-hold input
+    ``r`` (K, ...) of period ``h`` [s] (``r[k]`` held on [k h, (k+1) h); before t = 0 it is ``r[0]``).
+
+    With ``dead_time = m h + delta`` (0 <= delta < h), on [t_k, t_k + delta) the input is r[k-m-1] and on
+    [t_k + delta, t_{k+1}) it is r[k-m]; each piece is the exact first-order step.
+    """
+    r = np.asarray(r, dtype=float)
+    m = int(np.floor(dead_time / h + 1e-12))
+    delta = dead_time - m * h
+    idx = np.arange(r.shape[0])
+    r_late = gain * r[np.clip(idx - m, 0, None)]
+    r_early = gain * r[np.clip(idx - m - 1, 0, None)]
+    a1, a2 = np.exp(-delta / tau), np.exp(-(h - delta) / tau)
+    y = np.empty((r.shape[0] + 1,) + r.shape[1:])
+    y[0] = y0
+    for k in range(r.shape[0]):  # a scalar recursion per sample; records are a few thousand samples
+        y1 = a1 * y[k] + (1.0 - a1) * r_early[k]
+        y[k + 1] = a2 * y1 + (1.0 - a2) * r_late[k]
+    return y
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """One attitude axis: dead time [s], tau [s], K [-], RMS residual [rad], R^2 [-]."""
+
+    dead_time: float
+    tau: float
+    gain: float
+    rms: float
+    r2: float
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The fitted model: per attitude axis, thrust lag tau_T [s], drag (3,) [1/s] and the velocity fit quality."""
+
+    phi: AxisFit
+    theta: AxisFit
+    thrust_tau: float
+    drag: tuple[float, float, float]
+    velocity_rms: float
+    velocity_r2: float
+    samples: int
+
+    def as_dict(self) -> dict:
+        out = {}
+        for name in ("phi", "theta"):
+            a = getattr(self, name)
+            out[name] = {"dead_time_s": a.dead_time, "tau_s": a.tau, "k": a.gain, "rms_rad": a.rms, "r2": a.r2}
+        out.update(thrust_tau_s=self.thrust_tau, drag_per_s=list(self.drag), velocity_rms_m_s=self.velocity_rms,
+                   velocity_r2=self.velocity_r2, samples=self.samples)
+        return out
+
+
+def _r2(res: np.ndarray, y: np.ndarray) -> float:
+    ss = float(np.sum((y - np.mean(y)) ** 2))
+    return 1.0 - float(np.sum(res**2)) / ss if ss > 0 else float("nan")
+
+
+def _fit_axis(ref: np.ndarray, y: np.ndarray, h: float) -> AxisFit:
+    """Fit (dead time, tau, K) of one attitude axis: ``ref`` (K, n) commanded, ``y`` (K+1, n) measured."""
+    def residual(p):
+        return (lag_response(ref, y[0], h, p[1], p[2], p[0]) - y).ravel()
+
+    fit = least_squares(residual, x0=[0.5 * h, 0.1, 1.0], bounds=([0.0, 1e-3, 0.05], [10 * h, 2.0, 5.0]),
+                        x_scale=[h, 0.1, 1.0], xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    res = residual(fit.x)
+    return AxisFit(dead_time=float(fit.x[0]), tau=float(fit.x[1]), gain=float(fit.x[2]),
+                   rms=float(np.sqrt(np.mean(res**2))), r2=_r2(res, y.ravel()))
+
+
+def _fit_velocity(x: np.ndarray, u: np.ndarray, h: float, g: float):
+    """Fit (tau_T, d_x, d_y, d_z) from one-sample-ahead velocity predictions."""
+    v = x[..., 3:6]
+    e3 = dynamics.thrust_direction(x[:-1, :, 6], x[:-1, :, 7], x[:-1, :, 8])  # (K, n, 3) at sample starts
+    e3_next = dynamics.thrust_direction(x[1:, :, 6], x[1:, :, 7], x[1:, :, 8])
+    direction = 0.5 * (e3 + e3_next)  # the attitude's mean over the sample (trapezoid)
+
+    def predict(p):
+        tau_t, drag = p[0], p[1:4]
+        te = lag_response(u[..., 0], u[0, :, 0], h, tau_t, 1.0, 0.0)
+        # exact mean of the first-order response over each sample (a trapezoid would smear the steps)
+        t_mean = u[..., 0] + (te[:-1] - u[..., 0]) * (tau_t / h) * (1.0 - np.exp(-h / tau_t))
+        acc = direction * t_mean[..., None] - np.array([0.0, 0.0, g])
+        decay = np.exp(-drag * h)
+        gain = np.where(drag > 1e-9, (1.0 - decay) / np.maximum(drag, 1e-9), h)
+        return decay * v[:-1] + gain * acc
+
+    def residual(p):
+        return (predict(p) - v[1:]).ravel()
+
+    fit = least_squares(residual, x0=[0.05, 0.2, 0.2, 0.2], bounds=([1e-4, 0.0, 0.0, 0.0], [1.0, 5.0, 5.0, 5.0]),
+                        x_scale=[0.05, 0.1, 0.1, 0.1], xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    res = residual(fit.x)
+    dv = (v[1:] - v[:-1]).ravel()  # R^2 of the velocity *change* (the part a model has to explain)
+    return fit.x, float(np.sqrt(np.mean(res**2))), _r2(res, dv)
+
+
+def identify(t: np.ndarray, x: np.ndarray, u: np.ndarray, g: float = 9.81) -> Identification:
+    """Fit the model to a record of commanded inputs and the states they produced, by least squares.
+
+    Per attitude axis ``a' = (K r(t - t_d) - a) / tau`` (dead time t_d, lag tau, gain K; output error over the
+    whole record), and the thrust lag and the drag from one-sample-ahead velocity predictions.
+
+    Parameters
+    ----------
+    t : array_like, shape (K+1,)
+        Uniformly spaced sample times [s] (a step test or a saved run; a Vicon log has no inputs).
+    x : array_like, shape (K+1, n, 9)
+        Measured states [p, v, phi, theta, psi] (SI, the model's ZYX convention).
+    u : array_like, shape (K, n, 4)
+        Commanded inputs [T m/s^2, phi_ref, theta_ref, psi_dot_ref], held over each sample.
+    g : float, optional
+        Gravity [m/s^2].
+
+    Returns
+    -------
+    Identification
+        The fitted parameters with their fit quality (RMS, R^2); :func:`toml_fragment` writes them as a
+        model overlay.
+    """
+    t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
+    if x.ndim != 3 or x.shape[-1] != 9 or u.ndim != 3 or u.shape[-1] != 4:
+        raise DataFormatError(f"identify: expected x (K+1, n, 9) and u (K, n, 4), got {x.shape} and {u.shape}")
+    if x.shape[0] != u.shape[0] + 1 or t.shape != (x.shape[0],) or x.shape[1] != u.shape[1]:
+        raise DataFormatError(f"identify: t {t.shape}, x {x.shape} and u {u.shape} do not describe one record")
+    if u.shape[0] < 20:
+        raise DataFormatError(f"identify: need at least 20 samples of commanded inputs, got {u.shape[0]}")
+    dt = np.diff(t)
+    h = float(np.mean(dt))
+    if not np.all(np.isfinite(x)) or np.max(np.abs(dt - h)) > 1e-6 * max(h, 1.0):
+        raise DataFormatError("identify: the record must be finite and uniformly sampled")
+    for channel, name in ((1, "phi_ref"), (2, "theta_ref"), (0, "thrust")):
+        if np.ptp(u[..., channel]) == 0.0:
+            raise DataFormatError(f"identify: the commanded {name} never changes; nothing to identify (run "
+                                  f"`repro steptest` for a record that excites every axis)")
+    phi = _fit_axis(u[..., 1], x[..., 6], h)
+    theta = _fit_axis(u[..., 2], x[..., 7], h)
+    p, rms, r2 = _fit_velocity(x, u, h, g)
+    return Identification(phi=phi, theta=theta, thrust_tau=float(p[0]), drag=tuple(float(d) for d in p[1:4]),
+                          velocity_rms=rms, velocity_r2=r2, samples=int(u.shape[0] * u.shape[1]))
+
+
+def toml_fragment(fit: Identification, source: str) -> str:
+    """A TOML fragment with the identified model for a vehicle config (``[model]`` and ``[nmpc] input_delay``)."""
+    dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
+    return "\n".join([
+        f"# Identified by `repro identify` from {source}",
+        f"# fit: phi R^2 = {fit.phi.r2:.4f} (RMS {fit.phi.rms:.2e} rad), theta R^2 = {fit.theta.r2:.4f} "
+        f"(RMS {fit.theta.rms:.2e} rad), velocity-change R^2 = {fit.velocity_r2:.4f} (RMS {fit.velocity_rms:.2e} m/s)",
+        f"# thrust lag tau_T = {fit.thrust_tau:.4f} s (the model's thrust acts at once; not in [model])",
+        "[model]",
+        f"tau_phi = {fit.phi.tau:.6g}",
+        f"tau_theta = {fit.theta.tau:.6g}",
+        f"k_phi = {fit.phi.gain:.6g}",
+        f"k_theta = {fit.theta.gain:.6g}",
+        f"drag = [{fit.drag[0]:.6g}, {fit.drag[1]:.6g}, {fit.drag[2]:.6g}]",
+        "",
+        "[nmpc]",
+        f"input_delay = {dead:.6g}  # s: dead time of the attitude response (phi {fit.phi.dead_time:.4f}, "
+        f"theta {fit.theta.dead_time:.4f})",
+        "",
+    ])

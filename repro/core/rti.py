@@ -1,0 +1,398 @@
+"""Real-time-iteration NMPC (eq. 18): one sparse QP per control step, per UAV.
+
+Each step, for every UAV of the batch: shift the previous optimal plan, run the paper's
+first-collision check on it (docs/model.md#collision-check), linearise dynamics and constraints around it
+(:func:`repro.core.qp.linearise`, vectorised over all UAVs and stages), update that UAV's own QP in
+place, warm-start and solve. ``mode = "sqp"`` iterates the same QP to convergence (full SQP) so
+RTI's suboptimality can be measured with the same code; while its steps are long (max |d| > 1e-2)
+they are scaled by the backtracking line search of :mod:`repro.core.sqp`.
+
+The backend is passed in (``backend_factory(P, A, settings)``); this module never imports a
+solver. What a controller may use is exactly :class:`ControllerInput`: its own measured state,
+its reference, the obstacles it perceives and the *current* position and velocity of the UAVs in
+its sensing range (no trajectory communication, claim C13).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from repro.core import dynamics, ellipsoid, sqp
+from repro.core.condense import CondensedLayout, condense, expand, screen
+from repro.core.dynamics import QuadrotorParams
+from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.core.status import QPSolution, QPStatus
+from repro.errors import ShapeError, SolverFailure
+
+#: rows farther than this from their bounds at the linearisation point are left out of the active-set
+#: solve (and checked at its solution) [m, m/s or 1, the rows' own units]
+SCREEN_MARGIN = 0.5
+
+
+@dataclass
+class ControllerInput:
+    """What a batch of B UAVs knows at step k (absolute frame; slots padded, see ``*_used``).
+
+    Attributes
+    ----------
+    x : (B, 9)       own measured state
+    x_ref : (B, N+1, 9)  reference states x_r[l|k] (eq. 11 with flat attitude references)
+    u_ref : (B, 4)   reference input u_r
+    obstacles : (B, M, 3)  perceived cylinders: centre x, y [m] and constraint radius r_o [m]
+    obstacle_used : (B, M) bool
+    others_p, others_v : (B, J, 3)  current position / velocity of UAVs in sensing range
+    others_used : (B, J) bool
+    """
+
+    x: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    obstacles: np.ndarray
+    obstacle_used: np.ndarray
+    others_p: np.ndarray
+    others_v: np.ndarray
+    others_used: np.ndarray
+
+
+@dataclass
+class StepStats:
+    """Per-UAV solver statistics of one control step (arrays of length B)."""
+
+    status: list[QPStatus]
+    iterations: np.ndarray  # OSQP iterations, summed over SQP iterations
+    sqp_iterations: np.ndarray
+    solve_time_s: np.ndarray  # OSQP update + solve time
+    max_slack: np.ndarray  # largest constraint violation absorbed by a slack [m or m/s]
+    slack_family: np.ndarray  # index into repro.core.qp.SLACK_FAMILIES of that slack (-1 if none)
+    n_reciprocal: np.ndarray  # reciprocal constraints in the QP
+    failed: np.ndarray  # bool: the QP failed and the shifted previous plan was applied
+    fallback: np.ndarray  # bool: OSQP did not converge within max_iter; the fallback solver (solver.fallback) solved it
+
+
+@dataclass
+class ControllerOutput:
+    u: np.ndarray  # (B, 4) input to apply (inside the input box)
+    x_plan: np.ndarray  # (B, N+1, 9) predicted states (absolute frame)
+    u_plan: np.ndarray  # (B, N, 4)
+    stats: StepStats = field(repr=False)
+
+
+class RTIController:
+    """NMPC for a batch of B UAVs, one QP backend each.
+
+    All parameters are keyword-only.
+
+    Parameters
+    ----------
+    batch : int
+        Number of UAVs linearised together (1 for the per-UAV path). Each member only ever sees
+        its own row of :class:`ControllerInput`.
+    params : QuadrotorParams
+        Prediction model.
+    nmpc : repro.io.config.NMPCConfig
+        Horizon, weights, safety ellipsoid and slack penalties.
+    solver : repro.io.config.SolverConfig
+        Backend settings and the RTI / SQP policy.
+    p_min, p_max : (3,) array_like
+        Position box [m].
+    v_max : float
+        Speed limit [m/s].
+    n_obstacles, n_neighbours : int
+        Obstacle and neighbour slots M and J of the fixed QP pattern.
+    backend_factory : callable ``(P, A, settings) -> backend``
+        Builds one backend per member. A backend with ``condensed = True`` (DAQP) is handed the
+        input-condensed QP of :mod:`repro.core.condense`; any other gets the sparse QP, and if it has a
+        ``dense_fallback`` the condensed QP of a member it leaves unsolved goes there.
+    """
+
+    def __init__(self, *, batch: int, params: QuadrotorParams, nmpc, solver, p_min, p_max, v_max: float,
+                 n_obstacles: int, n_neighbours: int, backend_factory: Callable):
+        self.B = batch
+        self.params = params
+        self.nmpc = nmpc
+        self.solver = solver
+        self.h = nmpc.h
+        self.N = nmpc.horizon
+        self.p_min = np.asarray(p_min, float)
+        self.p_max = np.asarray(p_max, float)
+        self.v_limit = v_max - nmpc.speed_margin
+        weights = QPWeights(np.asarray(nmpc.q_diag, float), np.asarray(nmpc.qu_diag, float),
+                            nmpc.slack_l1, nmpc.slack_l2, nmpc.slack_scale, np.asarray(nmpc.slack_weights, float),
+                            du_diag=np.asarray(getattr(nmpc, "du_diag", (0.0,) * NU), float))
+        self.layout = QPLayout(self.N, n_obstacles, n_neighbours, weights)
+        A = self.layout.pattern()
+        self.backends = [backend_factory(self.layout.P, A, solver) for _ in range(batch)]
+        self.condensed = bool(self.backends) and bool(getattr(self.backends[0], "condensed", False))
+        needs_dense = self.condensed or any(getattr(b, "dense_fallback", None) is not None for b in self.backends)
+        self.condensed_layout = CondensedLayout(self.layout) if needs_dense else None
+        l_idx = np.arange(self.N + 1)
+        self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
+        self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
+        self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
+        self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
+        self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
+        self._u_plan: np.ndarray | None = None
+        self._y: list[np.ndarray | None] = [None] * batch
+        self._active: list[np.ndarray | None] = [None] * batch  # condensed QP's active set (shifted next step)
+
+    # ------------------------------------------------------------------------------------------
+    def _check(self, inp: ControllerInput) -> None:
+        B, N = self.B, self.N
+        for name, arr, shape in (("x", inp.x, (B, NX)), ("x_ref", inp.x_ref, (B, N + 1, NX)),
+                                 ("u_ref", inp.u_ref, (B, NU)),
+                                 ("obstacles", inp.obstacles, (B, self.layout.M, 3)),
+                                 ("others_p", inp.others_p, (B, self.layout.J, 3))):
+            if arr.shape != shape:
+                raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {arr.shape}")
+
+    def shifted_plan(self, x_meas: np.ndarray, u_ref: np.ndarray):
+        """Shifted previous plan (x̄ (B, N+1, 9), ū (B, N, 4)); at the first step a hover roll-out."""
+        if self._x_plan is None:
+            u = np.broadcast_to(u_ref[:, None, :], (self.B, self.N, NU)).copy()
+            x = np.empty((self.B, self.N + 1, NX))
+            x[:, 0] = x_meas
+            for l in range(self.N):
+                x[:, l + 1] = dynamics.euler_step(x[:, l], u[:, l], self.h, self.params)
+            return x, u
+        xp, up = self._x_plan, self._u_plan
+        x = np.empty_like(xp)
+        u = np.empty_like(up)
+        x[:, :-1] = xp[:, 1:]
+        x[:, -1] = dynamics.euler_step(xp[:, -1], up[:, -1], self.h, self.params)
+        u[:, :-1] = up[:, 1:]
+        u[:, -1] = up[:, -1]
+        return x, u
+
+    def collision_check(self, p_bar: np.ndarray, others_pred: np.ndarray, used: np.ndarray) -> np.ndarray:
+        """Stages to constrain (docs/model.md#collision-check): (B, J, N+1) bool.
+
+        ``p_bar`` (B, N+1, 3) shifted own plan, ``others_pred`` (B, J, N+1, 3) constant-velocity
+        predictions. A stage l >= 1 is flagged when ||Θ̃_l^{-1}(p̄_l - p̂_j[l])|| < 1 + check_margin;
+        mode "first" keeps the first flagged stage of each neighbour, "all" keeps every one, and
+        "horizon" constrains every stage regardless of the check.
+        """
+        mode = self.nmpc.reciprocal_mode
+        if mode == "horizon":  # every stage against every sensed UAV (benchmark / IPOPT-equivalent NLP)
+            flagged = np.repeat(used[:, :, None], self.N + 1, axis=2)
+            flagged[:, :, :2] = False
+            return flagged
+        c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
+        flagged = (c < 1.0 + self.nmpc.check_margin) & used[:, :, None]
+        # p̂[0] and p̂[1] = p[k] + h v[k] are fixed by the measured state: a constraint there cannot be
+        # acted on (the QP leaves those rows unbounded), so the first *flagged* stage is sought from l = 2.
+        flagged[:, :, :2] = False
+        if mode == "all":
+            return flagged
+        first = np.zeros_like(flagged)
+        any_flag = flagged.any(axis=-1)
+        lc = np.argmax(flagged, axis=-1)
+        b, j = np.nonzero(any_flag)
+        first[b, j, lc[b, j]] = True
+        return first
+
+    def prepare(self, inp: ControllerInput):
+        """Shift the previous plan, run the collision check and build the step's QP data (local frame).
+
+        Returns
+        -------
+        origin : (B, 3)  the local frame's origin (each UAV's measured position)
+        data : QPData
+        x_lin, u_lin : (B, N+1, 9), (B, N, 4)  the shifted plan in the local frame
+        rec_active : (B, J, N+1) bool  the constrained (neighbour, stage) pairs
+        """
+        self._check(inp)
+        B, N = self.B, self.N
+        origin = inp.x[:, :3].copy()
+        x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
+        x_bar[:, 0] = inp.x
+        pred = inp.others_p[:, :, None, :] + self._steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
+        rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
+
+        def local(p):  # absolute -> local frame, broadcasting over middle axes
+            return p - origin.reshape((B,) + (1,) * (p.ndim - 2) + (3,))
+
+        x0 = inp.x.copy()
+        x0[:, :3] = 0.0
+        x_ref = inp.x_ref.copy()
+        x_ref[..., :3] = local(x_ref[..., :3])
+        obst = inp.obstacles.copy()
+        obst[..., :2] = obst[..., :2] - origin[:, None, :2]
+        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin, p_max=self.p_max - origin,
+                      v_limit=self.v_limit, obstacles=obst, obstacle_used=inp.obstacle_used,
+                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde,
+                      u_prev=inp.u_ref if self._u_plan is None else self._u_plan[:, 0])  # the input now applied
+        x_lin = x_bar.copy()
+        x_lin[..., :3] = local(x_lin[..., :3])
+        return origin, data, x_lin, u_bar, rec_active
+
+    def finish(self, origin, w_sol, shifted, status, rec_active, *, iterations, sqp_iterations, solve_time_s,
+               fallback) -> ControllerOutput:
+        """Apply the failure policy, store the plan (absolute frame) and assemble the step's output.
+
+        ``w_sol`` (B, n_var) holds each member's solution in its local frame; ``shifted`` the shifted
+        plan ``(x, u)`` that failed members fall back to.
+        """
+        B, lay = self.B, self.layout
+        x_sol, u_sol, s_sol = (a.copy() for a in lay.split(w_sol))
+        failed = np.array([not st.usable for st in status])
+        if failed.any():
+            if self.solver.on_failure == "raise":
+                b = int(np.argmax(failed))
+                raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
+                                    f"{iterations[b]} iterations; set solver.on_failure = \"hold_last\" to apply "
+                                    "the shifted previous plan instead, or raise solver.max_iter")
+            x_sol[failed], u_sol[failed], s_sol[failed] = shifted[0][failed], shifted[1][failed], 0.0
+            self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
+        x_sol[..., :3] += origin[:, None, :]
+        self._x_plan, self._u_plan = x_sol, u_sol
+        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
+        vmax = viol.max(axis=1)
+        fam = np.where(vmax > 0, np.argmax(viol, axis=1) % NS, -1)
+        u_apply = np.clip(u_sol[:, 0], *self._u_box)  # hard box, exactly
+        stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
+                          solve_time_s=solve_time_s, max_slack=np.maximum(vmax, 0.0), slack_family=fam,
+                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
+        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
+
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        """Solve one control step for the whole batch (RTI: one QP; ``mode = "sqp"``: to convergence)."""
+        B, lay = self.B, self.layout
+        origin, data, x_lin, u_lin, rec_active = self.prepare(inp)
+        shifted = (x_lin.copy(), u_lin.copy())
+        status: list[QPStatus] = [QPStatus.SOLVED] * B
+        iters = np.zeros(B, dtype=np.int64)
+        sqp_iters = np.zeros(B, dtype=np.int64)
+        times = np.zeros(B)
+        fallback = np.zeros(B, dtype=bool)
+        w_sol = lay.join(x_lin, u_lin)
+        w_qp = w_sol.copy()  # each member's latest QP solution
+        rolled = np.zeros(B, dtype=bool)  # the iterate's states are the roll-out of its inputs (SQP)
+        active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
+        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
+        for sqp_k in range(n_iter):
+            vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h)
+            u_guess = u_lin.reshape(B, -1)
+            if self.condensed:
+                sols = self._solve_condensed(np.nonzero(active)[0], vals, q, lo, hi, u_guess, shift=sqp_k == 0)
+            else:
+                sols = self._solve_sparse(np.nonzero(active)[0], vals, q, lo, hi, w_sol, u_guess, shift=sqp_k == 0)
+            for b, sol in sols:
+                iters[b] += sol.iterations
+                sqp_iters[b] += 1
+                times[b] += sol.solve_time_s
+                fallback[b] |= sol.fallback
+                status[b] = sol.status
+                if not sol.status.usable:
+                    active[b] = False
+                    continue
+                step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
+                w_qp[b] = sol.x
+                if step_size < self.solver.sqp_tol:
+                    active[b] = False
+            if n_iter == 1:  # RTI: the QP's solution, as it is
+                w_sol = w_qp
+                break
+            # globalise only far from convergence: near it the full step converges fast, while the
+            # merit's kinks at active soft rows would cut it (the Maratos effect, measured: no
+            # convergence to 1e-9 in 100 iterations with the search always on)
+            took = np.array([b for b, sol in sols if sol.status.usable
+                             and np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0])) > sqp.LOCAL_STEP],
+                            dtype=np.int64)
+            if took.size:
+                w_sol[took] = self._globalised(took, data, vals, q, lo, hi, w_sol, w_qp, rolled)
+            rest = np.setdiff1d([b for b, sol in sols if sol.status.usable], took)
+            w_sol[rest] = w_qp[rest]
+            rolled[took], rolled[rest] = True, False
+            if not active.any():
+                break
+            x_lin, u_lin, _ = (a.copy() for a in lay.split(w_sol))
+        return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters, sqp_iterations=sqp_iters,
+                           solve_time_s=times, fallback=fallback)
+
+    def _globalised(self, members, data: QPData, vals, q, lo, hi, w_lin, w_qp, rolled) -> np.ndarray:
+        """Full SQP's next iterates (len(members), n_var): the QP step scaled by :func:`repro.core.sqp.line_search`.
+
+        The states are the Euler roll-out of the accepted inputs, the slacks their violations
+        (the iterate is consistent, so its merit is the NLP's objective at it).
+        """
+        lay = self.layout
+        sub = _members(data, members)
+        rows = sqp.constraint_rows(lay, vals[members], w_lin[members])
+        dec = sqp.model_decrease(lay, q[members], rows, lo[members], hi[members], w_lin[members], w_qp[members])
+        x0, u0, _ = lay.split(w_lin[members])
+        _, u1, _ = lay.split(w_qp[members])
+        # after the first SQP iteration the iterate is a roll-out (below): its states serve the search
+        _, u_new, x_new, s_new = sqp.line_search(lay, sub, q[members], u0, u1 - u0, dec, self.h, self.params,
+                                                 x_lin=x0, rolled=rolled[members])
+        return lay.join(x_new, u_new, s_new)
+
+    def _solve_sparse(self, members, vals, q, lo, hi, w_warm, u_guess, shift: bool):
+        """Each member's sparse QP by its backend; unsolved ones go to its dense fallback if it has one."""
+        Ax = vals[:, self.layout.csc_perm]
+        out = []
+        for b in members:
+            sol = self.backends[b].solve(q[b], lo[b], hi[b], Ax[b], warm_x=w_warm[b], warm_y=self._y[b])
+            dense = getattr(self.backends[b], "dense_fallback", None)
+            if sol.status is not QPStatus.SOLVED and dense is not None:
+                (_, fb), = self._solve_condensed([b], vals, q, lo, hi, u_guess, shift=shift, solvers=[dense])
+                if fb.status.usable:
+                    sol = dataclasses.replace(fb, iterations=sol.iterations,
+                                              solve_time_s=sol.solve_time_s + fb.solve_time_s, fallback=True)
+            if sol.status.usable:
+                self._y[b] = sol.y  # None after a condensed fallback: OSQP keeps its own iterate
+            out.append((b, sol))
+        return out
+
+    def _solve_condensed(self, members, vals, q, lo, hi, u_guess, shift: bool, solvers=None):
+        """The condensed QPs of ``members`` (one batched condensing), each solved by its dense solver.
+
+        The previous active set of each member, shifted by one stage at the first QP of a control
+        step (as the plan is), warm-starts the active-set solver; the linearisation point
+        ``u_guess`` (B, 4N) lets it leave out rows far from their bounds (checked at the solution).
+        """
+        members = np.asarray(members, dtype=np.int64)
+        if members.size == 0:
+            return []
+        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
+        context = getattr(solvers[0], "dense_context", None)
+        with context() if context is not None else contextlib.nullcontext():
+            return self._condense_and_solve(members, vals, q, lo, hi, u_guess, shift, solvers)
+
+    def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
+        cl = self.condensed_layout
+        cqp = condense(cl, vals[members], q[members], lo[members], hi[members])
+        warm = [self._active[b] for b in members]
+        if shift:  # the plan moved one stage: so does its active set
+            warm = [None if a is None else (a[0][cl.shift_vars], a[1][cl.shift_rows]) for a in warm]
+        have = [a is not None for a in warm]
+        prev_rows = np.stack([a[1] if a is not None else np.zeros(cl.n_rows, np.int32) for a in warm]) \
+            if any(have) else None
+        guess = np.concatenate([u_guess[members], np.zeros((members.size, cl.nz - u_guess.shape[1]))], axis=1)
+        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows)
+        finite = np.isfinite(cqp.lo) | np.isfinite(cqp.hi)
+        z = np.zeros((members.size, cl.nz))
+        sols = []
+        for k, b in enumerate(members):
+            sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
+                                         cqp.hi[k], warm_active=warm[k], rows=rows[k], cols=cols[k],
+                                         finite=finite[k])
+            self._active[b] = sol.active if sol.status.usable else None
+            z[k] = sol.z
+            sols.append(sol)
+        w = expand(cl, cqp, z)
+        return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
+                               solve_time_s=sol.solve_time_s))
+                for k, (b, sol) in enumerate(zip(members, sols, strict=True))]
+
+
+def _members(data: QPData, members: np.ndarray) -> QPData:
+    """The rows ``members`` of a batch's QPData (shared fields kept)."""
+    per = {f.name: getattr(data, f.name) for f in dataclasses.fields(data)}
+    for k in ("x0", "x_ref", "u_ref", "p_min", "p_max", "obstacles", "obstacle_used", "neighbours", "rec_active"):
+        per[k] = per[k][members]
+    return QPData(**per)

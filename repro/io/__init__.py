@@ -1,0 +1,3 @@
+"""Files: scenario configs and the other TOML schemas, run directories, atomic writes, path containment
+and motion-capture (Vicon) logs.
+"""
