@@ -137,11 +137,11 @@ BAD = {
     "bool for an integer": (dict(scenario__n_agents=True), ["scenario.n_agents", "expected an integer"]),
     "number for a bool": (dict(sim__batched=1), ["sim.batched", "expected true or false"]),
     "bad literal": (dict(nmpc__reciprocal_mode="some"), ["nmpc.reciprocal_mode", "'first'", "'all'"]),
-    "out of range": (dict(model__tau_phi=-0.1), ["model.tau_phi", ">= 0.001", "-0.1"]),
-    "probability above one": (dict(faults__drop_probability=1.5), ["faults.drop_probability", "<= 1"]),
-    "wrong length": (dict(nmpc__theta=[0.6, 0.6]), ["nmpc.theta", "expected 3 entries", "got 2"]),
+    "out of range": (dict(model__tau_phi=-0.1), ["model.tau_phi", "expected a number in [0.001, 100]", "got -0.1"]),
+    "probability above one": (dict(faults__drop_probability=1.5), ["faults.drop_probability", "in [0, 1]", "got 1.5"]),
+    "wrong length": (dict(nmpc__theta=[0.6, 0.6]), ["nmpc.theta", "expected a list of 3 numbers", "got [0.6, 0.6]"]),
     "nested wrong length": (dict(scenario__initial_positions=[[0.0, 0.0]] * 9),
-                            ["scenario.initial_positions[0]", "expected 3 entries"]),
+                            ["scenario.initial_positions[0]", "expected a list of 3 numbers"]),
     "7 positions vs 9 offsets": (dict(scenario__n_agents=7, scenario__initial_positions=SEVEN_POSITIONS),
                                  ["phases[0].offsets", "expected 7 offsets", "got 9"]),
     "positions vs n_agents": (dict(scenario__initial_positions=[[0.0, 0.0, 1.5]] * 8),
@@ -154,13 +154,13 @@ BAD = {
                             ["phases[2].t_start", "increasing"]),
     "first phase after 0": (dict(phases__0__t_start=1.0), ["phases[0].t_start", "start at 0"]),
     "missing required key": (dict(scenario={k: v for k, v in nine_uav_scenario()["scenario"].items()
-                                            if k != "v_max"}), ["scenario.v_max", "required"]),
+                                            if k != "v_max"}), ["scenario: missing required key 'v_max'", "expected a number"]),
     "box does not contain start": (dict(scenario__p_min=[1.0, -8.0, 0.5]),
                                    ["scenario.initial_positions[0]", "outside the position box"]),
     "v_max below v_star": (dict(scenario__v_max=0.5), ["scenario.v_max", "expected >"]),
     "hover outside thrust range": (dict(model__thrust_max=9.0), ["model", "thrust"]),
     "Euler step too long": (dict(nmpc__h=0.3), ["nmpc.h", "2 tau"]),
-    "non-finite number": (dict(nmpc__h=math.inf), ["nmpc.h", "finite"]),
+    "non-finite number": (dict(nmpc__h=math.inf), ["nmpc.h", "expected a number > 0", "got inf"]),
     "polyline with unknown UAV": (dict(phases__0__polylines=[[1, 2, 12]]), ["phases[0].polylines", "UAV 12"]),
     "snapshot after the end": (dict(scenario__snapshot_times=[0.0, 9.0]), ["scenario.snapshot_times", "9.0"]),
 }
@@ -173,7 +173,7 @@ def test_bad_input_names_file_key_and_expectation(tmp_path, case):
 
 
 def test_out_of_range_message_quotes_the_value_as_written(tmp_path):
-    msg = expect_error(write(tmp_path, _mutated(nmpc__horizon=0)), "nmpc.horizon", ">= 1")
+    msg = expect_error(write(tmp_path, _mutated(nmpc__horizon=0)), "nmpc.horizon", "in 1..200")
     assert "np.float64" not in msg and msg.rstrip().endswith("got 0"), msg
 
 
