@@ -100,10 +100,10 @@ def test_report_lists_every_claim_and_the_errata(ctx):
 def test_claims_table_is_validated(tmp_path):
     bad = tmp_path / "claims.toml"
     bad.write_text('[[claim]]\nid = "C1"\nwhere = "x"\nstatement = "y"\nunit = "m"\n')
-    with pytest.raises(ConfigError, match="unknown keys"):
+    with pytest.raises(ConfigError, match="claim\\[0\\]: unknown key 'unit'; allowed: id, needs"):
         claims.load_claims(bad)
     bad.write_text('[[claim]]\nid = "C1"\nwhere = "x"\nstatement = "y"\n' * 2)
-    with pytest.raises(ConfigError, match="duplicate"):
+    with pytest.raises(ConfigError, match=r"claim\[1\]\.id: expected each claim id once, got 'C1'"):
         claims.load_claims(bad)
     with pytest.raises(ConfigError, match="not found"):
         claims.load_claims(tmp_path / "missing.toml")

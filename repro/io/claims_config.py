@@ -9,22 +9,26 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from repro.errors import ConfigError
-from repro.io.config import read_toml
-
-_SPEC_FIELDS = {"id", "where", "statement", "tolerance", "needs"}
-_REQUIRED_FIELDS = ("id", "where", "statement")
+from repro.core.fields import setting
+from repro.io import schema
 
 
 @dataclass(frozen=True)
 class ClaimSpec:
     """One claim of ``claims.toml``."""
 
-    id: str
-    where: str
-    statement: str
-    tolerance: float | str | None = None
-    needs: str = ""
+    id: str = setting(nonempty=True, doc="short id, e.g. C8")
+    where: str = setting(nonempty=True, doc="where the paper makes it")
+    statement: str = setting(nonempty=True, doc="what the paper says")
+    tolerance: float | str | None = setting(None, doc="a number, or a text saying how it is judged")
+    needs: str = setting("", doc="what the evaluator needs (a run, a log, ...)")
+
+
+@dataclass(frozen=True)
+class ClaimsFile:
+    """The claims file: a list of ``[[claim]]`` tables."""
+
+    claim: tuple[ClaimSpec, ...] = setting(nonempty=True)
 
 
 def load_claims(path: Path | str = "paper_check/claims.toml") -> list[ClaimSpec]:
@@ -36,23 +40,6 @@ def load_claims(path: Path | str = "paper_check/claims.toml") -> list[ClaimSpec]
         On a missing file, invalid TOML, unknown or missing keys, or duplicate ids.
     """
     path = Path(path)
-    data = read_toml(path, "claims file")
-    if set(data) - {"claim"} or not isinstance(data.get("claim"), list):
-        raise ConfigError(f"{path}: expected only [[claim]] tables, got top-level keys {sorted(data)}")
-    specs, seen = [], set()
-    for k, item in enumerate(data["claim"]):
-        where = f"{path}: claim[{k}]"
-        if extra := sorted(set(item) - _SPEC_FIELDS):
-            raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_SPEC_FIELDS)}")
-        for key in _REQUIRED_FIELDS:
-            if not isinstance(item.get(key), str) or not item[key].strip():
-                raise ConfigError(f"{where}.{key}: required text is missing")
-        tol = item.get("tolerance")
-        if tol is not None and (isinstance(tol, bool) or not isinstance(tol, int | float | str)):
-            raise ConfigError(f"{where}.tolerance: expected a number or a text, got {tol!r}")
-        if item["id"] in seen:
-            raise ConfigError(f"{where}.id: duplicate claim id {item['id']!r}")
-        seen.add(item["id"])
-        specs.append(ClaimSpec(item["id"], item["where"], item["statement"],
-                               float(tol) if isinstance(tol, int | float) else tol, item.get("needs", "")))
-    return specs
+    claims = schema.load(ClaimsFile, path, "claims file").claim
+    schema.require_unique([c.id for c in claims], lambda k: f"{path}: claim[{k}].id", "claim id")
+    return list(claims)

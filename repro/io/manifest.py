@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
+from repro.core.fields import setting
 from repro.errors import ConfigError
-from repro.io.config import read_toml
+from repro.io import schema
 from repro.io.paths import contained
 
 DEFAULT_MANIFEST = "configs/figures.toml"
@@ -50,68 +52,70 @@ class Manifest:
     figures: list[FigureSpec]
 
 
-_RUN_KEYS = {"name", "config", "set"}
-_FIGURE_KEYS = {"stem", "label", "kind", "runs", "uses", "about", "log", "replay_config"}
-_USES = ("results", "config", "log")
+@dataclass(frozen=True)
+class RunEntry:
+    """A ``[[runs]]`` table as written."""
+
+    name: str = setting(nonempty=True, doc="the run's folder under the results folder")
+    config: str = setting(nonempty=True, doc="scenario file, relative to the manifest")
+    set: tuple[str, ...] = setting((), doc='overrides, "key=VALUE" strings')
 
 
-def _text(item: dict, key: str, where: str, required: bool = True, default: str = "") -> str:
-    value = item.get(key, None if required else default)
-    if not isinstance(value, str) or (required and not value.strip()):
-        raise ConfigError(f"{where}.{key}: expected a non-empty string, got {value!r}")
-    return value
+@dataclass(frozen=True)
+class FigureEntry:
+    """A ``[[figures]]`` table as written."""
+
+    stem: str = setting(nonempty=True, doc="file name of the figure, without extension")
+    kind: str = setting(nonempty=True, choices=FIGURE_KINDS, doc="the drawing routine")
+    label: str = setting("-", doc="the paper's figure label")
+    runs: tuple[str, ...] | None = setting(None, doc="the [[runs]] names it draws (none for uses = 'log')")
+    uses: Literal["results", "config", "log"] = setting("results")
+    about: str = setting("")
+    log: str | None = setting(None, nonempty=True, doc="uses = 'log': the flight log, relative to the manifest")
+    replay_config: str | None = setting(None, nonempty=True, doc="uses = 'log': its replay config")
+
+
+@dataclass(frozen=True)
+class ManifestFile:
+    """The manifest as written."""
+
+    figures: tuple[FigureEntry, ...] = setting(nonempty=True)
+    runs: tuple[RunEntry, ...] = setting(())
 
 
 def load_manifest(path: str | Path) -> Manifest:
     """Read and validate the figures manifest (see the comments at the top of ``configs/figures.toml``)."""
     path = Path(path)
-    data = read_toml(path, "figures manifest (pass --manifest)")
-    if extra := sorted(set(data) - {"runs", "figures"}):
-        raise ConfigError(f"{path}: unknown top-level keys {extra}; allowed: ['figures', 'runs']")
+    spec = schema.load(ManifestFile, path, "figures manifest (pass --manifest)")
+    with schema.naming(path):
+        return _checked(path, spec)
+
+
+def _checked(path: Path, spec: ManifestFile) -> Manifest:
+    """Names that stay inside their folders, each once; figures naming defined runs, logs with their config."""
+    schema.require_unique([r.name for r in spec.runs], lambda k: f"runs[{k}].name", "run name")
+    schema.require_unique([f.stem for f in spec.figures], lambda k: f"figures[{k}].stem", "figure stem")
     runs: dict[str, RunSpec] = {}
-    for k, item in enumerate(data.get("runs", [])):
-        where = f"{path}: runs[{k}]"
-        if extra := sorted(set(item) - _RUN_KEYS):
-            raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_RUN_KEYS)}")
-        name = _text(item, "name", where)
-        contained(".", name, f"{where}.name")  # it becomes <results>/<name>: never a path out of it
-        if name in runs:
-            raise ConfigError(f"{where}.name: duplicate run name {name!r}")
-        overrides = item.get("set", [])
-        if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
-            raise ConfigError(f"{where}.set: expected a list of \"key=VALUE\" strings, got {overrides!r}")
-        runs[name] = RunSpec(name, path.parent / _text(item, "config", where), tuple(overrides))
-    figures, stems = [], set()
-    for k, item in enumerate(data.get("figures", [])):
-        where = f"{path}: figures[{k}]"
-        if extra := sorted(set(item) - _FIGURE_KEYS):
-            raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_FIGURE_KEYS)}")
-        stem, kind = _text(item, "stem", where), _text(item, "kind", where)
-        contained(".", stem, f"{where}.stem")  # it becomes <out>/<stem>.<ext>
-        if stem in stems:
-            raise ConfigError(f"{where}.stem: duplicate figure stem {stem!r}")
-        stems.add(stem)
-        if kind not in FIGURE_KINDS:
-            raise ConfigError(f"{where}.kind: unknown kind {kind!r}; known: {sorted(FIGURE_KINDS)}")
-        uses = _text(item, "uses", where, required=False, default="results")
-        if uses not in _USES:
-            raise ConfigError(f"{where}.uses: expected one of {list(_USES)}, got {uses!r}")
-        names = item.get("runs", [] if uses == "log" else None)
-        bad = not isinstance(names, list) or not all(isinstance(r, str) for r in names)
-        if bad or (uses != "log" and not names):
-            raise ConfigError(f"{where}.runs: expected a non-empty list of run names, got {names!r}")
+    for k, r in enumerate(spec.runs):
+        contained(".", r.name, f"runs[{k}].name")  # it becomes <results>/<name>: never a path out of it
+        runs[r.name] = RunSpec(r.name, path.parent / r.config, r.set)
+    figures = []
+    for k, f in enumerate(spec.figures):
+        where = f"figures[{k}]"
+        contained(".", f.stem, f"{where}.stem")  # it becomes <out>/<stem>.<ext>
+        names = f.runs if f.runs is not None else ()
+        if f.uses != "log" and not names:
+            raise schema.expected(f"{where}.runs", "a non-empty list of run names", f.runs)
         if missing := [r for r in names if r not in runs]:
-            raise ConfigError(f"{where}.runs: {missing} not defined in [[runs]]; defined: {sorted(runs)}")
+            raise schema.expected(f"{where}.runs", f"names defined in [[runs]] ({', '.join(sorted(runs))})", missing)
         log = replay_config = None
         # a recorded flight replayed (docs/scenarios.md#hardware-like): a log file and its replay config
-        if uses == "log":
-            log = path.parent / _text(item, "log", where)
-            replay_config = path.parent / _text(item, "replay_config", where)
-        figures.append(FigureSpec(stem, _text(item, "label", where, required=False, default="-"), kind,
-                                  tuple(names), uses, _text(item, "about", where, required=False), log,
-                                  replay_config))
-    if not figures:
-        raise ConfigError(f"{path}: expected at least one [[figures]] entry")
+        if f.uses == "log":
+            for key in ("log", "replay_config"):
+                if getattr(f, key) is None:
+                    raise schema.missing(where, key, "a non-empty string: uses = 'log' replays a flight log")
+            log, replay_config = path.parent / f.log, path.parent / f.replay_config
+        figures.append(FigureSpec(f.stem, f.label, f.kind, names, f.uses, f.about, log, replay_config))
     return Manifest(path, runs, figures)
 
 

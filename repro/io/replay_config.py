@@ -6,13 +6,14 @@ A small TOML of its own; the scenario file it names provides the formation. What
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
-from repro.errors import ConfigError
-from repro.io.config import Scenario, load_scenario, read_toml
+from repro.core.fields import setting
+from repro.core.scenario import Scenario
+from repro.io import schema
+from repro.io.config import load_scenario
 
 
 @dataclass(frozen=True)
@@ -27,18 +28,28 @@ class ReplayOptions:
     ``reference_resync_s`` [s, 0 = never]: the controller replay, step 8.
     """
 
-    start: str | float = "auto"
-    start_speed_fraction: float = 0.5
-    start_rest_fraction: float = 0.1
-    start_hold_s: float = 0.5
-    snapshot_times: tuple[float, ...] | None = None  # None: the scenario's snapshot_times
-    savgol_window_s: float = 0.25
-    savgol_order: int = 2
-    max_interpolate_gap_s: float = 0.2
-    rotation: str = "helical"
-    reference_init: str = "fit"
-    reference_fit_s: float = 5.0
-    reference_resync_s: float = 0.0
+    start: Literal["auto"] | float = setting("auto", ge=0, doc="start of the flight: detected, or [s] after frame 0")
+    start_speed_fraction: float = setting(0.5, gt=0, le=1)
+    start_rest_fraction: float = setting(0.1, ge=0, le=1)
+    start_hold_s: float = setting(0.5, ge=0)
+    snapshot_times: tuple[float, ...] | None = setting(None, ge=0, nonempty=True,
+                                                       doc="None: the scenario's snapshot_times")
+    savgol_window_s: float = setting(0.25, gt=0)
+    savgol_order: int = setting(2, ge=1, le=5)
+    max_interpolate_gap_s: float = setting(0.2, ge=0)
+    rotation: Literal["helical", "euler_xyz"] = setting("helical")
+    reference_init: Literal["fit", "rest", "logged"] = setting("fit")
+    reference_fit_s: float = setting(5.0, gt=0)
+    reference_resync_s: float = setting(0.0, ge=0)
+
+
+@dataclass(frozen=True)
+class ReplayFile:
+    """A replay config file as written: the scenario it flew, the subject map and the options."""
+
+    scenario: str = setting(nonempty=True, doc="the scenario TOML file the log flew, relative to this file")
+    subjects: dict[str, int] = setting(nonempty=True, ge=1, doc="Vicon subject -> UAV id (1-based), every UAV once")
+    replay: ReplayOptions = setting(ReplayOptions())
 
 
 @dataclass(frozen=True)
@@ -69,20 +80,6 @@ class ReplayConfig:
         return tuple(t) if t is not None else tuple(self.scenario.scenario.snapshot_times)
 
 
-_TOP_KEYS = {"scenario", "subjects", "replay"}
-#: numeric [replay] keys: (lower bound, lower bound allowed, upper bound or None)
-_NUMBER_KEYS = {"start_speed_fraction": (0.0, False, 1.0), "start_rest_fraction": (0.0, True, 1.0),
-                "start_hold_s": (0.0, True, None), "savgol_window_s": (0.0, False, None),
-                "reference_resync_s": (0.0, True, None), "reference_fit_s": (0.0, False, None),
-                "max_interpolate_gap_s": (0.0, True, None)}
-
-
-def _number(value, where: str, expected: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{where}: expected {expected}, got {value!r}")
-    return float(value)
-
-
 def load_replay_config(path: str | Path) -> ReplayConfig:
     """Read and validate a replay config (``configs/replay/*.toml``).
 
@@ -107,89 +104,33 @@ def load_replay_config(path: str | Path) -> ReplayConfig:
         invalid scenario file.
     """
     path = Path(path)
-    data = read_toml(path, "replay config file")
-    try:
-        return _build_replay_config(path, data)
-    except ConfigError as exc:
-        msg = str(exc)
-        raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    spec = schema.load(ReplayFile, path, "replay config file")
+    with schema.naming(path):
+        return _checked(path, spec)
 
 
-def _build_replay_config(path: Path, data: dict) -> ReplayConfig:
-    if extra := sorted(set(data) - _TOP_KEYS):
-        raise ConfigError(f"unknown keys {extra}; allowed: {sorted(_TOP_KEYS)}")
-    scen = data.get("scenario")
-    if not isinstance(scen, str) or not scen:
-        raise ConfigError(f"scenario: expected the path of a scenario TOML file (relative to this file), "
-                          f"got {scen!r}")
-    scenario_path = (path.parent / scen).resolve() if not Path(scen).is_absolute() else Path(scen)
+def _checked(path: Path, spec: ReplayFile) -> ReplayConfig:
+    """The cross-key checks: the scenario file exists and loads, every UAV has exactly one subject."""
+    scenario_path = (path.parent / spec.scenario).resolve() if not Path(spec.scenario).is_absolute() \
+        else Path(spec.scenario)
     if not scenario_path.is_file():
-        raise ConfigError(f"scenario: expected an existing scenario file, got {scen!r} "
-                          f"(resolved to {scenario_path})")
+        raise schema.expected("scenario", f"an existing scenario file (resolved to {scenario_path})", spec.scenario)
     s = load_scenario(scenario_path)
     n = s.n_agents
-
-    subj = data.get("subjects")
-    if not isinstance(subj, dict) or not subj:
-        raise ConfigError(f"subjects: expected a table mapping each Vicon subject name to a UAV id 1..{n}, "
-                          f"got {subj!r}")
     by_uav: dict[int, str] = {}
-    for name, uid in subj.items():
-        if isinstance(uid, bool) or not isinstance(uid, int) or not 1 <= uid <= n:
-            raise ConfigError(f"subjects.{name}: expected a UAV id, an integer in 1..{n}, got {uid!r}")
+    for name, uid in spec.subjects.items():
+        if uid > n:
+            raise schema.expected(f"subjects.{name}", f"a UAV id in 1..{n}", uid)
         if uid in by_uav:
-            raise ConfigError(f"subjects.{name}: UAV {uid} is already the subject {by_uav[uid]!r}; "
-                              "expected each UAV id once")
+            raise schema.expected(f"subjects.{name}", f"each UAV id once (UAV {uid} is already {by_uav[uid]!r})",
+                                  uid)
         by_uav[uid] = name
     if missing := sorted(set(range(1, n + 1)) - set(by_uav)):
-        raise ConfigError(f"subjects: expected a subject for every UAV 1..{n} of {s.name}, "
-                          f"got none for UAV(s) {missing}")
-
-    table = data.get("replay", {})
-    if not isinstance(table, dict):
-        raise ConfigError(f"replay: expected a table, got {table!r}")
-    allowed = {f.name for f in dataclasses.fields(ReplayOptions)}
-    if extra := sorted(set(table) - allowed):
-        raise ConfigError(f"replay: unknown keys {extra}; allowed: {sorted(allowed)}")
-    kw: dict = {}
-    for key, value in table.items():
-        where = f"replay.{key}"
-        if key == "start":
-            if value != "auto":
-                kw[key] = _number(value, where, '"auto" or a time in seconds >= 0')
-                if kw[key] < 0:
-                    raise ConfigError(f"{where}: expected \"auto\" or a time in seconds >= 0, got {value!r}")
-            else:
-                kw[key] = "auto"
-        elif key in _NUMBER_KEYS:
-            lo, closed, hi = _NUMBER_KEYS[key]
-            x = _number(value, where, "a number")
-            if (x < lo if closed else x <= lo) or (hi is not None and x > hi):
-                text = ("in " + ("[" if closed else "(") + f"{lo:g}, {hi:g}]") if hi is not None else \
-                    (">= " if closed else "> ") + f"{lo:g}"
-                raise ConfigError(f"{where}: expected a number {text}, got {value!r}")
-            kw[key] = x
-        elif key == "savgol_order":
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 5:
-                raise ConfigError(f"{where}: expected an integer polynomial order in 1..5, got {value!r}")
-            kw[key] = value
-        elif key == "snapshot_times":
-            if not isinstance(value, list) or not value:
-                raise ConfigError(f"{where}: expected a non-empty list of times in seconds, got {value!r}")
-            kw[key] = tuple(_number(v, f"{where}[{k}]", "a time in seconds >= 0")
-                            for k, v in enumerate(value))
-            if any(v < 0 for v in kw[key]):
-                raise ConfigError(f"{where}: expected times >= 0 s, got {value!r}")
-        elif key == "rotation":
-            if value not in ("helical", "euler_xyz"):
-                raise ConfigError(f"{where}: expected \"helical\" or \"euler_xyz\", got {value!r}")
-            kw[key] = value
-        elif key == "reference_init":
-            if value not in ("fit", "rest", "logged"):
-                raise ConfigError(f"{where}: expected \"fit\", \"rest\" or \"logged\", got {value!r}")
-            kw[key] = value
-    opts = ReplayOptions(**kw)
+        raise schema.expected("subjects", f"a subject for every UAV 1..{n} of {s.name}",
+                              found=f"none for UAV(s) {missing}")
+    opts = spec.replay
     if opts.start_rest_fraction >= opts.start_speed_fraction:
-        raise ConfigError(f"replay.start_rest_fraction: expected < start_speed_fraction = "
-                          f"{opts.start_speed_fraction:g}, got {opts.start_rest_fraction:g}")
+        raise schema.expected("replay.start_rest_fraction",
+                              f"a number < start_speed_fraction = {opts.start_speed_fraction:g}",
+                              opts.start_rest_fraction)
     return ReplayConfig(path, s, scenario_path, tuple(by_uav[k] for k in range(1, n + 1)), opts)

@@ -44,9 +44,10 @@ def show(value) -> str:
     return text if len(text) <= _SHOW_CHARS else text[: _SHOW_CHARS - 3] + "..."
 
 
-def expected(where: str, what: str, got) -> ConfigError:
-    """The error ``<where>: expected <what>, got <value>`` (raise it)."""
-    return ConfigError(f"{where}: expected {what}, got {show(got)}" if where else f"expected {what}, got {show(got)}")
+def expected(where: str, what: str, got=None, *, found: str | None = None) -> ConfigError:
+    """The error ``<where>: expected <what>, got <value>`` (raise it); ``found`` words the value instead."""
+    text = f"expected {what}, got {found if found is not None else show(got)}"
+    return ConfigError(f"{where}: {text}" if where else text)
 
 
 def unknown(where: str, keys, allowed) -> ConfigError:
@@ -55,6 +56,21 @@ def unknown(where: str, keys, allowed) -> ConfigError:
     text = (f"unknown key{'s' if len(keys) > 1 else ''} {', '.join(repr(k) for k in keys)}; "
             f"allowed: {', '.join(sorted(allowed))}")
     return ConfigError(f"{where}: {text}" if where else text)
+
+
+def missing(where: str, key: str, what: str) -> ConfigError:
+    """The error ``<where>: missing required key 'x' (expected <what>)`` (raise it)."""
+    text = f"missing required key {key!r} (expected {what})"
+    return ConfigError(f"{where}: {text}" if where else text)
+
+
+def require_unique(values, where, what: str) -> None:
+    """Raise ``<where(k)>: expected each <what> once, got <value>`` at the first repeated ``values[k]``."""
+    seen = set()
+    for k, v in enumerate(values):
+        if v in seen:
+            raise expected(where(k), f"each {what} once", v)
+        seen.add(v)
 
 
 @contextmanager
@@ -99,8 +115,7 @@ def build(cls, table, where: str = ""):
         key = _join(where, name)
         if name not in table:
             if is_required(f):
-                text = f"missing required key {name!r} (expected {describe(hints[name], f.metadata)})"
-                raise ConfigError(f"{where}: {text}" if where else text)
+                raise missing(where, name, describe(hints[name], f.metadata))
             continue
         kwargs[name] = check(hints[name], table[name], key, f.metadata)
     return cls(**kwargs)
@@ -250,7 +265,8 @@ def describe(tp, meta: typing.Mapping | None = None) -> str:
     if origin is dict:
         return f"a table of {_plural(describe(typing.get_args(tp)[1], _inner(meta)))}"
     if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+        args = typing.get_args(tp)
+        return repr(args[0]) if len(args) == 1 else "one of " + ", ".join(repr(a) for a in args)
     if meta.get("choices") is not None:
         return "one of " + ", ".join(repr(a) for a in meta["choices"])
     if tp is bool:

@@ -9,20 +9,55 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
+from repro.core.fields import setting
 from repro.errors import ConfigError
-from repro.io.config import read_toml
+from repro.io import schema
+from repro.io.tomlfile import read_toml
 
 MODES = ("grid", "random", "oat")
 """Sweep modes: every combination, random samples, or one axis at a time around the baseline."""
 
-_TOP_KEYS = {"name", "description", "base", "mode", "samples", "seed", "set", "axes", "generate", "allow_divergent"}
-_GENERATE_KEYS = {"n", "positions", "obstacles", "formation", "fit_box"}
-_AXIS_KEYS = {"low", "high", "log", "num", "choices"}
+
+@dataclass(frozen=True)
+class AxisRange:
+    """An axis written as a table: a range ``{ low, high, log, num }`` or ``{ choices = [...] }``."""
+
+    low: int | float | None = setting(None, doc="lower end of the range (integers: an integer range)")
+    high: int | float | None = setting(None, doc="upper end of the range")
+    log: bool = setting(False, doc="log-uniform samples / geometric grid (low > 0)")
+    num: int | None = setting(None, ge=1, doc="number of grid values")
+    choices: tuple[Any, ...] | None = setting(None, nonempty=True, doc="values to choose from")
 
 
+@dataclass(frozen=True)
+class GenerateSettings:
+    """The ``[generate]`` table: what :func:`repro.experiments.generators.random_scenario` makes of each run."""
+
+    n: int | None = setting(None, ge=1, doc="number of UAVs")
+    positions: Any = setting(None, doc='"line", or a table of start-position settings')
+    obstacles: Any = setting(None, doc="a table of obstacle-field settings, or false (no cylinders)")
+    formation: Any = setting(None, doc='"ring", or a table {kind, spacing, topology}')
+    fit_box: bool = setting(True, doc="grow the position box to hold the start, formation and flight")
+
+
+@dataclass(frozen=True)
+class SweepFile:
+    """A sweep file as written (the layout of :mod:`repro.experiments.sweep`)."""
+
+    base: str = setting(nonempty=True, doc="the base scenario file, relative to the sweep file")
+    name: str | None = setting(None, doc="default: the file's stem")
+    description: str = setting("")
+    mode: Literal["grid", "random", "oat"] = setting("grid")
+    samples: int | None = setting(None, ge=1, doc="repeats (grid, oat) or random samples; required in random mode")
+    seed: int = setting(0, ge=0)
+    set: dict[str, Any] = setting({}, doc="fixed overrides, dotted key -> value")
+    axes: dict[str, Any] = setting({}, doc="swept key -> a list of values or a table (AxisRange)")
+    generate: GenerateSettings = setting(GenerateSettings())
+    allow_divergent: bool = setting(False, doc="fly runs whose reference model does not converge")
 
 
 @dataclass(frozen=True)
@@ -98,37 +133,22 @@ def plain(value):
 
 
 def _parse_axis(name: str, raw, where: str) -> Axis:
-    if isinstance(raw, list):
-        if not raw:
-            raise ConfigError(f"{where}: expected at least one value, got an empty list")
-        return Axis(name, values=tuple(plain(raw)))
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{where}: expected a list of values, {{ low, high }} or {{ choices }}, "
-                          f"got {raw!r}")
-    if extra := sorted(set(raw) - _AXIS_KEYS):
-        raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_AXIS_KEYS)}")
-    if "choices" in raw:
-        if set(raw) != {"choices"} or not isinstance(raw["choices"], list) or not raw["choices"]:
-            raise ConfigError(f"{where}: {{ choices = [...] }} takes a non-empty list and nothing else, got "
-                              f"{raw!r}")
-        return Axis(name, values=tuple(plain(raw["choices"])))
-    if "low" not in raw or "high" not in raw:
-        raise ConfigError(f"{where}: a range needs both low and high, got {raw!r}")
-    lo, hi = raw["low"], raw["high"]
-    for k, v in (("low", lo), ("high", hi)):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(f"{where}.{k}: expected a finite number, got {v!r}")
+    value = schema.check(tuple[Any, ...] | AxisRange, raw, where, {"nonempty": True})
+    if isinstance(value, tuple):
+        return Axis(name, values=tuple(plain(list(value))))
+    if value.choices is not None:
+        if value.low is not None or value.high is not None or value.num is not None or value.log:
+            raise schema.expected(where, "{ choices = [...] } and nothing else", raw)
+        return Axis(name, values=tuple(plain(list(value.choices))))
+    if value.low is None or value.high is None:
+        raise schema.expected(where, "a range with both low and high", raw)
+    lo, hi = value.low, value.high
     if lo > hi:
-        raise ConfigError(f"{where}: expected low <= high, got low = {lo}, high = {hi}")
-    log = raw.get("log", False)
-    if not isinstance(log, bool) or (log and lo <= 0):
-        raise ConfigError(f"{where}.log: expected true/false, and low > 0 for a log range; got log = "
-                          f"{log!r}, low = {lo}")
-    num = raw.get("num")
-    if num is not None and (isinstance(num, bool) or not isinstance(num, int) or num < 1):
-        raise ConfigError(f"{where}.num: expected an integer >= 1, got {num!r}")
+        raise schema.expected(where, "low <= high", found=f"low = {lo}, high = {hi}")
+    if value.log and lo <= 0:
+        raise schema.expected(f"{where}.log", "low > 0 for a log range", found=f"low = {lo}")
     integer = isinstance(lo, int) and isinstance(hi, int)
-    return Axis(name, low=lo, high=hi, log=log, num=num, integer=integer)
+    return Axis(name, low=lo, high=hi, log=value.log, num=value.num, integer=integer)
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -141,40 +161,20 @@ def load_sweep(path: str | Path) -> SweepSpec:
     """
     path = Path(path)
     raw = read_toml(path, "sweep file")  # one line for missing, directory, not UTF-8, nesting
-    where = str(path)
-    if extra := sorted(set(raw) - _TOP_KEYS):
-        raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_TOP_KEYS)}")
-    if not isinstance(raw.get("base"), str):
-        raise ConfigError(f"{where}: base: expected the base scenario file (a string, relative to the sweep "
-                          f"file)")
-    base = (path.parent / raw["base"]).resolve()
-    if not base.is_file():
-        raise ConfigError(f"{where}: base: scenario file {base} not found")
-    mode = raw.get("mode", "grid")
-    if mode not in MODES:
-        raise ConfigError(f"{where}: mode: expected one of {', '.join(repr(m) for m in MODES)}, got {mode!r}")
-    samples = raw.get("samples", None if mode == "random" else 1)
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise ConfigError(f"{where}: samples: expected an integer >= 1 (required in random mode), got "
-                          f"{samples!r}")
-    seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"{where}: seed: expected an integer >= 0, got {seed!r}")
-    allow_divergent = raw.get("allow_divergent", False)
-    if not isinstance(allow_divergent, bool):
-        raise ConfigError(f"{where}: allow_divergent: expected true or false, got {allow_divergent!r}")
-    for key in ("set", "axes", "generate"):
-        if not isinstance(raw.get(key, {}), dict):
-            raise ConfigError(f"{where}: [{key}] expected a table, got {raw[key]!r}")
-    axes = tuple(_parse_axis(k, v, f"{where}: axes.{k}") for k, v in raw.get("axes", {}).items())
-    gen = raw.get("generate", {})
-    if extra := sorted(set(gen) - _GENERATE_KEYS):
-        raise ConfigError(f"{where}: generate: unknown keys {extra}; allowed: {sorted(_GENERATE_KEYS)}")
-    for a in axes:
-        if a.name.startswith("generate.") and a.name.split(".")[1] not in _GENERATE_KEYS:
-            raise ConfigError(f"{where}: axes.{a.name}: unknown generator setting; allowed: generate.<"
-                              f"{'|'.join(sorted(_GENERATE_KEYS))}>...")
-    return SweepSpec(path=path.resolve(), name=str(raw.get("name", path.stem)), base=base, mode=mode,
-                     samples=samples, seed=seed, axes=axes, fixed=plain(raw.get("set", {})),
-                     generate=plain(gen), description=str(raw.get("description", "")),
-                     allow_divergent=allow_divergent)
+    with schema.naming(path):
+        spec = schema.build(SweepFile, raw)
+        base = (path.parent / spec.base).resolve()
+        if not base.is_file():
+            raise schema.expected("base", f"an existing scenario file (resolved to {base})", spec.base)
+        if spec.mode == "random" and spec.samples is None:
+            raise schema.expected("samples", "an integer >= 1 (required in random mode)", found="nothing")
+        axes = tuple(_parse_axis(k, v, f"axes.{k}") for k, v in spec.axes.items())
+        generate_keys = schema.file_keys(GenerateSettings)
+        for a in axes:
+            if a.name.startswith("generate.") and a.name.split(".")[1] not in generate_keys:
+                raise schema.unknown("axes", [a.name], [f"generate.{k}" for k in generate_keys])
+    given = {k: getattr(spec.generate, k) for k in raw.get("generate", {})}  # random_scenario runs if any
+    return SweepSpec(path=path.resolve(), name=spec.name if spec.name is not None else path.stem, base=base,
+                     mode=spec.mode, samples=spec.samples if spec.samples is not None else 1, seed=spec.seed,
+                     axes=axes, fixed=plain(spec.set), generate=plain(given),
+                     description=spec.description, allow_divergent=spec.allow_divergent)

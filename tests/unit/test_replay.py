@@ -293,7 +293,7 @@ def test_controller_replay_of_a_noise_free_log_gives_the_run_inputs(run, tmp_pat
 
 
 @pytest.mark.parametrize("edit, key", [
-    (lambda t: t.replace("[replay]", "[replay]\nsmoothing = 3"), "replay: unknown keys ['smoothing']"),
+    (lambda t: t.replace("[replay]", "[replay]\nsmoothing = 3"), "replay: unknown key 'smoothing'; allowed: max_interpolate_gap_s"),
     (lambda t: t.replace("cf7 = 7", ""), "subjects: expected a subject for every UAV"),
     (lambda t: t.replace("cf7 = 7", "cf7 = 6"), "subjects.cf7"),
     (lambda t: t.replace("cf7 = 7", "cf7 = 8"), "subjects.cf7: expected a UAV id"),
@@ -303,7 +303,7 @@ def test_controller_replay_of_a_noise_free_log_gives_the_run_inputs(run, tmp_pat
     (lambda t: t.replace("savgol_window_s = 0.25", "savgol_window_s = 0"), "replay.savgol_window_s"),
     (lambda t: t.replace('"../scenarios/hardware.toml"', '"../scenarios/nowhere.toml"'),
      "scenario: expected an"),
-    (lambda t: "colour = 'red'\n" + t, "unknown keys ['colour']"),
+    (lambda t: "colour = 'red'\n" + t, "bad.toml: unknown key 'colour'; allowed: replay, scenario, subjects"),
 ])
 def test_bad_replay_config_errors_name_the_file_and_key(tmp_path, edit, key):
     (tmp_path / "replay").mkdir()

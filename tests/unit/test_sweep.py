@@ -43,14 +43,14 @@ def write_sweep(tmp_path, body: str, name="s.toml") -> Path:
 
 
 @pytest.mark.parametrize("body,match", [
-    ('mode = "grid"\nsample = 3\n', r"unknown keys \['sample'\]"),
+    ('mode = "grid"\nsample = 3\n', "s.toml: unknown key 'sample'; allowed: allow_divergent, axes"),
     ('mode = "lhs"\n', "mode: expected one of 'grid', 'random', 'oat'"),
     ('mode = "random"\n', "samples: expected an integer >= 1"),
     ('[axes]\n"law.gamma" = { low = 3.0, high = 2.0 }\n', "expected low <= high"),
     ('[axes]\n"law.gamma" = { low = 1.5, high = 2.0 }\n', "a range in a grid sweep needs num"),
     ('[axes]\n"law.gamma" = { choices = [] }\n', "non-empty list"),
-    ('[generate]\nstart = "line"\n', r"generate: unknown keys \['start'\]"),
-    ('[axes]\n"nmpc.horizonn" = [5]\n', r"run 0 .*unknown keys \['horizonn'\]"),
+    ('[generate]\nstart = "line"\n', "s.toml: generate: unknown key 'start'; allowed: fit_box"),
+    ('[axes]\n"nmpc.horizonn" = [5]\n', r"run 0 .*nmpc: unknown key 'horizonn'; allowed: check_margin"),
 ])
 def test_bad_sweep_files_are_refused_with_the_key(tmp_path, body, match):
     path = write_sweep(tmp_path, body)
