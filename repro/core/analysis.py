@@ -7,15 +7,12 @@ drift apart. Pure: no files, no plots.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from repro.core import metrics
+from repro.core.scenario import Scenario
 from repro.core.verdict import SLACK_TOL
-
-if TYPE_CHECKING:  # the scenario dataclasses are only annotations here
-    from repro.io.config import Scenario
 
 
 @dataclass

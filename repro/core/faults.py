@@ -23,7 +23,7 @@ pure pieces the simulation calls:
   of given start, duration and peak vector; :func:`disturbed_step` integrates the plant with it.
 
 The new fault settings are read with ``getattr(s.faults, name, default)`` (:data:`FAULT_DEFAULTS`),
-so this module works whether or not :class:`repro.io.config.FaultConfig` declares them yet.
+so this module works whether or not :class:`repro.core.scenario.FaultConfig` declares them yet.
 
 Numerical core: numpy only; no files, no prints.
 """
@@ -68,7 +68,7 @@ FAULT_DEFAULTS: dict[str, object] = {
     "gust_duration": 0.0,
     "gust_accel": (0.0, 0.0, 0.0),
 }
-"""Fault settings not (yet) in :class:`repro.io.config.FaultConfig`, with the values that mean "off"."""
+"""Fault settings not (yet) in :class:`repro.core.scenario.FaultConfig`, with the values that mean "off"."""
 
 DROP_STREAM = 0xD509
 """Tag of the random stream of measurement drops, ``default_rng([seed, DROP_STREAM])``: separate from
@@ -84,7 +84,7 @@ HOVER_ACCEL_MAX = 4.0
 
 
 def fault_setting(faults, name: str):
-    """A fault setting of a :class:`~repro.io.config.FaultConfig`, or its "off" default if not declared."""
+    """A fault setting of a :class:`~repro.core.scenario.FaultConfig`, or its "off" default if not declared."""
     return getattr(faults, name, FAULT_DEFAULTS[name])
 
 

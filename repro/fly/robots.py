@@ -17,13 +17,12 @@ With ``--link sim`` and no robots file, :func:`emulated_robots` makes one emulat
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from repro.errors import ConfigError
+from repro.core.fields import setting
 from repro.fly.setpoint import ThrustMap
-from repro.io.config import read_toml
+from repro.io import schema
 
 #: URI schemes each --link accepts
 LINK_SCHEMES = {"radio": ("radio",), "udp": ("udp",), "sim": ("emu",)}
@@ -41,71 +40,59 @@ class Robot:
     min_battery_v: float = 3.8
 
 
-_KEYS = {"name", "uav", "uri", "mass_kg", "thrust_coeffs", "hover_trim", "yaw_rate_sign", "min_battery_v"}
+@dataclass(frozen=True)
+class RobotEntry:
+    """A ``[[robot]]`` table as written (the module docstring)."""
+
+    name: str = setting(nonempty=True, doc="the motion-capture subject name")
+    uav: int = setting(ge=1, doc="the scenario's UAV id, 1-based")
+    uri: str = setting(nonempty=True, doc="cflib URI (radio://, udp://, emu://)")
+    mass_kg: float = setting(ThrustMap().mass_kg, gt=0, doc="vehicle mass [kg]")
+    thrust_coeffs: tuple[float, ...] = setting(ThrustMap().coeffs, shape=(3,), doc="F(c) = a0 + a1 c + a2 c^2 [N]")
+    hover_trim: int | None = setting(None, ge=1000, le=60000, doc="measured motor command at hover")
+    yaw_rate_sign: float = setting(-1.0, choices=(1, -1), doc="cflib yawrate = sign * deg(psi_dot)")
+    min_battery_v: float = setting(3.8, gt=0, doc="take-off is refused below this [V]")
 
 
-def _number(value, where: str, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or (
-            positive and value <= 0):
-        raise ConfigError(f"{where}: expected a {'positive ' if positive else ''}finite number, got {value!r}")
-    return float(value)
+@dataclass(frozen=True)
+class RobotsFile:
+    """ROBOTS.toml: one ``[[robot]]`` table per UAV."""
+
+    robot: tuple[RobotEntry, ...] = setting(nonempty=True)
 
 
-def _robot(entry, where: str, n_agents: int) -> Robot:
-    if not isinstance(entry, dict):
-        raise ConfigError(f"{where}: expected a table, got {entry!r}")
-    if extra := sorted(set(entry) - _KEYS):
-        raise ConfigError(f"{where}: unknown keys {extra}; allowed: {sorted(_KEYS)}")
-    for key in ("name", "uav", "uri"):
-        if key not in entry:
-            raise ConfigError(f"{where}: missing key {key!r}")
-    name, uav, uri = entry["name"], entry["uav"], entry["uri"]
-    if not isinstance(name, str) or not name or any(ch in name for ch in ":,;\"\t\r\n") or name != name.strip():
-        raise ConfigError(f"{where}.name: expected a subject name without ':', ',', ';', quotes or spaces "
-                          f"around it, got {name!r}")
-    if isinstance(uav, bool) or not isinstance(uav, int) or not 1 <= uav <= n_agents:
-        raise ConfigError(f"{where}.uav: expected a UAV id, an integer in 1..{n_agents}, got {uav!r}")
-    if not isinstance(uri, str) or "://" not in uri:
-        raise ConfigError(f"{where}.uri: expected a cflib URI such as 'radio://0/80/2M/E7E7E7E701', got {uri!r}")
-    coeffs = entry.get("thrust_coeffs", list(ThrustMap().coeffs))
-    if not isinstance(coeffs, list) or len(coeffs) != 3:
-        raise ConfigError(f"{where}.thrust_coeffs: expected [a0, a1, a2] (N), got {coeffs!r}")
-    coeffs = tuple(_number(c, f"{where}.thrust_coeffs") for c in coeffs)
-    if coeffs[1] < 0 or coeffs[2] < 0 or coeffs[1] + coeffs[2] <= 0:
-        raise ConfigError(f"{where}.thrust_coeffs: expected a fit increasing on [0, 1] (a1, a2 >= 0, not both 0), "
-                          f"got {list(coeffs)}")
-    trim = entry.get("hover_trim")
-    if trim is not None and (isinstance(trim, bool) or not isinstance(trim, int) or not 1000 <= trim <= 60000):
-        raise ConfigError(f"{where}.hover_trim: expected a motor command, an integer in 1000..60000, got {trim!r}")
-    sign = entry.get("yaw_rate_sign", -1.0)
-    if sign not in (1, -1):
-        raise ConfigError(f"{where}.yaw_rate_sign: expected 1 or -1, got {sign!r}")
-    tmap = ThrustMap(mass_kg=_number(entry.get("mass_kg", ThrustMap().mass_kg), f"{where}.mass_kg", positive=True),
-                     coeffs=coeffs, hover_trim=trim)
-    return Robot(name=name, uav=uav, uri=uri, thrust=tmap, yaw_rate_sign=float(sign),
-                 min_battery_v=_number(entry.get("min_battery_v", 3.8), f"{where}.min_battery_v", positive=True))
+def _robot(e: RobotEntry, where: str, n_agents: int) -> Robot:
+    """The cross-key checks of one entry: a clean subject name, an existing UAV, a URI, an increasing fit."""
+    if any(ch in e.name for ch in ":,;\"\t\r\n") or e.name != e.name.strip():
+        raise schema.expected(f"{where}.name", "a subject name without ':', ',', ';', quotes or spaces around it",
+                              e.name)
+    if e.uav > n_agents:
+        raise schema.expected(f"{where}.uav", f"a UAV id in 1..{n_agents}", e.uav)
+    if "://" not in e.uri:
+        raise schema.expected(f"{where}.uri", "a cflib URI such as 'radio://0/80/2M/E7E7E7E701'", e.uri)
+    _, a1, a2 = e.thrust_coeffs
+    if a1 < 0 or a2 < 0 or a1 + a2 <= 0:
+        raise schema.expected(f"{where}.thrust_coeffs", "a fit increasing on [0, 1] (a1, a2 >= 0, not both 0)",
+                              list(e.thrust_coeffs))
+    tmap = ThrustMap(mass_kg=e.mass_kg, coeffs=e.thrust_coeffs, hover_trim=e.hover_trim)
+    return Robot(name=e.name, uav=e.uav, uri=e.uri, thrust=tmap, yaw_rate_sign=e.yaw_rate_sign,
+                 min_battery_v=e.min_battery_v)
 
 
 def load_robots(path: str | Path, n_agents: int, link: str) -> list[Robot]:
     """Robots of ``path``, one per UAV 1..n_agents, sorted by UAV id; URIs must suit ``link``."""
-    data = read_toml(path, "robots file")
-    if extra := sorted(set(data) - {"robot"}):
-        raise ConfigError(f"{path}: unknown keys {extra}; expected only [[robot]] tables")
-    entries = data.get("robot")
-    if not isinstance(entries, list) or not entries:
-        raise ConfigError(f"{path}: expected one [[robot]] table per UAV 1..{n_agents}, got none")
-    robots = [_robot(e, f"{path}: robot[{k}]", n_agents) for k, e in enumerate(entries)]
-    for key in ("uav", "name", "uri"):
-        values = [getattr(r, key) for r in robots]
-        if dup := sorted({v for v in values if values.count(v) > 1}, key=str):
-            raise ConfigError(f"{path}: robot.{key}: expected each value once, got duplicates {dup}")
-    if missing := sorted(set(range(1, n_agents + 1)) - {r.uav for r in robots}):
-        raise ConfigError(f"{path}: expected a robot for every UAV 1..{n_agents}, got none for {missing}")
-    schemes = LINK_SCHEMES[link]
-    for k, r in enumerate(robots):
-        if r.uri.split("://", 1)[0] not in schemes:
-            raise ConfigError(f"{path}: robot[{k}].uri: --link {link} expects a {'/'.join(schemes)}:// URI, "
-                              f"got {r.uri!r}")
+    entries = schema.load(RobotsFile, path, "robots file").robot
+    with schema.naming(path):
+        robots = [_robot(e, f"robot[{k}]", n_agents) for k, e in enumerate(entries)]
+        for key in ("uav", "name", "uri"):
+            schema.require_unique([getattr(r, key) for r in robots], lambda k, key=key: f"robot[{k}].{key}",
+                                  f"robot {key}")
+        if missing := sorted(set(range(1, n_agents + 1)) - {r.uav for r in robots}):
+            raise schema.expected("robot", f"a robot for every UAV 1..{n_agents}", found=f"none for {missing}")
+        schemes = LINK_SCHEMES[link]
+        for k, r in enumerate(robots):
+            if r.uri.split("://", 1)[0] not in schemes:
+                raise schema.expected(f"robot[{k}].uri", f"a {'/'.join(schemes)}:// URI for --link {link}", r.uri)
     return sorted(robots, key=lambda r: r.uav)
 
 

@@ -25,7 +25,6 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,13 +32,11 @@ from repro.core import agent, faults, preflight, reference
 from repro.core.dynamics import QuadrotorParams
 from repro.core.plant import ModelPlant, Plant
 from repro.core.rti import RTIController
+from repro.core.scenario import Scenario
 from repro.core.status import STATUS_CODES
 from repro.core.topology import Digraph
 from repro.core.wind import Wind
 from repro.errors import PlantDiverged, ShapeError
-
-if TYPE_CHECKING:  # the scenario dataclasses are only annotations here
-    from repro.io.config import Scenario
 
 #: largest number of obstacle / neighbour slots in one QP (nearest first beyond that)
 MAX_OBSTACLE_SLOTS = 8

@@ -50,11 +50,11 @@ def test_bad_robots_file(tmp_path, capsys):
     robots.write_text('[[robot]]\nname = "cf1"\nuav = 1\nuri = "radio://0/80/2M/E7E7E7E701"\nhover_trim = 70000\n')
     err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "vicon", "--link", "radio",
                                   "--out", str(tmp_path / "o")])
-    assert f"{robots}: robot[0].hover_trim: expected a motor command, an integer in 1000..60000, got 70000" in err
+    assert f"{robots}: robot[0].hover_trim: expected an integer in 1000..60000, got 70000" in err
     robots.write_text("\n".join(f'[[robot]]\nname = "cf{i}"\nuav = {i}\nuri = "emu://{i}"' for i in (1, 2, 3)))
     err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "vicon", "--link", "radio",
                                   "--out", str(tmp_path / "o")])
-    assert "robot[0].uri: --link radio expects a radio:// URI, got 'emu://1'" in err
+    assert "robot[0].uri: expected a radio:// URI for --link radio, got 'emu://1'" in err
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -124,6 +124,18 @@ def test_core_module_imports_only_numerics_and_core(module):
     assert bad == [], f"{module} imports {bad}"
 
 
+@pytest.mark.parametrize("module", CORE)
+def test_core_does_not_import_io_even_for_annotations(module):
+    # the scenario dataclasses are declared in the core (repro.core.scenario), so no core module needs repro.io,
+    # not even under TYPE_CHECKING
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    found = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module
+             and n.module.split(".")[:2] == ["repro", "io"]]
+    found += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+              if a.name.split(".")[:2] == ["repro", "io"]]
+    assert found == [], f"{module} imports {found}"
+
+
 def test_only_the_solver_backends_import_a_qp_solver():
     found = [(m, name) for m in MODULES for name, _ in _imports(m)
              if name.split(".")[0] in SOLVER_PACKAGES and _layer(m) != "solvers"]
