@@ -20,7 +20,7 @@ class ClaimSpec:
     id: str = setting(nonempty=True, doc="short id, e.g. C8")
     where: str = setting(nonempty=True, doc="where the paper makes it")
     statement: str = setting(nonempty=True, doc="what the paper says")
-    tolerance: float | str | None = setting(None, doc="a number, or a text saying how it is judged")
+    tolerance: float | str | None = setting(None, ge=0, doc="a number >= 0, or a text saying how it is judged")
     needs: str = setting("", doc="what the evaluator needs (a run, a log, ...)")
 
 

@@ -34,6 +34,7 @@ from typing import Any, Literal
 
 from repro.core.fields import is_required
 from repro.errors import ConfigError
+from repro.io.tomlfile import read_toml
 
 _SHOW_CHARS = 60
 
@@ -87,8 +88,6 @@ def naming(path: str | Path):
 
 def load(cls, path: str | Path, what: str):
     """Read the TOML file ``path`` (a ``what``, for the messages) and build ``cls`` from it, errors naming it."""
-    from repro.io.tomlfile import read_toml
-
     data = read_toml(path, what)
     with naming(path):
         return build(cls, data)

@@ -10,7 +10,8 @@ from repro.core import identification as idn
 from repro.core.dynamics import QuadrotorParams
 from repro.core.plant import ModelPlant
 from repro.errors import DataFormatError
-from repro.io.config import load_scenario, read_toml
+from repro.io.config import load_scenario
+from repro.io.tomlfile import read_toml
 
 H = 0.01
 
