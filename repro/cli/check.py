@@ -18,7 +18,8 @@ import math
 import sys
 from pathlib import Path
 
-from repro.core.theory import SpectralReport, check, exact_gamma_min
+from repro.core.convergence import exact_gamma_min
+from repro.core.theory import SpectralReport, check
 from repro.core.topology import Digraph, parse_edges
 from repro.errors import ConfigError
 

@@ -4,7 +4,7 @@ Three classes of problem are refused here, each with a one-line reason:
 
 - **divergence**: the reference model (eq. 3-5) provably does not converge for a phase's graph,
   ``gamma`` and ``h`` (no directed spanning tree, ``gamma h >= 1``, or an eigenvalue of Xi other
-  than the simple 1 with ``|lambda| >= 1``). The reason is :func:`repro.core.theory.convergence_problem`'s,
+  than the simple 1 with ``|lambda| >= 1``). The reason is :func:`repro.core.convergence.convergence_problem`'s,
   the same criterion ``repro check`` prints. An explicit ``allow_divergent`` flies it anyway.
 - **impossible start**: two UAVs with ``d_ij = ||Theta^-1 (p_i - p_j)|| < 1`` at t = 0, or a UAV
   inside an inflated cylinder (``d_im < 0``, radius ``R_cyl + r_uav``). Found with KD-trees in
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from repro.core.theory import convergence_problem
+from repro.core.convergence import convergence_problem
 from repro.core.topology import Digraph
 from repro.errors import ConfigError
 

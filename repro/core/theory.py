@@ -14,7 +14,10 @@ cause in a direct ``eig(Xi)``. The reference model converges iff ``mu = 0`` is s
 tree) and every other eigenvalue has modulus < 1 (docs/spectral.md#converse); Theorem 3.1's hypotheses
 (spanning tree, ``sqrt(Delta) <= gamma < 1/h``) are sufficient only.
 
-Numerical core: numpy and scipy; python-control is imported lazily in :func:`reference_statespace`.
+The exact convergence criterion, gamma_min and the limit of Lemma 3.2 are :mod:`repro.core.convergence`; the
+reference model as a python-control state-space system is :mod:`repro.core.statespace`.
+
+Numerical core: numpy and scipy.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from repro.core.topology import Digraph, as_adjacency, source_components, strongly_connected_components
 from repro.errors import ConfigError
@@ -39,13 +41,8 @@ __all__ = [
     "xi_graph",
     "SpectralReport",
     "check",
-    "convergence_problem",
-    "exact_gamma_min",
-    "xi_left_eigenvector",
-    "xi_limit_error",
-    "reference_statespace",
-    "statespace_poles_match",
 ]
+
 
 ENTRY_TOL = 1e-12
 """Entries of Xi within this of 0 count as 0 (they are O(1) sums of a few products, rounding ~1e-16);
@@ -347,206 +344,13 @@ def check(adjacency, gamma, h, *, statespace: bool = False) -> SpectralReport:
         theorem_hypotheses_hold=bool(graph.has_spanning_tree and gamma_bound_ok),
         converges=bool(mult == 1 and others_inside),
         eigenvalues=tuple(complex(x) for x in lam),
-        statespace_poles_match=statespace_poles_match(a, g, hh) if statespace else None,
+        statespace_poles_match=_poles_match(a, g, hh) if statespace else None,
         xi_min_index=tuple(int(k) for k in np.unravel_index(int(np.argmin(xi)), xi.shape)),
     )
     return report
 
 
-def _converges_mu(mu: np.ndarray, n_sources: int, gamma: float, h: float) -> bool:
-    if n_sources != 1 or gamma * h >= 1.0:
-        return False
-    return _slem(_lambda_pairs(mu, gamma, h).ravel(), 1) < 1.0 - UNIT_CIRCLE_TOL
+def _poles_match(a: np.ndarray, gamma: float, h: float) -> bool:
+    from repro.core.statespace import statespace_poles_match  # deferred: it builds on this module
 
-
-def convergence_problem(adjacency, gamma, h) -> str | None:
-    """Why the reference model provably does not converge (one line, 1-based ids), or None when it converges.
-
-    The exact criterion of :func:`check` (``converges``), cheap enough to run before every simulation:
-
-    1. a directed spanning tree (eigenvalue 1 of Xi simple), else the graph's problem is named;
-    2. ``gamma h < 1`` (mu = 0 gives lambda = 1 - 2 gamma h, on or outside the unit circle otherwise);
-    3. every other ``|lambda(mu)| < 1``. Theorem 3.1's hypotheses ``sqrt(Delta) <= gamma < 1/h`` are
-       sufficient, so the spectrum (per strongly connected component of L) is computed only when they fail.
-
-    Parameters
-    ----------
-    adjacency : Digraph or array_like, shape (n, n)
-    gamma : float
-        Damping gain [1/s], > 0.
-    h : float
-        Step [s], > 0.
-    """
-    g, hh = _params(gamma, h, "convergence_problem")
-    graph = adjacency if isinstance(adjacency, Digraph) else Digraph.from_adjacency(adjacency)
-    if not graph.has_spanning_tree:
-        return graph.spanning_tree_problem("graph")
-    if g * hh >= 1.0:
-        return (f"gamma h = {g:g} x {hh:g} = {g * hh:.4g} >= 1, so Xi has the eigenvalue 1 - 2 gamma h = "
-                f"{1 - 2 * g * hh:.4g} on or outside the unit circle; use gamma < 1/h = {1 / hh:.4g}")
-    if g >= math.sqrt(graph.max_in_degree) * (1.0 - ENTRY_TOL):
-        return None  # Theorem 3.1
-    lam = exact_eigenvalues(graph, g, hh)
-    slem = _slem(lam, 1)
-    if slem < 1.0 - UNIT_CIRCLE_TOL:
-        return None
-    return (f"an eigenvalue of Xi other than the simple 1 has |lambda| = {slem:.6g} >= 1 (gamma = {g:g} below "
-            f"sqrt(Delta) = {math.sqrt(graph.max_in_degree):.4g}); raise gamma (repro check gives gamma_min)")
-
-
-def exact_gamma_min(adjacency, h, *, rtol: float = 1e-10, grid: int = 400) -> float:
-    """Infimum of the damping gains gamma in (0, 1/h) for which the reference model converges
-    (docs/spectral.md#converse).
-
-    The exact criterion is scanned on a geometric grid of ``grid`` gains from ``1e-6/h`` to
-    ``1/h``; the smallest convergent grid gain and its non-convergent predecessor are then bisected
-    to relative accuracy ``rtol``. This assumes the convergent set does not have islands narrower
-    than the grid spacing (about 3.5 %) below its infimum; for every case of docs/spectral.md#cases it is one interval
-    reaching up to 1/h.
-
-    Returns
-    -------
-    float
-        gamma_min [1/s]; 0.0 when every grid gain converges (e.g. a single node); nan when none
-        does (no spanning tree, or mu >= 2 gamma / h for all admissible gamma).
-    """
-    _, hh = _params(1.0, h, "exact_gamma_min")
-    a = as_adjacency(adjacency, "exact_gamma_min: adjacency")
-    mu = laplacian_eigenvalues(a)
-    n_sources = len(source_components(a))
-    gammas = np.geomspace(1e-6 / hh, (1.0 / hh) * (1.0 - 1e-9), grid)
-    ok = np.array([_converges_mu(mu, n_sources, float(gm), hh) for gm in gammas])
-    if not ok.any():
-        return math.nan
-    k = int(np.argmax(ok))
-    lo, hi = (0.0 if k == 0 else float(gammas[k - 1])), float(gammas[k])
-    for _ in range(200):
-        if hi - lo <= rtol * hi:
-            break
-        mid = 0.5 * (lo + hi)
-        if _converges_mu(mu, n_sources, mid, hh):
-            hi = mid
-        else:
-            lo = mid
-    return 0.0 if k == 0 and hi <= rtol else hi
-
-
-def xi_left_eigenvector(adjacency, gamma, h) -> np.ndarray:
-    """``w`` with ``w^T Xi = w^T`` and ``w^T 1 = 1`` (Lemma 3.2), by least squares.
-
-    Unique iff the eigenvalue 1 is simple.
-
-    Returns
-    -------
-    ndarray, shape (2n,)
-    """
-    xi = build_xi(adjacency, gamma, h)
-    m = xi.shape[0]
-    lhs = np.vstack([xi.T - np.eye(m), np.ones((1, m))])
-    rhs = np.zeros(m + 1)
-    rhs[-1] = 1.0
-    return np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-
-
-def xi_limit_error(adjacency, gamma, h, m: int = 4000) -> float:
-    """``||Xi^m - 1_{2n} w^T||_inf``: how far Xi^m is from its claimed limit (E11, Lemma 3.2).
-
-    Returns
-    -------
-    float
-        inf when Xi^m overflows (a diverging case).
-    """
-    xi = build_xi(adjacency, gamma, h)
-    w = xi_left_eigenvector(adjacency, gamma, h)
-    with np.errstate(over="ignore", invalid="ignore"):
-        err = np.linalg.matrix_power(xi, int(m)) - np.outer(np.ones(xi.shape[0]), w)
-        val = float(np.abs(err).sum(axis=1).max())
-    return val if math.isfinite(val) else math.inf
-
-
-def reference_statespace(adjacency, gamma, h, coordinates: str = "xi"):
-    """The closed-loop reference model as a python-control discrete-time ``StateSpace`` (dt = h).
-
-    Parameters
-    ----------
-    adjacency : Digraph or array_like, shape (n, n)
-    gamma, h : float
-    coordinates : {"xi", "physical"}
-        ``"xi"``: eq. (5), ``A = Xi (x) I3``, ``B = Psi (x) I3``, state xi, input the tracking
-        errors ``theta = [e^1, e_v^1, ..., e^n, e_v^n]``, output xi (6n).
-        ``"physical"``: eqs. (3)-(4) corrected with ``p = z + e``, ``v = z_v + e_v``; state
-        ``[z^1, z_v^1, ..., z^n, z_v^n]``, input per UAV ``[e^i, e_v^i, f^i]`` (9n) with the constant
-        forcing ``f^i = sum_j a_ij delta*_ij + 2 gamma v*`` [m/s^2], output the state.
-
-    Returns
-    -------
-    control.StateSpace
-    """
-    import control  # lazy: python-control imports matplotlib
-
-    g, hh = _params(gamma, h, "reference_statespace")
-    a = as_adjacency(adjacency, "reference_statespace: adjacency")
-    n = a.shape[0]
-    eye3 = np.eye(3)
-    if coordinates == "xi":
-        amat = np.kron(build_xi(a, g, hh), eye3)
-        bmat = np.kron(build_psi(a, g, hh), eye3)
-    elif coordinates == "physical":
-        lap = _laplacian(a)
-        a_p = np.array([[1.0, hh], [0.0, 1.0 - 2.0 * g * hh]])
-        b_p = np.array([[0.0, 0.0], [hh, 0.0]])
-        amat = np.kron(np.kron(np.eye(n), a_p) - np.kron(lap, b_p), eye3)
-        b_axis = np.zeros((2 * n, 3 * n))
-        # z_v^i+ gets h (-(L e)_i - 2 gamma e_v^i + f^i)
-        b_axis[1::2, 0::3] = -hh * lap
-        b_axis[2 * np.arange(n) + 1, 3 * np.arange(n) + 1] = -2.0 * g * hh
-        b_axis[2 * np.arange(n) + 1, 3 * np.arange(n) + 2] = hh
-        bmat = np.kron(b_axis, eye3)
-    else:
-        raise ConfigError(
-            f"reference_statespace: coordinates expected 'xi' or 'physical', got {coordinates!r}"
-        )
-    cmat = np.eye(amat.shape[0])
-    dmat = np.zeros((amat.shape[0], bmat.shape[1]))
-    return control.ss(amat, bmat, cmat, dmat, dt=hh)
-
-
-def _spectra_match(computed: np.ndarray, exact: np.ndarray) -> bool:
-    """Whether two eigenvalue multisets agree, allowing Jordan-chain scatter.
-
-    A cluster of k equal exact eigenvalues may be split by O(eps^(1/k)) in a computed spectrum,
-    but the cluster mean is perturbed only by O(eps) (trace of the invariant subspace); so each
-    computed value must be within ``max(1e-9, 10 eps^(1/k))`` and each cluster mean within 1e-8.
-    """
-    if computed.shape != exact.shape:
-        return False
-    rows, cols = linear_sum_assignment(np.abs(computed[:, None] - exact[None, :]))
-    matched = np.empty_like(exact)
-    matched[cols] = computed[rows]
-    eps = np.finfo(float).eps
-    done = np.zeros(exact.size, dtype=bool)
-    for i in range(exact.size):
-        if done[i]:
-            continue
-        cluster = np.abs(exact - exact[i]) < 1e-9
-        done |= cluster
-        k = int(cluster.sum())
-        if np.abs(matched[cluster] - exact[i]).max() > max(1e-9, 10.0 * eps ** (1.0 / k)):
-            return False
-        if abs(matched[cluster].mean() - exact[cluster].mean()) > 1e-8:
-            return False
-    return True
-
-
-def statespace_poles_match(adjacency, gamma, h, coordinates=("xi", "physical")) -> bool:
-    """Cross-check: python-control poles of :func:`reference_statespace` equal eig(Xi) (x3 axes).
-
-    Compared with both the exact map and a direct ``eig(Xi)``, in each coordinate system given.
-    """
-    lam = np.repeat(exact_eigenvalues(adjacency, gamma, h), 3)
-    direct = np.repeat(np.linalg.eigvals(build_xi(adjacency, gamma, h)), 3)
-    for coords in (coordinates,) if isinstance(coordinates, str) else coordinates:
-        poles = np.asarray(reference_statespace(adjacency, gamma, h, coords).poles(), dtype=complex)
-        if not (_spectra_match(poles, lam) and _spectra_match(direct, lam)):
-            return False
-    return True
+    return statespace_poles_match(a, gamma, h)

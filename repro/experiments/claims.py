@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from repro.core import theory
+from repro.core import convergence, theory
 from repro.core.metrics import formation_error, max_pair_offset_error
 from repro.core.reference import formation_input, simulate_reference_model
 from repro.core.topology import Digraph
@@ -325,8 +325,8 @@ def _c2(ctx: ClaimContext) -> ClaimResult:
     for name in PAPER_FORMATIONS:
         c = ctx.case(name)
         r = theory.check(c.graph, c.gamma, c.h)
-        lim = theory.xi_limit_error(c.graph, c.gamma, c.h, m=4000)
-        w = theory.xi_left_eigenvector(c.graph, c.gamma, c.h)
+        lim = convergence.xi_limit_error(c.graph, c.gamma, c.h, m=4000)
+        w = convergence.xi_left_eigenvector(c.graph, c.gamma, c.h)
         roots = np.asarray(r.digraph_roots)
         on_root = np.zeros(w.size, dtype=bool)
         on_root[np.concatenate([2 * roots, 2 * roots + 1])] = True
@@ -487,9 +487,9 @@ def _c18(ctx: ClaimContext) -> ClaimResult:
     }
     converging = {k: theory.check(g, gm, h).converges for k, (g, gm) in below_bound.items()}
     cyc = _cycle(30)
-    cyc_min = theory.exact_gamma_min(cyc, h)
+    cyc_min = convergence.exact_gamma_min(cyc, h)
     diverging = theory.check(cyc, 0.6, h)
-    gamma_min = {c.name: theory.exact_gamma_min(c.graph, c.h) for c in map(ctx.case, PAPER_FORMATIONS)}
+    gamma_min = {c.name: convergence.exact_gamma_min(c.graph, c.h) for c in map(ctx.case, PAPER_FORMATIONS)}
     sqrt_delta = {name: math.sqrt(ctx.case(name).graph.max_in_degree) for name in PAPER_FORMATIONS}
     rng = ctx.rng(18)
     trials, sufficient, below, below_conv = 300, 0, 0, 0
@@ -665,9 +665,9 @@ def _e7(ctx: ClaimContext) -> str:
 @erratum_demo("E11")
 def _e11(ctx: ClaimContext) -> str:
     c = ctx.case("hexagon")
-    w = theory.xi_left_eigenvector(c.graph, c.gamma, c.h)
+    w = convergence.xi_left_eigenvector(c.graph, c.gamma, c.h)
     support = sorted({int(i) // 2 + 1 for i in np.flatnonzero(np.abs(w) > 1e-12)})
-    return (f"hexagon: ||Xi^4000 - 1_14 w^T||_inf = {_fmt(theory.xi_limit_error(c.graph, c.gamma, c.h))}; "
+    return (f"hexagon: ||Xi^4000 - 1_14 w^T||_inf = {_fmt(convergence.xi_limit_error(c.graph, c.gamma, c.h))}; "
             f"w is supported on UAV(s) {support} (the root SCC); Xi^m is 14x14, so '1_n' cannot be its limit")
 
 

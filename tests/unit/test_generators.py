@@ -1,5 +1,6 @@
-"""Tests of repro.experiments.generators: spacing of start positions, free gaps of cylinder fields, formation shapes
-and graphs (spanning tree, Theorem 3.1), refusal of graphs the theorem does not cover, whole scenarios.
+"""Tests of repro.experiments.placement, .formations and .generators: spacing of start positions, free gaps of
+cylinder fields, formation shapes and graphs (spanning tree, Theorem 3.1), refusal of graphs the theorem does not
+cover, whole scenarios.
 
 Oracles: pairwise distances by explicit loops, networkx reachability for spanning trees, in-degrees
 counted from the edge list, brute-force assignment, the docs/scenarios.md#topologies config files, and `repro check`.
@@ -24,6 +25,7 @@ from oracles import dump_toml
 
 from repro.cli import main as cli_main
 from repro.errors import ConfigError, GraphError
+from repro.experiments import formations, placement
 from repro.experiments import generators as gen
 from repro.io.config import load_scenario, scenario_from_dict
 
@@ -47,7 +49,7 @@ def loop_min_distance(p):
        seed=st.integers(0, 10**6), jitter=st.floats(0.0, 0.5))
 def test_line_positions_keep_the_minimum_spacing_inside_the_line(n, spacing, extra, seed, jitter):
     length = (n - 1) * spacing + extra
-    p = gen.line_positions(np.random.default_rng(seed), n, spacing, length=length, x=2.0, z=1.5, y_center=1.0,
+    p = placement.line_positions(np.random.default_rng(seed), n, spacing, length=length, x=2.0, z=1.5, y_center=1.0,
                            jitter=jitter)
     assert p.shape == (n, 3)
     assert loop_min_distance(p) >= spacing - ROUND
@@ -57,18 +59,18 @@ def test_line_positions_keep_the_minimum_spacing_inside_the_line(n, spacing, ext
 
 
 def test_line_positions_are_seeded_and_random_within_the_slack():
-    a = gen.line_positions(np.random.default_rng(1), 7, 1.5, length=12.0)
-    b = gen.line_positions(np.random.default_rng(1), 7, 1.5, length=12.0)
-    c = gen.line_positions(np.random.default_rng(2), 7, 1.5, length=12.0)
+    a = placement.line_positions(np.random.default_rng(1), 7, 1.5, length=12.0)
+    b = placement.line_positions(np.random.default_rng(1), 7, 1.5, length=12.0)
+    c = placement.line_positions(np.random.default_rng(2), 7, 1.5, length=12.0)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    even = gen.line_positions(np.random.default_rng(3), 7, 1.5)  # no slack: the paper's evenly spaced line
+    even = placement.line_positions(np.random.default_rng(3), 7, 1.5)  # no slack: the paper's evenly spaced line
     np.testing.assert_allclose(even[:, 1], [4.5, 3.0, 1.5, 0.0, -1.5, -3.0, -4.5], atol=ROUND)
 
 
 def test_line_positions_refuse_a_line_too_short():
     with pytest.raises(ConfigError, match=r"need a line of at least 9 m, got length = 8 m"):
-        gen.line_positions(np.random.default_rng(0), 7, 1.5, length=8.0)
+        placement.line_positions(np.random.default_rng(0), 7, 1.5, length=8.0)
 
 
 @settings(max_examples=25, deadline=None)
@@ -76,7 +78,7 @@ def test_line_positions_refuse_a_line_too_short():
 def test_box_positions_keep_every_pair_apart_inside_the_box(n, spacing, seed, flat):
     side = 3.0 * spacing * math.sqrt(n)  # area ~ 9 n spacing^2: far below the random-addition jamming limit
     lo, hi = [0.0, -side / 2, 1.0], [side, side / 2, 1.0 if flat else 2.0]
-    p = gen.box_positions(np.random.default_rng(seed), n, lo, hi, spacing)
+    p = placement.box_positions(np.random.default_rng(seed), n, lo, hi, spacing)
     assert p.shape == (n, 3)
     assert np.all(p >= np.array(lo) - ROUND) and np.all(p <= np.array(hi) + ROUND)
     if n > 1:
@@ -85,10 +87,10 @@ def test_box_positions_keep_every_pair_apart_inside_the_box(n, spacing, seed, fl
 
 def test_box_positions_refuse_impossible_and_too_crowded_requests():
     with pytest.raises(ConfigError, match="sphere-packing bound"):
-        gen.box_positions(np.random.default_rng(0), 50, [0, 0, 1], [3, 3, 1], 1.0)
+        placement.box_positions(np.random.default_rng(0), 50, [0, 0, 1], [3, 3, 1], 1.0)
     # below the packing bound but beyond what random addition reaches quickly
     with pytest.raises(ConfigError, match=r"placed only \d+ of 12"):
-        gen.box_positions(np.random.default_rng(0), 12, [0, 0, 1], [3, 3, 1], 1.0, max_attempts=300)
+        placement.box_positions(np.random.default_rng(0), 12, [0, 0, 1], [3, 3, 1], 1.0, max_attempts=300)
 
 
 # ---------------------------------------------------------------------------------- obstacles
@@ -104,7 +106,7 @@ def loop_gaps(obs, inflation):
 def test_obstacle_field_keeps_free_gaps_walls_and_a_clear_corridor_start(seed, density, gap):
     x_range, y_range, inflation = (10.0, 25.0), (-7.0, 7.0), 0.3
     try:
-        obs = gen.obstacle_field(np.random.default_rng(seed), density, x_range, y_range, gap=gap,
+        obs = placement.obstacle_field(np.random.default_rng(seed), density, x_range, y_range, gap=gap,
                                  inflation=inflation)
     except ConfigError as exc:
         # dense fields with wide gaps may not fit: the generator must then say so, not return fewer cylinders
@@ -112,7 +114,7 @@ def test_obstacle_field_keeps_free_gaps_walls_and_a_clear_corridor_start(seed, d
         hypothesis.assume(False)
     assert obs.shape == (round(density * 15.0 * 14.0), 3)
     assert all(g >= gap - ROUND for g in loop_gaps(obs, inflation))
-    np.testing.assert_allclose(gen.free_gaps(obs, inflation), loop_gaps(obs, inflation), atol=ROUND)
+    np.testing.assert_allclose(placement.free_gaps(obs, inflation), loop_gaps(obs, inflation), atol=ROUND)
     ro = obs[:, 2] + inflation
     assert np.all(obs[:, 0] - ro >= x_range[0] - ROUND)  # nothing reaches into the corridor before the field
     assert np.all(obs[:, 0] + ro <= x_range[1] + ROUND)
@@ -123,9 +125,9 @@ def test_obstacle_field_keeps_free_gaps_walls_and_a_clear_corridor_start(seed, d
 
 def test_obstacle_field_refuses_a_density_it_cannot_place():
     with pytest.raises(ConfigError, match=r"placed only \d+ of 42 cylinders"):
-        gen.obstacle_field(np.random.default_rng(0), 0.2, (10, 25), (-7, 7), gap=1.5, max_attempts=3000)
+        placement.obstacle_field(np.random.default_rng(0), 0.2, (10, 25), (-7, 7), gap=1.5, max_attempts=3000)
     with pytest.raises(ConfigError, match="too small for one inflated cylinder"):
-        gen.obstacle_field(np.random.default_rng(0), 0.5, (0, 1), (-7, 7))
+        placement.obstacle_field(np.random.default_rng(0), 0.5, (0, 1), (-7, 7))
 
 
 # ---------------------------------------------------------------------------------- formations
@@ -148,40 +150,40 @@ def uav_map_by_offset(slot_offsets, uav_offsets):
 
 
 def test_ring_of_seven_is_the_spec_hexagon_with_its_graph():
-    f = gen.formation_shape("ring", 7)
+    f = formations.formation_shape("ring", 7)
     offsets, edges = config_phase_sets(HEXAGON)
     m = uav_map_by_offset(f.offsets, offsets)
     assert sorted(m.values()) == list(range(7))
-    mapped = {(m[a - 1] + 1, m[b - 1] + 1) for a, b in gen.formation_graph("ring", 7)}
+    mapped = {(m[a - 1] + 1, m[b - 1] + 1) for a, b in formations.formation_graph("ring", 7)}
     assert mapped == edges
 
 
 @pytest.mark.parametrize("k,letter", [(0, "M"), (1, "A"), (2, "S")])
 def test_letters_are_the_spec_letters_config(k, letter):
-    f = gen.formation_shape(letter, 9)
+    f = formations.formation_shape(letter, 9)
     offsets, edges = config_phase_sets(LETTERS, k)
     np.testing.assert_allclose(f.offsets, offsets, atol=1e-12)  # the same 7-decimal numbers
-    assert set(gen.formation_graph(letter, 9)) == edges
+    assert set(formations.formation_graph(letter, 9)) == edges
 
 
 def test_letters_exist_for_nine_uavs_only_and_rescale():
     with pytest.raises(ConfigError, match="exists for n = 9"):
-        gen.formation_shape("M", 8)
-    f = gen.formation_shape("A", 9, spacing=1.5)
+        formations.formation_shape("M", 8)
+    f = formations.formation_shape("A", 9, spacing=1.5)
     assert loop_min_distance(f.offsets) == pytest.approx(1.5, abs=ROUND)
 
 
 @pytest.mark.parametrize("kind", ["ring", "grid", "wedge"])
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 8, 13, 26, 100])
 def test_shapes_have_the_spacing_and_graphs_satisfy_theorem_3_1(kind, n):
-    f = gen.formation_shape(kind, n, spacing=1.7)
+    f = formations.formation_shape(kind, n, spacing=1.7)
     assert f.offsets.shape == (n, 3)
     np.testing.assert_array_equal(f.offsets[f.root], 0.0)
     assert np.all(f.offsets[:, 2] == 0.0)
     if n > 1:
         assert loop_min_distance(f.offsets) == pytest.approx(1.7, abs=ROUND)
     for topology in ("broadcast_chain", "star"):
-        edges = gen.formation_graph(kind, n, gamma=GAMMA, h=H, topology=topology)
+        edges = formations.formation_graph(kind, n, gamma=GAMMA, h=H, topology=topology)
         g = nx.DiGraph()
         g.add_nodes_from(range(1, n + 1))
         g.add_edges_from(edges)
@@ -194,19 +196,19 @@ def test_shapes_have_the_spacing_and_graphs_satisfy_theorem_3_1(kind, n):
 
 def test_refused_graphs_name_the_failed_hypothesis():
     with pytest.raises(GraphError, match=r"Assumption 3.1 \(a directed spanning tree\)"):
-        gen.formation_graph("ring", 7, topology="chain")  # the ring alone never hears the centre
+        formations.formation_graph("ring", 7, topology="chain")  # the ring alone never hears the centre
     low_gamma = r"sqrt\(Delta\) <= gamma: Delta = 2 needs gamma >= 1.414, got gamma = 1.2"
     with pytest.raises(GraphError, match=low_gamma):
-        gen.formation_graph("ring", 7, gamma=1.2)
+        formations.formation_graph("ring", 7, gamma=1.2)
     with pytest.raises(GraphError, match=r"gamma < 1/h: 1/h = 20, got gamma = 25"):
-        gen.formation_graph("grid", 9, gamma=25.0)
-    gen.formation_graph("ring", 7, gamma=1.2, topology="star")  # Delta = 1 <= 1.44: accepted
+        formations.formation_graph("grid", 9, gamma=25.0)
+    formations.formation_graph("ring", 7, gamma=1.2, topology="star")  # Delta = 1 <= 1.44: accepted
 
 
 def test_assignment_is_optimal_and_puts_the_root_mid_line():
-    f = gen.formation_shape("ring", 5)
-    p0 = gen.line_positions(np.random.default_rng(4), 5, 1.5, length=8.0)
-    slot = gen.assign_slots(p0, f)
+    f = formations.formation_shape("ring", 5)
+    p0 = placement.line_positions(np.random.default_rng(4), 5, 1.5, length=8.0)
+    slot = formations.assign_slots(p0, f)
     assert sorted(slot) == list(range(5)) and slot[2] == f.root  # the middle of the line is the root
     rel = p0[:, :2] - p0[2, :2]
 

@@ -26,7 +26,7 @@ LAYERS = ("errors", "core", "solvers", "sim", "io", "replays", "plotting", "expe
 THIRD_PARTY_IN_CORE = {"numpy", "scipy"}
 #: deferred imports that run up a layer or leave the core's third-party set, each with its reason; any other fails
 DEFERRED_ALLOWED = {
-    ("repro.core.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
+    ("repro.core.statespace", "control"): "the optional python-control cross-check of check(statespace=True)",
 }
 SOLVER_PACKAGES = {"osqp", "daqp", "clarabel"}
 #: modules outside plotting/ that still import matplotlib; the list may only shrink

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from repro.core import preflight, theory
+from repro.core import convergence, preflight
 from repro.errors import ConfigError
 from repro.io.config import load_scenario, scenario_from_dict
 from repro.sim.simulate import simulate
@@ -73,7 +73,7 @@ def test_convergence_problem_matches_the_spectrum_of_xi(a, gamma, h):
     # Jordan chains scatter a direct eig by ~eps^(1/m): keep only cases whose verdict is clear by 1e-4
     assume(abs(mods[1] - 1.0) > 1e-4 or not tree)
     expected = tree and mods[1] < 1.0
-    why = theory.convergence_problem(a, gamma, h)
+    why = convergence.convergence_problem(a, gamma, h)
     assert (why is None) == expected, why
     if not tree:
         assert "spanning tree" in why
@@ -81,13 +81,13 @@ def test_convergence_problem_matches_the_spectrum_of_xi(a, gamma, h):
 
 def test_each_divergence_class_gives_its_reason():
     chain = np.array([[0.0, 0.0], [1.0, 0.0]])  # UAV 2 hears UAV 1
-    assert "spanning tree" in theory.convergence_problem(np.zeros((2, 2)), 2.0, 0.05)
-    assert "gamma h = 20 x 0.05 = 1 >= 1" in theory.convergence_problem(chain, 20.0, 0.05)
+    assert "spanning tree" in convergence.convergence_problem(np.zeros((2, 2)), 2.0, 0.05)
+    assert "gamma h = 20 x 0.05 = 1 >= 1" in convergence.convergence_problem(chain, 20.0, 0.05)
     # UAV 1 hears six others (mu = 6): |lambda|^2 = 1 - 2 h gamma + h^2 mu > 1 when h mu > 2 gamma
     a = np.zeros((7, 7))
     a[0, 1:] = 1.0
     a[2:, 1] = 1.0  # UAV 2 is the root
-    why = theory.convergence_problem(a, 0.1, 0.05)
+    why = convergence.convergence_problem(a, 0.1, 0.05)
     assert why is not None and "|lambda| = " in why and ">= 1" in why
     assert abs(np.sqrt(1 - 2 * 0.05 * 0.1 + 0.05**2 * 6) - float(why.split("|lambda| = ")[1].split()[0])) < 1e-5
 
@@ -161,16 +161,16 @@ def test_coincident_starts_name_two_different_uavs():
 @pytest.mark.parametrize("override, fragment", [
     ("nmpc.h=1e-9", "control steps per run"),
     ("sim.duration=1e308", "control steps per run"),
-    ("nmpc.horizon=9223372036854775807", "nmpc.horizon: expected every value <= 200"),
-    ("nmpc.horizon=3000", "nmpc.horizon: expected every value <= 200"),
-    ("sim.substeps=1000000", "sim.substeps: expected every value <= 1000"),
+    ("nmpc.horizon=9223372036854775807", "nmpc.horizon: expected an integer in 1..200, got 9223372036854775807"),
+    ("nmpc.horizon=3000", "nmpc.horizon: expected an integer in 1..200, got 3000"),
+    ("sim.substeps=1000000", "sim.substeps: expected an integer in 1..1000, got 1000000"),
     ("model.drag=[1e6, 1e6, 1e6]", "model.drag"),
-    ("solver.eps_abs=1e308", "solver.eps_abs: expected every value <= 1.0"),
+    ("solver.eps_abs=1e308", "solver.eps_abs: expected a number in [1e-12, 1], got 1e+308"),
     ("nmpc.q_diag=[1e200, 1, 1, 1, 1, 1, 1, 1, 1]", "nmpc.q_diag"),
     # each was a traceback (KD-tree on non-finite data, OSQP data error, distance overflow)
-    ("nmpc.theta=[1e-310, 1e-310, 1e-310]", "nmpc.theta: expected every value >= 0.01"),
-    ("nmpc.theta=[1e300, 1, 1]", "nmpc.theta: expected every value <= 100"),
-    ("scenario.obstacles=[[1e308, 0, 1]]", "scenario.obstacles: expected every value <= 1000000.0"),
+    ("nmpc.theta=[1e-310, 1e-310, 1e-310]", "nmpc.theta[0]: expected a number in [0.01, 100], got 1e-310"),
+    ("nmpc.theta=[1e300, 1, 1]", "nmpc.theta[0]: expected a number in [0.01, 100], got 1e+300"),
+    ("scenario.obstacles=[[1e308, 0, 1]]", "scenario.obstacles[0][0]: expected a number in [-1e+06, 1e+06], got 1e+308"),
 ])
 def test_impossible_sizes_and_settings_fail_in_one_line(override, fragment, capsys, tmp_path):
     code, _, err = run_cli(capsys, tmp_path, "--set", override)

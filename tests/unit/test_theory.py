@@ -14,7 +14,7 @@ import pytest
 import scipy.linalg
 from oracles import paper_digraph
 
-from repro.core import theory
+from repro.core import convergence, statespace, theory
 from repro.core.reference import formation_input, reference_step, simulate_reference_model
 from repro.core.topology import Digraph
 from repro.errors import ConfigError, GraphError
@@ -175,7 +175,7 @@ def test_multiplicity_is_n_minus_rank_of_laplacian():
      (cycle(50), 0.718)],
 )
 def test_exact_gamma_min_matches_spec_2_3(g, expected):
-    gm = theory.exact_gamma_min(g, H)
+    gm = convergence.exact_gamma_min(g, H)
     assert round(gm, 3) == pytest.approx(expected, abs=1e-12)  # docs/spectral.md prints 3 decimals
     # bracket: just above converges, just below does not (criterion resolution ~1e-12 / h)
     assert theory.check(g, gm * (1 + 1e-6), H).converges
@@ -196,15 +196,15 @@ def test_cycle_gamma_min_against_analytic_spectrum(n):
         lo, hi = (lo, (lo + hi) / 2) if converges((lo + hi) / 2) else ((lo + hi) / 2, hi)
     # the code's criterion keeps a margin UNIT_CIRCLE_TOL = 1e-12 on |lambda|; at the critical mode of a long
     # cycle d|lambda|/d gamma is only ~1e-3, so gamma_min moves by ~1e-9: 1e-8 covers it
-    assert theory.exact_gamma_min(cycle(n), H) == pytest.approx(hi, abs=1e-8)
+    assert convergence.exact_gamma_min(cycle(n), H) == pytest.approx(hi, abs=1e-8)
 
 
 def test_gamma_min_of_unit_dags_is_h_delta_over_2():
     # DAG with unit weights: converges iff Delta < 2 gamma / h (docs/spectral.md#converse)
     g = dag_delta3()
-    assert theory.exact_gamma_min(g, H) == pytest.approx(H * 3 / 2, rel=1e-8)
-    assert theory.exact_gamma_min(Digraph.from_edges(1, []), H) == 0.0
-    assert math.isnan(theory.exact_gamma_min(Digraph.from_edges(3, [(1, 2)]), H))
+    assert convergence.exact_gamma_min(g, H) == pytest.approx(H * 3 / 2, rel=1e-8)
+    assert convergence.exact_gamma_min(Digraph.from_edges(1, []), H) == 0.0
+    assert math.isnan(convergence.exact_gamma_min(Digraph.from_edges(3, [(1, 2)]), H))
 
 
 @pytest.mark.parametrize(("delta", "converges"), [(79, True), (80, False), (81, False)])
@@ -227,7 +227,7 @@ def test_unit_dag_converges_iff_delta_below_2_gamma_over_h(delta, converges):
 def test_xi_power_limit_is_one_w_transpose():
     """E11: Xi^4000 -> 1_{2n} w^T with w >= 0 supported on the root SCC."""
     for g, root_scc in ((HEXAGON, [3]), (M, [4]), (cycle(5), [0, 1, 2, 3, 4])):
-        w = theory.xi_left_eigenvector(g, 2.0, H)
+        w = convergence.xi_left_eigenvector(g, 2.0, H)
         xi = xi_from_blocks(g.adjacency, 2.0, H)
         np.testing.assert_allclose(w @ xi, w, atol=1e-13)  # left eigenvector, O(1) entries
         assert w.sum() == pytest.approx(1.0, abs=1e-13)
@@ -237,8 +237,8 @@ def test_xi_power_limit_is_one_w_transpose():
         # independent power: SLEM^4000 = 0.9866^4000 ~ 1e-23, so only rounding remains
         lim = np.linalg.matrix_power(xi, 4000)
         np.testing.assert_allclose(lim, np.outer(np.ones(len(w)), w), atol=1e-10)
-        assert theory.xi_limit_error(g, 2.0, H) < 1e-8
-    assert theory.xi_limit_error(Digraph.from_edges(5, [(1, 2), (2, 3), (4, 5)]), 2.0, H) > 0.1
+        assert convergence.xi_limit_error(g, 2.0, H) < 1e-8
+    assert convergence.xi_limit_error(Digraph.from_edges(5, [(1, 2), (2, 3), (4, 5)]), 2.0, H) > 0.1
 
 
 def _stack(z_tilde, zv_tilde, gamma):
@@ -288,8 +288,8 @@ def test_lemma_3_1_on_paper_topologies_and_without_tree():
 
 def test_statespace_poles_match_eig_xi():
     for g in (HEXAGON, chain(6), Digraph.from_edges(5, [(1, 2), (2, 3), (4, 5)])):
-        assert theory.statespace_poles_match(g, 2.0, H)
-    ss = theory.reference_statespace(HEXAGON, 2.0, H)
+        assert statespace.statespace_poles_match(g, 2.0, H)
+    ss = statespace.reference_statespace(HEXAGON, 2.0, H)
     assert ss.dt == H and ss.nstates == 42
     np.testing.assert_array_equal(ss.A, np.kron(theory.build_xi(HEXAGON, 2.0, H), np.eye(3)))
 
@@ -300,7 +300,7 @@ def test_physical_statespace_reproduces_the_reference_model():
     offsets, p0 = rng.normal(size=(2, 9, 3))
     v_star = np.array([1.0, 0.3, 0.0])
     z, zv = simulate_reference_model(g, offsets, p0, np.zeros((9, 3)), gamma, H, v_star, 40)
-    ss = theory.reference_statespace(g, gamma, H, coordinates="physical")
+    ss = statespace.reference_statespace(g, gamma, H, coordinates="physical")
     f = g.laplacian @ offsets + 2 * gamma * v_star  # sum_j a_ij delta*_ij + 2 gamma v*
     u = np.concatenate([np.zeros((9, 6)), f], axis=1).reshape(-1)  # per UAV [e, e_v, f], e = 0
     x = np.concatenate([p0, np.zeros((9, 3))], axis=1).reshape(-1)
@@ -309,7 +309,7 @@ def test_physical_statespace_reproduces_the_reference_model():
     np.testing.assert_allclose(x.reshape(9, 2, 3)[:, 0], z[-1], atol=1e-12)
     np.testing.assert_allclose(x.reshape(9, 2, 3)[:, 1], zv[-1], atol=1e-12)
     with pytest.raises(ConfigError):
-        theory.reference_statespace(g, gamma, H, coordinates="polar")
+        statespace.reference_statespace(g, gamma, H, coordinates="polar")
 
 
 def test_json_dict_has_the_issue_keys_and_is_json_safe():
