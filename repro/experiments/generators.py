@@ -6,7 +6,7 @@ hand-written file. The pieces are :mod:`repro.experiments.placement` (start posi
 :mod:`repro.experiments.formations` (formation shapes, their graphs, slot assignment). Every generator takes a
 :class:`numpy.random.Generator` (never the global RNG), so a seed fixes the result.
 
-Numerical core: numpy and scipy; no files, no prints.
+Numerical core: numpy and scipy; no files, no prints (errors in the wording of :mod:`repro.io.schema`).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from repro.core import preflight
 from repro.errors import ConfigError
 from repro.experiments.formations import assign_slots, formation_graph, formation_shape
 from repro.experiments.placement import box_positions, check_count, check_positive, line_positions, obstacle_field
+from repro.io import schema
 
 __all__ = ["random_scenario"]
 
@@ -138,8 +139,7 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
         topology = form.pop("topology", "broadcast_chain")
         spacing = form.pop("spacing", None)
         if form:
-            raise ConfigError(f"{where}: formation: unknown settings {sorted(form)}; allowed: kind, spacing, "
-                              f"topology")
+            raise schema.unknown(f"{where}: formation", form, ("kind", "spacing", "topology"))
         f = formation_shape(kind, n_new, spacing)
         edges = formation_graph(kind, n_new, gamma=base.law.gamma, h=base.nmpc.h, topology=topology)
         d_form = _min_scaled_distance(f.offsets, theta)
@@ -149,11 +149,10 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
                               f"spacing")
         if formed is not None:
             jitter = check_positive(formed.pop("jitter", 0.0), "jitter", f"{where}: positions (formed)",
-                               allow_zero=True)
+                                    allow_zero=True)
             anchor = np.array([float(formed.pop(k, d)) for k, d in (("x", 0.0), ("y", 0.0), ("z", 1.5))])
             if formed:
-                raise ConfigError(f"{where}: positions (formed): unknown settings {sorted(formed)}; allowed: "
-                                  f"x, y, z, jitter")
+                raise schema.unknown(f"{where}: positions (formed)", formed, ("x", "y", "z", "jitter"))
             p_formed = anchor + f.offsets - f.offsets[f.root]
             p_formed[:, :2] += rng.uniform(-jitter, jitter, (n_new, 2))
             info["initial_positions"] = p_formed.tolist()
