@@ -68,10 +68,10 @@ def _resolve(path: Path) -> dict:
         if parent is None:
             break
         if not isinstance(parent, str):
-            raise ConfigError(f"{path}: extends: expected a file name (string), got {parent!r}")
+            raise ConfigError(f"{path}: {schema.expected('extends', 'a file name (string)', parent)}")
         target = path.parent / parent
         if "\0" in parent or not target.is_file():
-            raise ConfigError(f"{path}: extends = {parent!r}: {target} not found")
+            raise ConfigError(f"{path}: extends: expected an existing file, got {parent!r} ({target} not found)")
         path = target.resolve()
     merged: dict = {}
     for _, data in reversed(chain):
@@ -106,7 +106,7 @@ def apply_overrides(data: dict, overrides: list[str] | dict[str, Any] | None) ->
         for k in keys[:-1]:
             node = node.setdefault(k, {})
             if not isinstance(node, dict):
-                raise ConfigError(f"override {'.'.join(keys)}: {k} is not a table")
+                raise schema.expected(f"--set {'.'.join(keys)}", f"{k} to be a table", found=f"{k} is not a table")
         node[keys[-1]] = value
     return data
 
@@ -151,11 +151,11 @@ def validate(s: Scenario) -> None:
         raise ConfigError(f"nmpc.speed_margin: expected < scenario.v_max = {info.v_max}, got {s.nmpc.speed_margin}")
     m = s.model
     if not m.thrust_min < m.g < m.thrust_max:
-        raise ConfigError(f"model: hover thrust g = {m.g} must lie inside [thrust_min, thrust_max] = "
-                          f"[{m.thrust_min}, {m.thrust_max}]")
+        raise schema.expected("model.g", f"a hover thrust inside (thrust_min, thrust_max) = ({m.thrust_min:g}, "
+                              f"{m.thrust_max:g})", m.g)
     if s.nmpc.h >= 2 * min(m.tau_phi, m.tau_theta):
-        raise ConfigError(f"nmpc.h: forward Euler of the attitude loop needs h < 2 tau = "
-                          f"{2 * min(m.tau_phi, m.tau_theta):.4g} s, got {s.nmpc.h}")
+        raise schema.expected("nmpc.h", f"h < 2 tau = {2 * min(m.tau_phi, m.tau_theta):.4g} s (forward Euler of "
+                              "the attitude loop)", s.nmpc.h)
     if s.sim.duration < s.nmpc.h:
         raise ConfigError(f"sim.duration: expected at least one control period ({s.nmpc.h} s), got {s.sim.duration}")
     _stable_drag(s)
@@ -163,32 +163,34 @@ def validate(s: Scenario) -> None:
 
     preflight.require_feasible_size(s)
     if s.phases[0].t_start != 0.0:
-        raise ConfigError(f"phases[0].t_start: the first phase must start at 0, got {s.phases[0].t_start}")
+        raise schema.expected("phases[0].t_start", "0 (the first phase must start at 0)", s.phases[0].t_start)
     for k, ph in enumerate(s.phases):
         where = f"phases[{k}]"
         if k and ph.t_start <= s.phases[k - 1].t_start:
-            raise ConfigError(f"{where}.t_start: phases must start in increasing time order, got {ph.t_start} "
-                              f"after {s.phases[k - 1].t_start}")
+            raise schema.expected(f"{where}.t_start", f"> {s.phases[k - 1].t_start} (phases start in increasing "
+                                  "time order)", ph.t_start)
         if len(ph.offsets) != n:
             raise ConfigError(f"{where}.offsets: expected {n} offsets (scenario.n_agents), got {len(ph.offsets)}")
         for e, (src, dst) in enumerate(ph.edges):
             for role, uid in (("src", src), ("dst", dst)):
                 if not 1 <= uid <= n:
-                    raise ConfigError(f"{where}.edges[{e}]: {role} UAV {uid} does not exist; ids are 1..{n}")
+                    raise schema.expected(f"{where}.edges[{e}]", f"UAV ids in 1..{n}",
+                                          found=f"{role} UAV {uid}")
         for line in ph.polylines:
             bad = [u for u in line if not 1 <= u <= n]
             if bad:
-                raise ConfigError(f"{where}.polylines: UAV {bad[0]} does not exist; ids are 1..{n}")
+                raise schema.expected(f"{where}.polylines", f"UAV ids in 1..{n}", found=f"UAV {bad[0]}")
         # A graph without a spanning tree is valid data (repro check reports it); flying it is refused by
         # repro.core.preflight.divergence_problem unless allow_divergent is given.
     obs = s.obstacles_array()
     if obs.size and np.any(obs[:, 2] <= 0):
-        raise ConfigError("scenario.obstacles: expected every cylinder radius > 0")
+        k = int(np.argmax(obs[:, 2] <= 0))
+        raise schema.expected(f"scenario.obstacles[{k}][2]", "a cylinder radius > 0", info.obstacles[k][2])
     if problem := preflight.start_problem(p0, s.nmpc.theta, obs, info.r_uav):
         raise ConfigError(f"scenario.initial_positions: impossible start: {problem}")
     f = s.faults
     if f.stop_uav and f.stop_time > s.sim.duration:
-        raise ConfigError(f"faults.stop_time: {f.stop_time} s is after the end of the run ({s.sim.duration} s)")
+        raise schema.expected("faults.stop_time", f"a time <= sim.duration = {s.sim.duration} s", f.stop_time)
     from repro.core import faults
 
     faults.StopFault.from_scenario(s)  # bad id, or a dropout that leaves no spanning tree
@@ -198,7 +200,7 @@ def validate(s: Scenario) -> None:
         raise ConfigError(f"plant.dt: expected a divisor of nmpc.h = {s.nmpc.h} s, got {s.plant.dt}")
     for t in info.snapshot_times:
         if t > s.sim.duration:
-            raise ConfigError(f"scenario.snapshot_times: {t} s is after the end of the run ({s.sim.duration} s)")
+            raise schema.expected("scenario.snapshot_times", f"times <= sim.duration = {s.sim.duration} s", t)
 
 
 def _stable_drag(s: Scenario) -> None:
