@@ -38,7 +38,7 @@ __version__ = "0.1.0"
 _EXPORTS: dict[str, tuple[str, str]] = {
     # scenarios
     "load_scenario": ("repro.io.config", "load_scenario"),
-    "Scenario": ("repro.io.config", "Scenario"),
+    "Scenario": ("repro.core.scenario", "Scenario"),
     # the closed loop
     "simulate": ("repro.sim.simulate", "simulate"),
     "SimResult": ("repro.sim.simulate", "SimResult"),
@@ -70,11 +70,12 @@ if TYPE_CHECKING:  # static type checkers and IDEs see the real objects
     from repro.core.analysis import summarize
     from repro.core.identification import Identification, identify
     from repro.core.plant import ModelPlant, Plant
+    from repro.core.scenario import Scenario
     from repro.core.theory import SpectralReport
     from repro.core.theory import check as check_graph
     from repro.core.topology import Digraph
     from repro.errors import ConfigError, ReproError
-    from repro.io.config import Scenario, load_scenario
+    from repro.io.config import load_scenario
     from repro.io.vicon import ViconLog, read_vicon
     from repro.replays.pipeline import ReplayResult, replay
     from repro.sim.simulate import SimResult, make_plant, simulate
