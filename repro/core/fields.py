@@ -14,9 +14,6 @@ import dataclasses
 from dataclasses import field
 from typing import Any
 
-META_KEYS = ("shape", "gt", "ge", "lt", "le", "choices", "nonempty", "from_file", "doc")
-"""The metadata keys :func:`setting` writes and the builder reads."""
-
 
 def setting(default: Any = dataclasses.MISSING, *, shape: tuple[int, ...] | None = None, gt: float | None = None,
             ge: float | None = None, lt: float | None = None, le: float | None = None,

@@ -90,9 +90,9 @@ class NMPCConfig:
         (1.0, 1.0, 10.0, 1.0), shape=(4,), gt=0, le=1e6,
         doc="relative slack penalty per family (area, speed, obstacle, reciprocal): a static cylinder "
             "outranks a neighbour that avoids too")
-    du_diag: tuple[float, ...] = _f((0.0, 0.0, 0.0, 0.0), shape=(4,), ge=0, doc="input-rate weight R_d (diagonal): adds "
-                                    "sum_l (u_l - u_(l-1))' R_d (u_l - u_(l-1)) to eq. (18), u_(-1) the input applied "
-                                    "last; 0 = the paper's cost")
+    du_diag: tuple[float, ...] = _f((0.0, 0.0, 0.0, 0.0), shape=(4,), ge=0, doc="input-rate weight R_d (diagonal): "
+                                    "adds sum_l (u_l - u_(l-1))' R_d (u_l - u_(l-1)) to eq. (18), u_(-1) the input "
+                                    "applied last; 0 = the paper's cost")
     input_delay: float = _f(0.0, ge=0, doc="vehicle dead time between a command and its response [s]; each UAV "
                             "predicts its own state through it with the inputs already sent (0 = none)")
 

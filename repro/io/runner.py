@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 from repro.core import analysis, preflight
+from repro.core.scenario import Scenario
 from repro.io import results
-from repro.io.config import Scenario
 from repro.sim.simulate import simulate
 
 

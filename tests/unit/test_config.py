@@ -154,7 +154,8 @@ BAD = {
                             ["phases[2].t_start", "increasing"]),
     "first phase after 0": (dict(phases__0__t_start=1.0), ["phases[0].t_start", "start at 0"]),
     "missing required key": (dict(scenario={k: v for k, v in nine_uav_scenario()["scenario"].items()
-                                            if k != "v_max"}), ["scenario: missing required key 'v_max'", "expected a number"]),
+                                            if k != "v_max"}),
+                             ["scenario: missing required key 'v_max'", "expected a number"]),
     "box does not contain start": (dict(scenario__p_min=[1.0, -8.0, 0.5]),
                                    ["scenario.initial_positions[0]", "outside the position box"]),
     "v_max below v_star": (dict(scenario__v_max=0.5), ["scenario.v_max", "expected >"]),

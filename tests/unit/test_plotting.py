@@ -257,8 +257,10 @@ def test_the_real_manifest_loads_and_resolves(tmp_path):
 
 @pytest.mark.parametrize("figure, message", [
     ('kind = "nope"\nruns = ["a"]', r"m\.toml: figures\[0\]\.kind: expected one of 'topology', .*, got 'nope'"),
-    ('kind = "trajectories"\nruns = ["b"]', r"figures\[0\]\.runs: expected names defined in \[\[runs\]\] \(a\), got \['b'\]"),
-    ('kind = "trajectories"\nruns = ["a"]\ncolour = "red"', r"m\.toml: figures\[0\]: unknown key 'colour'; allowed: about, kind"),
+    ('kind = "trajectories"\nruns = ["b"]',
+     r"figures\[0\]\.runs: expected names defined in \[\[runs\]\] \(a\), got \['b'\]"),
+    ('kind = "trajectories"\nruns = ["a"]\ncolour = "red"',
+     r"m\.toml: figures\[0\]: unknown key 'colour'; allowed: about, kind"),
 ])
 def test_manifest_errors_name_the_problem(tmp_path, figure, message):
     text = f'[[runs]]\nname = "a"\nconfig = "x.toml"\n\n[[figures]]\nstem = "f"\n{figure}\n'

@@ -170,7 +170,8 @@ def test_coincident_starts_name_two_different_uavs():
     # each was a traceback (KD-tree on non-finite data, OSQP data error, distance overflow)
     ("nmpc.theta=[1e-310, 1e-310, 1e-310]", "nmpc.theta[0]: expected a number in [0.01, 100], got 1e-310"),
     ("nmpc.theta=[1e300, 1, 1]", "nmpc.theta[0]: expected a number in [0.01, 100], got 1e+300"),
-    ("scenario.obstacles=[[1e308, 0, 1]]", "scenario.obstacles[0][0]: expected a number in [-1e+06, 1e+06], got 1e+308"),
+    ("scenario.obstacles=[[1e308, 0, 1]]",
+     "scenario.obstacles[0][0]: expected a number in [-1e+06, 1e+06], got 1e+308"),
 ])
 def test_impossible_sizes_and_settings_fail_in_one_line(override, fragment, capsys, tmp_path):
     code, _, err = run_cli(capsys, tmp_path, "--set", override)
