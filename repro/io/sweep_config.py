@@ -167,7 +167,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if not base.is_file():
             raise schema.expected("base", f"an existing scenario file (resolved to {base})", spec.base)
         if spec.mode == "random" and spec.samples is None:
-            raise schema.expected("samples", "an integer >= 1 (required in random mode)", found="nothing")
+            raise schema.missing("", "samples", "an integer >= 1: mode = 'random' draws that many runs")
         axes = tuple(_parse_axis(k, v, f"axes.{k}") for k, v in spec.axes.items())
         generate_keys = schema.file_keys(GenerateSettings)
         for a in axes:

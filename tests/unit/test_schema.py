@@ -197,3 +197,14 @@ def test_list_entries_are_named_by_index_and_lists_come_back_as_tuples():
         schema.build(Rows, {"rows": [[1]]}, "t")
     with pytest.raises(ConfigError, match=r"^rows: expected a list of lists of 2 numbers >= 0, got 1.0$"):
         schema.build(Rows, {"rows": 1.0})
+
+
+def test_a_field_the_loader_fills_in_is_not_a_key(tmp_path):
+    # Scenario.source records the file a scenario came from; a file (or --set) cannot write it
+    from repro.io.config import load_scenario
+
+    path = tmp_path / "s.toml"
+    path.write_text(f'extends = "{SHORT}"\nsource = "elsewhere.toml"\n')
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: unknown key 'source'; allowed: extends, "):
+        load_scenario(path)
+    assert load_scenario(SHORT, ["sim.duration=2.0"]).source == str(SHORT)

@@ -45,7 +45,7 @@ def write_sweep(tmp_path, body: str, name="s.toml") -> Path:
 @pytest.mark.parametrize("body,match", [
     ('mode = "grid"\nsample = 3\n', "s.toml: unknown key 'sample'; allowed: allow_divergent, axes"),
     ('mode = "lhs"\n', "mode: expected one of 'grid', 'random', 'oat'"),
-    ('mode = "random"\n', "samples: expected an integer >= 1"),
+    ('mode = "random"\n', "s.toml: missing required key 'samples' \\(expected an integer >= 1"),
     ('[axes]\n"law.gamma" = { low = 3.0, high = 2.0 }\n', "expected low <= high"),
     ('[axes]\n"law.gamma" = { low = 1.5, high = 2.0 }\n', "a range in a grid sweep needs num"),
     ('[axes]\n"law.gamma" = { choices = [] }\n', "non-empty list"),
