@@ -207,4 +207,4 @@ def test_a_field_the_loader_fills_in_is_not_a_key(tmp_path):
     path.write_text(f'extends = "{SHORT}"\nsource = "elsewhere.toml"\n')
     with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: unknown key 'source'; allowed: extends, "):
         load_scenario(path)
-    assert load_scenario(SHORT, ["sim.duration=2.0"]).source == str(SHORT)
+    assert load_scenario(SHORT, ["nmpc.horizon=12"]).source == str(SHORT)
