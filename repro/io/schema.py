@@ -193,6 +193,8 @@ def _in_bounds(x, meta) -> bool:
 
 def _kind_accepts(tp, value) -> bool:
     """Whether ``value`` is of the TOML kind of ``tp`` (a string for a string, a number for a number, ...)."""
+    if tp is Any:
+        return True
     if isinstance(value, bool):
         return tp is bool
     if typing.get_origin(tp) is Literal:
@@ -207,7 +209,7 @@ def _kind_accepts(tp, value) -> bool:
         return isinstance(value, list | tuple)
     if dataclasses.is_dataclass(tp) or typing.get_origin(tp) is dict:
         return isinstance(value, dict)
-    return tp is Any
+    return False
 
 
 def _is_scalar(tp) -> bool:
