@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from repro.core.scenario import Scenario
 from repro.errors import ConfigError
 from repro.fly.clock import VirtualClock, WallClock
 from repro.fly.flightlog import FlightLog
@@ -25,7 +26,6 @@ from repro.fly.poses import EmulatedSource, FaultyPoses, MocapSource, PoseFaults
 from repro.fly.robots import Robot, emulated_robots, load_robots, robot_table
 from repro.fly.setpoint import Limits, ThrustMap
 from repro.fly.supervisor import SafetyLimits, Supervisor
-from repro.io.config import Scenario
 
 MOCAP_KINDS = ("vicon", "optitrack", "qualisys", "vrpn")
 LINKS = ("radio", "udp", "sim")

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
+from repro.core.scenario import Scenario
 from repro.fly.setpoint import Limits, to_setpoint
-from repro.io.config import Scenario
 
 #: (label, model input u with thrust 0, ctrltarget variable, expected sign of it)
 AXES = (("roll  phi_ref = +10 deg", [0.0, math.radians(10.0), 0.0, 0.0], "ctrltarget.roll"),

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from oracles import dump_toml
 
+from repro.core.scenario import Scenario
 from repro.errors import ConfigError
-from repro.io.config import Scenario, load_scenario, scenario_from_dict, scenario_paths
+from repro.io.config import load_scenario, scenario_from_dict, scenario_paths
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
