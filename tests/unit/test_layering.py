@@ -26,7 +26,7 @@ LAYERS = ("errors", "core", "solvers", "sim", "io", "replays", "plotting", "expe
 THIRD_PARTY_IN_CORE = {"numpy", "scipy"}
 #: deferred imports that run up a layer or leave the core's third-party set, each with its reason; any other fails
 DEFERRED_ALLOWED = {
-    ("repro.core.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
+    ("repro.core.statespace", "control"): "the optional python-control cross-check of check(statespace=True)",
 }
 SOLVER_PACKAGES = {"osqp", "daqp", "clarabel"}
 #: modules outside plotting/ that still import matplotlib; the list may only shrink
@@ -122,6 +122,18 @@ def test_core_module_imports_only_numerics_and_core(module):
     bad = [name for name, deferred in _imports(module) if not _allowed_in_core(name)
            and not (deferred and (module, name.split(".")[0]) in DEFERRED_ALLOWED)]
     assert bad == [], f"{module} imports {bad}"
+
+
+@pytest.mark.parametrize("module", CORE)
+def test_core_does_not_import_io_even_for_annotations(module):
+    # the scenario dataclasses are declared in the core (repro.core.scenario), so no core module needs repro.io,
+    # not even under TYPE_CHECKING
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    found = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module
+             and n.module.split(".")[:2] == ["repro", "io"]]
+    found += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+              if a.name.split(".")[:2] == ["repro", "io"]]
+    assert found == [], f"{module} imports {found}"
 
 
 def test_only_the_solver_backends_import_a_qp_solver():
