@@ -1,0 +1,103 @@
+"""Top-view animation of a run (GIF, and MP4 when ffmpeg is available), written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse
+
+from repro.io.atomic import atomic_path
+from repro.io.config import Scenario
+from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
+from repro.plotting.plot import Plot
+from repro.plotting.trajectories import draw_obstacles, view_limits
+from repro.sim.simulate import SimResult
+
+__all__ = ["animate"]
+
+def _write_movie(fig, draw, frames, path: Path, writer, dpi: float) -> Path:
+    """Draw ``frames`` through ``writer`` into a temporary file, then rename it to ``path``.
+
+    One canvas draw per frame (``writer.grab_frame``); FuncAnimation would draw each frame two
+    or three times.
+    """
+    with atomic_path(path) as tmp, plt.rc_context({"savefig.bbox": None}), writer.saving(fig, str(tmp), dpi):
+        for k in frames:  # fixed frame size
+            draw(int(k))
+            writer.grab_frame()
+    return path
+
+
+def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12, max_frames: int = 150,
+            window_m: float = 26.0, dpi: float = 100, body_scale: float = 0.5) -> list[Path]:
+    """Top-view animation of a run: GIF (PillowWriter), plus MP4 when ffmpeg is available.
+
+    At most ``max_frames`` evenly spaced steps are drawn at ``fps`` frames per second. A run wider
+    than ``window_m`` [m] is followed by a camera window of that width centred ahead of the UAVs.
+
+    Returns
+    -------
+    list of Path
+        The files written (``out_path`` with suffix ``.gif``, and ``.mp4`` if written).
+    """
+    from matplotlib import animation
+
+    out = Path(out_path).with_suffix(".gif")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    K = res.t.size - 1
+    frames = np.unique(np.linspace(0, K, min(max_frames, K + 1)).round().astype(int))
+    lo, hi = view_limits(s, res)
+    width = min(window_m, float(hi[0] - lo[0]))
+    height = float(hi[1] - lo[1])
+    style.apply_style()
+    ax_w = 5.4  # axes size [in] fixed by the equal aspect; fixed margins keep labels and title inside
+    ax_h = ax_w * height / width
+    left, right, bottom, top = 0.5, 0.1, 0.42, 0.25
+    fig, ax = plt.subplots(figsize=(ax_w + left + right, ax_h + bottom + top))
+    fig.subplots_adjust(left=left / fig.get_figwidth(), right=1 - right / fig.get_figwidth(),
+                        bottom=bottom / fig.get_figheight(), top=1 - top / fig.get_figheight())
+    plot = Plot(fig, [ax])
+    draw_obstacles(ax, s, plot)
+    p = res.x[..., :2]
+    a, b = np.asarray(s.nmpc.theta[:2], float) * body_scale
+    trails = [ax.plot([], [], color=style.uav_color(i), lw=0.8, zorder=3)[0] for i in range(s.n_agents)]
+    bodies = []
+    for i in range(s.n_agents):
+        e = Ellipse(tuple(p[0, i]), 2 * a, 2 * b, fc=style.uav_color(i), ec="k", lw=0.5, zorder=5)
+        ax.add_patch(e)
+        bodies.append(e)
+    n_lines = max(len(ph.polylines) for ph in s.phases)
+    shapes = [ax.plot([], [], color=style.SHAPE_COLOR, lw=3.0, zorder=4, solid_capstyle="round")[0]
+              for _ in range(n_lines)]
+    ax.set_aspect("equal")
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_xlabel("$x$ [m]")
+    ax.set_ylabel("$y$ [m]")
+    title = ax.set_title("")
+
+    def draw(k):
+        for i in range(s.n_agents):
+            trails[i].set_data(p[: k + 1, i, 0], p[: k + 1, i, 1])
+            bodies[i].set_center(tuple(p[k, i]))
+        ph = s.phases[int(res.phase[k])]
+        for j, line in enumerate(shapes):
+            if j < len(ph.polylines):
+                pts = p[k, np.asarray(ph.polylines[j]) - 1]
+                line.set_data(pts[:, 0], pts[:, 1])
+            else:
+                line.set_data([], [])
+        cx = float(p[k, :, 0].mean())
+        x0 = min(max(cx - 0.4 * width, lo[0]), hi[0] - width)
+        ax.set_xlim(x0, x0 + width)
+        title.set_text(f"{s.name}   t = {res.t[k]:5.1f} s   phase {ph.name}")
+
+    try:
+        written = [_write_movie(fig, draw, frames, out, animation.PillowWriter(fps=fps), dpi)]
+        if animation.FFMpegWriter.isAvailable():
+            mp4 = animation.FFMpegWriter(fps=fps)
+            written.append(_write_movie(fig, draw, frames, out.with_suffix(".mp4"), mp4, dpi))
+    finally:
+        plt.close(fig)
+    return written
