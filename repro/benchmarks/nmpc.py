@@ -13,9 +13,11 @@ The functions return plain dicts of numbers; the CLI writes JSON and BENCHMARKS.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -41,6 +43,17 @@ def single_nmpc(**changes) -> NMPCConfig:
     """The *single* case's NMPC settings: r̂ = 0 (M_r = 0), a reciprocal constraint at every stage, no
     speed margin (the exact constraint of the comparison runs), plus ``changes``."""
     return dataclasses.replace(NMPCConfig(), m_r=0, reciprocal_mode="horizon", speed_margin=0.0, **changes)
+
+
+@contextlib.contextmanager
+def single_steps(quick: bool):
+    """Shorter *single* loop (5 warm-up and 25 measured steps) for ``quick``: a smoke test of a benchmark, not a
+    measurement. Does nothing when ``quick`` is false."""
+    if not quick:
+        yield
+        return
+    with mock.patch.dict(SINGLE, {"warmup": 5, "steps": 25}):
+        yield
 
 
 def _stage_cost(x, u, x_ref, u_ref, q, qu):

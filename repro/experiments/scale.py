@@ -13,7 +13,7 @@ Every number is measured in one run of this function, side by side; nothing is a
 real-time target is 100 UAVs at >= 3x real time: <= 16.7 ms per 50 ms control step, on one core,
 linear in n. ``backend`` picks the QP backend (``solver.backend``) of every run.
 
-Edge module (benchmark): :func:`plot_scale` imports matplotlib lazily.
+Its figure is :func:`repro.plotting.bench.scale_figure`, drawn from the numbers this returns.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ import numpy as np
 from repro.experiments import generators
 from repro.io.config import load_scenario, scenario_from_dict
 
-__all__ = ["BASE_SCENARIO", "TARGET_MS_PER_STEP", "scale_scenario", "scale_benchmark", "plot_scale"]
+__all__ = ["BASE_SCENARIO", "TARGET_MS_PER_STEP", "scale_scenario", "scale_benchmark"]
 
-BASE_SCENARIO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "hexagon.toml"
+BASE_SCENARIO = Path(__file__).resolve().parents[2] / "configs" / "scenarios" / "hexagon.toml"
 """Model, law, NMPC and solver settings of the benchmark: the paper's (Table I) via the hexagon scenario."""
 TARGET_MS_PER_STEP = 50.0 / 3.0
 """The target: 100 UAVs at >= 3x real time, i.e. <= 16.7 ms per 50 ms control step."""
@@ -153,34 +153,3 @@ def _neighbours_in_range(x: np.ndarray, radius: float) -> np.ndarray:
         tree = cKDTree(p)
         counts.append(np.mean([len(c) - 1 for c in tree.query_ball_point(p, radius)]))
     return np.asarray(counts)
-
-
-def plot_scale(result: dict, out_dir: str | Path) -> list[Path]:
-    """``bench_scale.pdf/png``: ms per control step (median, p95) and ms per UAV against n."""
-    from repro.plotting import style  # noqa: I001  (forces Agg)
-    import matplotlib.pyplot as plt
-
-    rows = result["rows"]
-    n = np.array([r["n"] for r in rows])
-    fig, (a1, a2) = style.new_figure(style.DOUBLE_COLUMN_IN, 2.3, ncols=2)
-    a1.plot(n, [r["median_ms_per_step"] for r in rows], "o-", label="median, whole closed-loop step")
-    a1.plot(n, [r["p95_ms_per_step"] for r in rows], "s--", label="p95")
-    a1.plot(n, [r["median_nmpc_ms_per_step"] for r in rows], "^:", label="median, NMPC only")
-    a1.axhline(TARGET_MS_PER_STEP, color="#c0392b", lw=0.8, ls="--", label="target 16.7 ms (3x real time)")
-    a1.axhline(50.0, color="0.3", lw=0.8, ls=":", label="real time (h = 50 ms)")
-    if "linear_fit_ms" in result:
-        fit = result["linear_fit_ms"]
-        nn = np.linspace(0, n.max(), 50)
-        a1.plot(nn, fit["intercept"] + fit["per_uav"] * nn, color="0.6", lw=0.6,
-                label=f"linear fit {fit['per_uav']:.3f} ms/UAV")
-    a1.set(xlabel="UAVs n", ylabel="ms per control step")
-    a1.legend(fontsize=5.5)
-    a2.plot(n, [r["median_ms_per_uav"] for r in rows], "o-")
-    a2.set(xlabel="UAVs n", ylabel="ms per UAV (median step / n)", ylim=(0, None))
-    if "loglog_slope" in result:
-        a2.set_title(f"log-log slope of step time vs n: {result['loglog_slope']:.2f} (1 = linear)",
-                     fontsize=7)
-    fig.tight_layout()
-    paths = style.save(fig, out_dir, "bench_scale")
-    plt.close(fig)
-    return paths

@@ -109,18 +109,24 @@ _FORMATS = {"pdf": {"metadata": {"CreationDate": None}},
             "png": {"dpi": PNG_DPI, "metadata": {"Software": None}}}
 
 
-def save(fig, out_dir: str | Path, stem: str, formats: tuple[str, ...] = ("pdf", "png")) -> list[Path]:
+def save(fig, out_dir: str | Path, stem: str, formats: tuple[str, ...] = ("pdf", "png"), *,
+         close: bool = False) -> list[Path]:
     """Write ``fig`` as ``out_dir/stem.pdf`` and ``out_dir/stem.png`` atomically; return the paths.
 
     Each file is written to a temporary name in ``out_dir`` and renamed, so a reader never sees a
-    half-written figure and an interrupted run leaves the previous version in place.
+    half-written figure and an interrupted run leaves the previous version in place. ``close`` closes
+    the figure afterwards (also when a write fails), for callers that draw many figures.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for fmt in formats:
-        path = out_dir / f"{stem}.{fmt}"
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=fmt, **_FORMATS.get(fmt, {}))
-        paths.append(path)
+    try:
+        for fmt in formats:
+            path = out_dir / f"{stem}.{fmt}"
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, format=fmt, **_FORMATS.get(fmt, {}))
+            paths.append(path)
+    finally:
+        if close:
+            plt.close(fig)
     return paths

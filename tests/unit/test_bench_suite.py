@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from repro.benchmarks import profile, recorded, report, targets
 from repro.benchmarks import suite as bench_suite
 from repro.io.config import SolverConfig
 
@@ -62,7 +63,7 @@ def test_interleaved_alternates_the_solvers():
 
 
 def test_targets_report_met_and_missed_with_margins():
-    t = {r["id"]: r for r in bench_suite.evaluate_targets(_comparison())}
+    t = {r["id"]: r for r in targets.evaluate_targets(_comparison())}
     assert t["rti_speedup"]["met"] is True
     assert t["rti_speedup"]["value"] == pytest.approx(30.0)  # 3.0 / 0.1
     assert t["rti_speedup_single"]["met"] is False  # 3.0 / 0.2 = 15 < 20
@@ -76,21 +77,21 @@ def test_targets_report_met_and_missed_with_margins():
 
 
 def test_pipeline_wall_time_reads_the_file_or_says_not_measured(tmp_path):
-    missing = bench_suite.pipeline_wall_time(tmp_path / "none.json")
+    missing = recorded.pipeline_wall_time(tmp_path / "none.json")
     assert missing["measured"] is False and "not measured" in missing["note"]
     f = tmp_path / "w.json"
     f.write_text(json.dumps({"wall_time_s": 123.4, "command": "make figures"}))
-    got = bench_suite.pipeline_wall_time(f)
+    got = recorded.pipeline_wall_time(f)
     assert got["measured"] and got["wall_time_s"] == 123.4 and got["command"] == "make figures"
     f.write_text(json.dumps({"wall_time_s": "soon"}))
-    assert bench_suite.pipeline_wall_time(f)["measured"] is False
+    assert recorded.pipeline_wall_time(f)["measured"] is False
 
 
 def _result():
     return {
         "ipopt_options": {"tol": 1e-8},
         "solver_comparison": _comparison(),
-        "targets": bench_suite.evaluate_targets(_comparison()),
+        "targets": targets.evaluate_targets(_comparison()),
         "horizon_scaling": {"rows": [
             {"horizon": n, "solver": s, "median_ms": t * n, "p95_ms": 2 * t * n, "cost": c,
              "failed_solves": 0}
@@ -105,7 +106,7 @@ def _result():
 
 
 def test_markdown_sections_render_every_table():
-    md = bench_suite.render_markdown_sections(_result())
+    md = report.render_markdown_sections(_result())
     for heading in ("## Solver comparison", "### Targets", "## Horizon scaling", "## Constraint handling",
                     "## Whole pipeline"):
         assert heading in md
@@ -115,7 +116,9 @@ def test_markdown_sections_render_every_table():
 
 
 def test_plots_are_written(tmp_path):
-    paths = bench_suite.plot_all(_result(), tmp_path)
+    from repro.plotting.bench import bench_figures
+
+    paths = bench_figures(_result(), tmp_path)
     names = sorted(p.rsplit("/", 1)[-1] for p in paths)
     assert names == ["bench_horizon_scaling.png", "bench_reciprocal_modes.png", "bench_solver_comparison.png"]
     assert all((tmp_path / n).stat().st_size > 0 for n in names)
@@ -123,7 +126,7 @@ def test_plots_are_written(tmp_path):
 
 @pytest.mark.parametrize("backend, solve", [("osqp", "osqp_solve"), ("daqp", "daqp_solve")])
 def test_profile_partitions_the_step_time(backend, solve):
-    prof = bench_suite.profile_single(quick=True, solver=SolverConfig(backend=backend))
+    prof = profile.profile_single(quick=True, solver=SolverConfig(backend=backend))
     assert prof["samples"] == 25 and prof["backend"] == backend
     # controller_other is the step time minus the timed parts, so the shares add up to 1 unless a timed
     # part exceeded the step (clipped at 0, impossible for nested timers): exact up to rounding
@@ -147,9 +150,9 @@ def test_without_ipopt_the_converged_reference_is_our_full_sqp():
     comp = _comparison()
     for case in ("single", "hexagon"):
         del comp[case]["ipopt"]
-    ids = {t["id"] for t in bench_suite.evaluate_targets(comp)}
+    ids = {t["id"] for t in targets.evaluate_targets(comp)}
     assert not any(i.startswith(("rti_speedup", "sqp_")) for i in ids)  # nothing to compare against
-    md = bench_suite.render_markdown_sections({"solver_comparison": comp})
+    md = report.render_markdown_sections({"solver_comparison": comp})
     assert "our full SQP's (IPOPT not run here)" in md
 
 
@@ -175,7 +178,7 @@ def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
     cost = [t for w, t in rows.items() if w.startswith("single per_uav_daqp: closed-loop cost")][0]
     assert not cost["met"]  # +0.29 % > 0.1 %
     assert not rows["single per_uav_daqp: cylinder constraint violation [m]"]["met"]  # 2e-6 > 1e-6
-    md = cmd.render_markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "git_revision": "g", "versions": {}},
+    md = report.render_markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "git_revision": "g", "versions": {}},
                               "nmpc": out | {"targets": list(rows.values())}})
     assert "| single | per_uav_daqp | 0.300 | 0.50 |" in md and "Missed targets" in md
 
@@ -191,9 +194,7 @@ def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
     """The vehicle section reports what the saved runs recorded, and says so when there are none."""
     import json
 
-    from repro.benchmarks import suite as bench_suite
-
-    assert "make vehicle" in bench_suite.vehicle_runs(tmp_path / "none", tmp_path / "no.csv")["note"]
+    assert "make vehicle" in recorded.vehicle_runs(tmp_path / "none", tmp_path / "no.csv")["note"]
     run = tmp_path / "vehicle" / "hexagon"
     run.mkdir(parents=True)
     summary = {"plant": "rotorpy", "wall_time_s": 61.5, "steps": 800, "n_agents": 7, "min_dij": 1.28,
@@ -202,11 +203,11 @@ def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
     csv = tmp_path / "summary.csv"
     csv.write_text("key,collisions,verdict,box_violation_m,wall_time_s\na,0,safe,0,40\nb,2,UNSAFE,0,60\n"
                    "c,0,UNSAFE,0.0642,50\n")
-    veh = bench_suite.vehicle_runs(tmp_path / "vehicle", csv)
+    veh = recorded.vehicle_runs(tmp_path / "vehicle", csv)
     assert veh["runs"][0]["wall_time_s"] == 61.5 and veh["runs"][0]["steps"] == 800
     assert veh["monte_carlo"] == {"source": str(csv), "runs": 3, "wall_time_s_sum": 150.0,
                                   "wall_time_s_median": 50.0, "collided": 1, "unsafe": 2,
                                   "max_box_violation_m": 0.0642}
-    md = bench_suite.render_markdown_sections({"vehicle": veh})
+    md = report.render_markdown_sections({"vehicle": veh})
     assert "| hexagon | 7 | 800 | 61.5 | 1.280 | 0.0165 | 0 | 3.20 % |" in md
     assert "3 flights" in md and "1 with a collision, 2 with an UNSAFE verdict" in md and "0.064 m" in md
