@@ -18,6 +18,8 @@ import math
 import numbers
 from collections.abc import Iterable, Sequence
 
+import numpy as np
+
 __all__ = ["MISSING", "fmt", "cell", "table", "text_table"]
 
 MISSING = "–"
@@ -49,7 +51,7 @@ def fmt(x, digits: int = 3, *, style: str = "sig") -> str:
     """
     if x is None:
         return MISSING
-    if isinstance(x, bool):
+    if isinstance(x, bool | np.bool_):
         return "yes" if x else "no"
     if isinstance(x, numbers.Integral):
         return str(int(x))

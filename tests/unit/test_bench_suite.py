@@ -211,3 +211,10 @@ def test_vehicle_runs_are_read_from_saved_run_directories(tmp_path):
     md = report.render_markdown_sections({"vehicle": veh})
     assert "| hexagon | 7 | 800 | 61.5 | 1.280 | 0.0165 | 0 | 3.20 % |" in md
     assert "3 flights" in md and "1 with a collision, 2 with an UNSAFE verdict" in md and "0.064 m" in md
+
+
+def test_the_scale_benchmark_finds_its_base_scenario():
+    # the base is the repository's hexagon config; a path computed from the module's location must follow moves
+    from repro.experiments import scale
+
+    assert scale.BASE_SCENARIO.is_file() and scale.scale_scenario(7, steps=3).n_agents == 7

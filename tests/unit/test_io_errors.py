@@ -22,7 +22,7 @@ import pytest
 
 from repro import cli
 from repro.errors import ConfigError
-from repro.experiments import sweep
+from repro.experiments import sweep, sweep_summary
 from repro.io import vicon
 from repro.io.paths import contained
 
@@ -232,10 +232,10 @@ def _string_axis_sweep(tmp_path) -> Path:
 
 def test_string_axis_levels_and_positions_on_the_pandas_string_dtype():
     values = pd.Series(["first", "all", "first"], dtype="string")
-    levels = sweep._levels(values)
+    levels = sweep_summary.levels(values)
     assert [label for label, _ in levels] == ["all", "first"]
     np.testing.assert_array_equal(levels[1][1], [True, False, True])
-    x, cats = sweep._axis_positions(values)
+    x, cats = sweep_summary.axis_positions(values)
     assert cats == ["all", "first"] and x.tolist() == [1.0, 0.0, 1.0]
 
 
