@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from repro.errors import ConfigError
-from repro.experiments import claims
+from repro.experiments import claims, claims_report, errata
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,10 +89,10 @@ def test_report_lists_every_claim_and_the_errata(ctx):
     assert [r.id for r in results] == [f"C{k}" for k in range(1, 21)]
     pending = [r for r in results if r.holds is None]
     assert all(r.code_gives.startswith("not evaluated yet (needs") for r in pending)
-    errata = claims.evaluate_errata(ctx)
-    e5 = next(e for e in errata if e.id == "E5")
+    demos = errata.evaluate_errata(ctx)
+    e5 = next(e for e in demos if e.id == "E5")
     assert "eps_f = 36.000" in e5.demonstration
-    text = claims.render_report(results, errata)
+    text = claims_report.render_report(results, demos)
     assert text.count("\n| C") == 20
     assert "| E5 |" in text and "text only" in text
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from repro.core.theory import SpectralReport, check, exact_gamma_min
 from repro.core.topology import Digraph, parse_edges
 from repro.errors import ConfigError
+from repro.io.tables import text_table
 
 TABLE_I_GAMMA = 2.0
 """Table I of the paper: gamma = 2 [1/s]."""
@@ -87,13 +88,15 @@ def run(args) -> int:
 
 
 def _write_report(path: Path, config_root: str, claims_path: str) -> None:
-    from repro.experiments import claims
+    from repro.experiments import claims, errata
+    from repro.experiments.claims_report import render_report
+    from repro.io.results import atomic_write_text
 
     ctx = claims.ClaimContext(config_root=config_root, claims_path=claims_path)
-    text = claims.render_report(claims.evaluate(ctx=ctx), claims.evaluate_errata(ctx))
+    text = render_report(claims.evaluate(ctx=ctx), errata.evaluate_errata(ctx))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text, encoding="utf-8")
+        atomic_write_text(path, text)
     except OSError as exc:
         raise ConfigError(f"--report: cannot write {path}: {exc.strerror}") from exc
     print(f"repro check: wrote the claims report to {path}", file=sys.stderr)
@@ -194,15 +197,6 @@ def _cells(r: SpectralReport, g_min) -> dict[str, str]:
     }
 
 
-def _table(headers: list[str], rows: list[list[str]]) -> str:
-    widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(headers)]
-
-    def line(cells):
-        return "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
-
-    return "\n".join([line(headers), line(["-" * w for w in widths])] + [line(r) for r in rows])
-
-
 def _render_table(rows: list[dict]) -> str:
     cells = [{"scenario": r["scenario"], "phase": r["phase"]} | _cells(r["report"], r["gamma_min_exact"])
              for r in rows]
@@ -212,7 +206,7 @@ def _render_table(rows: list[dict]) -> str:
         "criterion (eigenvalue 1 simple, all others |lambda| < 1); gamma_min = exact infimum of convergent "
         "gamma; ss poles = python-control poles match eig(Xi)."
     ).format(h=", ".join(sorted({f"{r['report'].h:g}" for r in rows})))
-    return _table(headers, [[c[h] for h in headers] for c in cells]) + "\n\n" + legend
+    return text_table(headers, [[c[h] for h in headers] for c in cells]) + "\n\n" + legend
 
 
 def _render_single(row: dict) -> str:

@@ -14,7 +14,8 @@ import numpy as np
 from repro.core import analysis, ellipsoid, flatness
 from repro.core.dynamics import QuadrotorParams, f
 from repro.errors import DataFormatError
-from repro.experiments.claims import ClaimContext, ClaimResult, _result, claim, erratum_demo
+from repro.experiments.claims import ClaimContext, ClaimResult, _result, claim
+from repro.experiments.errata import erratum_demo
 from repro.io.config import scenario_from_dict
 
 PAPER_RUNS = ("hexagon", "letters")

@@ -29,9 +29,9 @@ DEFERRED_ALLOWED = {
     ("repro.core.theory", "control"): "the optional python-control cross-check of check(statespace=True)",
 }
 SOLVER_PACKAGES = {"osqp", "daqp", "clarabel"}
-#: modules outside plotting/ that still import matplotlib; the list may only shrink
-MATPLOTLIB_OUTSIDE_PLOTTING = {"repro.benchmarks.suite", "repro.experiments.scale", "repro.experiments.sweep",
-                               "repro.cli.figures"}
+#: modules outside plotting/ that still import matplotlib; the list may only shrink (it is empty: every figure is
+#: drawn in plotting/)
+MATPLOTLIB_OUTSIDE_PLOTTING: set[str] = set()
 
 
 def _modules() -> dict[str, Path]:

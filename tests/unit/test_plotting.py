@@ -19,14 +19,16 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from repro.cli import figures as cmd  # noqa: E402
 from repro.cli import main  # noqa: E402
 from repro.core.analysis import RunMetrics, run_metrics  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
+from repro.experiments.claims_report import write_report  # noqa: E402
 from repro.io.config import load_scenario  # noqa: E402
+from repro.io.manifest import load_manifest, select  # noqa: E402
 from repro.io.results import save_run  # noqa: E402
 from repro.plotting import figures as F  # noqa: E402
 from repro.plotting import style  # noqa: E402
+from repro.plotting.kinds import KINDS, PER_RUN  # noqa: E402
 from repro.sim.simulate import simulate  # noqa: E402
 from repro.solvers.osqp_backend import make_backend  # noqa: E402
 
@@ -237,7 +239,7 @@ def test_animate_writes_a_gif_with_the_requested_frames(tiny, tmp_path):
 
 
 def test_the_real_manifest_loads_and_resolves(tmp_path):
-    man = cmd.load_manifest(CONFIGS / "figures.toml")
+    man = load_manifest(CONFIGS / "figures.toml")
     assert set(man.runs) == {"hexagon", "letters", "letters_first", "hardware", "crossing_first",
                              "crossing_all"}
     stems = {f.stem for f in man.figures}
@@ -247,9 +249,9 @@ def test_the_real_manifest_loads_and_resolves(tmp_path):
     modes = {name: load_scenario(spec[name].config, overrides=list(spec[name].overrides)).nmpc.reciprocal_mode
              for name in ("crossing_first", "crossing_all", "letters_first")}
     assert modes == {"crossing_first": "first", "crossing_all": "all", "letters_first": "first"}
-    figs, runs = cmd.select(man, ["fig_crossing_ablation"])
+    figs, runs = select(man, ["fig_crossing_ablation"])
     assert [f.stem for f in figs] == ["fig_crossing_ablation"] and runs == {"crossing_first", "crossing_all"}
-    figs, runs = cmd.select(man, ["hexagon"])
+    figs, runs = select(man, ["hexagon"])
     assert {f.stem for f in figs} == {"anim_hexagon"} and runs == {"hexagon"}
     (replay,) = [f for f in man.figures if f.uses == "log"]  # the hardware figures come from the replayed log
     assert replay.log.is_file() and replay.replay_config.is_file() and replay.runs == ()
@@ -264,7 +266,7 @@ def test_manifest_errors_name_the_problem(tmp_path, figure, message):
     text = f'[[runs]]\nname = "a"\nconfig = "x.toml"\n\n[[figures]]\nstem = "f"\n{figure}\n'
     (tmp_path / "m.toml").write_text(text)
     with pytest.raises(ConfigError, match=message):
-        cmd.load_manifest(tmp_path / "m.toml")
+        load_manifest(tmp_path / "m.toml")
 
 
 def test_cli_draws_the_per_run_figures_of_a_saved_run(tiny, tmp_path, capsys):
@@ -273,7 +275,7 @@ def test_cli_draws_the_per_run_figures_of_a_saved_run(tiny, tmp_path, capsys):
     out = tmp_path / "figs"
     assert main(["figures", str(run_dir), "--out", str(out), "--no-anim"]) == 0
     written = sorted(p.name for p in out.iterdir())
-    expected = sorted(f"tiny_{suffix}.{ext}" for suffix, kind in cmd.PER_RUN if kind != "animation"
+    expected = sorted(f"tiny_{suffix}.{ext}" for suffix, kind in PER_RUN if kind != "animation"
                       for ext in ("pdf", "png"))
     assert written == expected
     text = capsys.readouterr().out
@@ -298,7 +300,7 @@ def test_cli_all_reuses_a_finished_run_from_the_manifest(tiny, tmp_path, capsys)
 
 def test_report_is_written_through_the_claims_module(tmp_path):
     # no saved runs under results_root: the run-based claims are reported as not evaluated, the rest are
-    path = cmd.write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "no_runs",
+    path = write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "no_runs",
                             claims_path=CONFIGS.parent / "paper_check" / "claims.toml")
     text = path.read_text()
     assert "| C1 |" in text and "| C6 |" in text and "| C20 |" in text
@@ -355,7 +357,8 @@ def test_paper_trajectories_add_a_side_row_for_z_offsets(tiny):
 
 
 def test_every_manifest_kind_has_a_drawing_routine_and_no_more():
-    # the manifest (repro.io.manifest) validates kinds by name; the CLI holds the routines: the two must agree
+    # the manifest (repro.io.manifest) validates kinds by name; repro.plotting.kinds holds the routines: the two
+    # must agree
     from repro.io.manifest import FIGURE_KINDS
 
-    assert set(cmd.KINDS) == set(FIGURE_KINDS) and len(FIGURE_KINDS) == len(set(FIGURE_KINDS))
+    assert set(KINDS) == set(FIGURE_KINDS) and len(FIGURE_KINDS) == len(set(FIGURE_KINDS))

@@ -2,8 +2,7 @@
 
 from pathlib import Path
 
-from repro.cli import figures as cmd
-from repro.experiments import claims
+from repro.experiments import claims, claims_report, errata
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 CLAIMS = CONFIGS.parent / "paper_check" / "claims.toml"
@@ -12,10 +11,10 @@ TITLE = "## The same claims on a third-party vehicle model (RotorPy Crazyflie, s
 
 def test_vehicle_table_lists_the_flight_claims_and_says_how_to_make_the_runs(tmp_path):
     ctx = claims.ClaimContext(config_root=CONFIGS, claims_path=CLAIMS, results_root=tmp_path / "vehicle")
-    text = claims.render_vehicle_table(claims.evaluate(claims.VEHICLE_CLAIMS, ctx))
+    text = claims_report.render_vehicle_table(claims.evaluate(claims_report.VEHICLE_CLAIMS, ctx))
     rows = [line for line in text.splitlines() if line.startswith("| C")]
     assert TITLE in text
-    assert [r.split("|")[1].strip() for r in rows] == list(claims.VEHICLE_CLAIMS)
+    assert [r.split("|")[1].strip() for r in rows] == list(claims_report.VEHICLE_CLAIMS)
     assert all("not evaluated" in r and "make vehicle" in r for r in rows)  # no runs: which target makes them
 
 
@@ -27,8 +26,8 @@ def test_write_report_appends_the_vehicle_table_read_from_results_vehicle(tmp_pa
         return []
 
     monkeypatch.setattr(claims, "evaluate", fake_evaluate)
-    monkeypatch.setattr(claims, "evaluate_errata", lambda ctx: [])
-    path = cmd.write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "res",
+    monkeypatch.setattr(errata, "evaluate_errata", lambda ctx: [])
+    path = claims_report.write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "res",
                             claims_path=CLAIMS)
     assert TITLE in path.read_text()
-    assert seen == [(None, tmp_path / "res"), (claims.VEHICLE_CLAIMS, tmp_path / "res" / "vehicle")]
+    assert seen == [(None, tmp_path / "res"), (claims_report.VEHICLE_CLAIMS, tmp_path / "res" / "vehicle")]
