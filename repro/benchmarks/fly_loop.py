@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from repro.io.tables import fmt, table
+
 HARDWARE = "configs/scenarios/hardware.toml"
 
 
@@ -66,19 +68,16 @@ def _loadavg() -> float | None:
 
 def render_markdown(r: dict) -> str:
     """The BENCHMARKS.md section of :func:`fly_benchmark`'s numbers."""
-    f = lambda v: f"{v:.2f}"  # noqa: E731
+    rows = [[label] + [fmt(r[f"{key}_{q}_ms"], 2, style="fixed") for q in ("p50", "p95", "max")]
+            for label, key in (("tick period", "period"), ("jitter", "jitter"),
+                               ("controller time per tick", "compute"),
+                               ("same, CPU time of the loop thread", "compute_cpu"))]
     return "\n".join([
         "## Flight loop timing (`repro bench fly`)", "",
         f"{r['n_agents']} emulated Crazyflies ({r['scenario']}) at {r['rate_hz']:.0f} Hz on the wall clock, through "
         "controller, command mapper, cflib's packet code, emulated firmwares, poses, supervisor and log; "
         f"{r['ticks']} formation ticks. Jitter is |tick period - h|; a missed deadline is a tick whose commands "
         "left after the next tick should have started.", "",
-        "| | p50 ms | p95 ms | max ms |", "|---|---|---|---|",
-        f"| tick period | {f(r['period_p50_ms'])} | {f(r['period_p95_ms'])} | {f(r['period_max_ms'])} |",
-        f"| jitter | {f(r['jitter_p50_ms'])} | {f(r['jitter_p95_ms'])} | {f(r['jitter_max_ms'])} |",
-        f"| controller time per tick | {f(r['compute_p50_ms'])} | {f(r['compute_p95_ms'])} | "
-        f"{f(r['compute_max_ms'])} |",
-        f"| same, CPU time of the loop thread | {f(r['compute_cpu_p50_ms'])} | {f(r['compute_cpu_p95_ms'])} | "
-        f"{f(r['compute_cpu_max_ms'])} |", "",
+        table(["", "p50 ms", "p95 ms", "max ms"], rows), "",
         f"Missed deadlines: {r['missed_deadlines']} of {r['ticks']}. Load average (1 min) at the end: "
         f"{r['load_average_1min']}.", ""])
