@@ -44,6 +44,7 @@ class Plot:
 
 
 def new_axes(ax, width: float, height: float):
+    """``(figure, ax)``: the axes given, or a new styled figure of ``width`` x ``height`` [in] with one axes."""
     if ax is not None:
         return ax.figure, ax
     fig, ax = style.new_figure(width, height)
@@ -51,6 +52,7 @@ def new_axes(ax, width: float, height: float):
 
 
 def index_at(t: np.ndarray, when: float) -> int:
+    """Index of the sample of ``t`` [s] nearest to ``when`` [s]."""
     return int(np.argmin(np.abs(np.asarray(t) - when)))
 
 
@@ -64,6 +66,7 @@ def legend_above(ax, ncol: int, handles=None, labels=None, **kw):
 
 
 def legend_right(ax, **kw):
+    """A one-column legend just right of the axes: it never covers data."""
     return ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, borderaxespad=0.0,
                      handletextpad=0.5, labelspacing=0.2, **kw)
 
@@ -100,17 +103,20 @@ def annotate_min(ax, t, y, fmt: str, unit: str, label_height: float | None = Non
 
 
 def time_axis(ax, m: RunMetrics, label: bool = True):
+    """x limits from the run's first to its last sample, and the time label unless ``label`` is false."""
     ax.set_xlim(float(m.t[0]), float(m.t[-1]))
     if label:
         ax.set_xlabel("time $t$ [s]")
 
 
 def case_title(s: Scenario) -> str:
+    """A run's title: scenario name, its phase shapes in order and the number of UAVs."""
     shapes = " $\\rightarrow$ ".join(ph.name for ph in s.phases)
     return f"{s.name}: {shapes} ({s.n_agents} UAVs)" if len(s.phases) > 1 else f"{s.name} ({s.n_agents} UAVs)"
 
 
 def unique_handles(axes):
+    """Legend handles and labels of several axes, each label once (for one figure legend)."""
     seen, handles, labels = set(), [], []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
