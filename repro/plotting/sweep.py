@@ -32,6 +32,15 @@ def _grid(n_panels: int):
     return plt.subplots(nrow, ncol, figsize=(_WIDTH_IN, 1.9 * nrow), squeeze=False)
 
 
+def _finish(fig, axs, n_panels: int, legend_loc: str):
+    """Hide the grid's unused panels, put the legend in the first, lay out; the figure."""
+    for ax in list(axs.flat)[n_panels:]:
+        ax.set_visible(False)
+    axs.flat[0].legend(loc=legend_loc, fontsize=5.5)
+    fig.tight_layout()
+    return fig
+
+
 def success_rates(df, axes: Sequence[str], bins: Mapping[str, list]):
     """Bars of the safe and the safe-and-converged rate at each level of each parameter.
 
@@ -52,11 +61,7 @@ def success_rates(df, axes: Sequence[str], bins: Mapping[str, list]):
         ax.set_ylim(0, 1.15)
         ax.set_title(name, fontsize=7)
         ax.set_ylabel("rate")
-    for ax in list(axs.flat)[len(axes):]:
-        ax.set_visible(False)
-    axs.flat[0].legend(loc="lower left", fontsize=5.5)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axs, len(axes), legend_loc="lower left")
 
 
 def margins(df, axes: Sequence[str], positions: Mapping[str, tuple]):
@@ -79,11 +84,7 @@ def margins(df, axes: Sequence[str], positions: Mapping[str, tuple]):
             ax.set_xticks(np.unique(x))
         ax.set_title(name, fontsize=7)
         ax.set_ylabel("margin")
-    for ax in list(axs.flat)[len(axes):]:
-        ax.set_visible(False)
-    axs.flat[0].legend(loc="upper right", fontsize=5.5)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axs, len(axes), legend_loc="upper right")
 
 
 def worst_run(s, res, title: str):
