@@ -104,3 +104,15 @@ def test_sweep_margins_scatter_every_run():
     uav, obstacle = fig.axes[0].collections
     np.testing.assert_allclose(uav.get_offsets(), np.c_[x, df["min_dij"] - 1.0])
     np.testing.assert_allclose(np.asarray(obstacle.get_offsets())[:, 1], df["min_dim"])  # NaN where none
+
+
+def test_save_with_close_closes_the_figure_even_when_a_write_fails(tmp_path):
+    from repro.plotting import style
+
+    fig, ax = style.new_figure()
+    style.save(fig, tmp_path, "ok", formats=("png",), close=True)
+    assert fig.number not in plt.get_fignums()
+    fig, ax = style.new_figure()
+    with pytest.raises(ValueError):
+        style.save(fig, tmp_path, "bad", formats=("png", "no-such-format"), close=True)
+    assert fig.number not in plt.get_fignums() and not list(tmp_path.glob("bad.no-such-format*"))
