@@ -19,7 +19,7 @@ DEFAULT_MANIFEST = "configs/figures.toml"
 
 FIGURE_KINDS = ("topology", "trajectories", "safe_distance", "formation_error", "velocity_error", "error_real",
                 "traj_real", "formation_scenario", "reciprocal_ablation", "animation", "hardware_replay")
-"""The ``kind`` values a ``[[figures]]`` entry may name; each has a drawing routine in :mod:`repro.cli.figures`."""
+"""The ``kind`` values a ``[[figures]]`` entry may name; each has a drawing routine in :mod:`repro.plotting.kinds`."""
 
 
 @dataclass(frozen=True)
