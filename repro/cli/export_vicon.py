@@ -3,7 +3,7 @@
 The run's states (h = 0.05 s) are interpolated to the mocap rate (positions: cubic Hermite of the
 logged positions and velocities; Euler angles: cubic spline, then ZYX -> quaternion), Gaussian
 position noise and a few occlusion gaps (0.05-0.3 s) are added, and the result is written with
-subjects cf1..cfn through :func:`repro.io.vicon.write_vicon` (see :func:`repro.replays.pipeline.simulated_log`).
+subjects cf1..cfn through :func:`repro.io.vicon_write.write_vicon` (see :func:`repro.replays.simulated.simulated_log`).
 Vicon files carry no comments, so label the output as simulated by its file name.
 """
 
@@ -34,7 +34,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from repro.io.paths import output_file
-    from repro.replays.pipeline import export_run_to_vicon
+    from repro.replays.simulated import export_run_to_vicon
 
     output_file(args.out, "--out")
     info = export_run_to_vicon(args.run_dir, args.out, format=args.format, noise_mm=args.noise_mm,

@@ -4,12 +4,11 @@ docs/scenarios.md#hardware-like).
 Without a config: parse the log, write ``trajectories.csv`` and ``gaps.csv`` and draw each
 subject's path. With a replay config (``configs/replay/*.toml``): also states on the control grid,
 metrics, claim C19's numbers, the open-loop controller replay and the paper's hardware figures
-(:mod:`repro.replays.pipeline`, :mod:`repro.plotting.replay_figures`).
+(:mod:`repro.replays.pipeline`, :mod:`repro.replays.outputs`, :mod:`repro.plotting.replay_figures`).
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 
 
@@ -29,8 +28,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    rp = importlib.import_module("repro.replays.pipeline")  # the module (repro.replays.pipeline is the function)
     from repro.io.paths import output_dir
+    from repro.replays.outputs import write_replay
+    from repro.replays.pipeline import replay
 
     output_dir(args.out, "--out")
     if args.figures_out and not args.no_figures:
@@ -48,11 +48,11 @@ def run(args) -> int:
             bar.update(1)
 
     try:
-        result = rp.replay(args.log, args.config, controller=not args.no_controller, progress=progress)
+        result = replay(args.log, args.config, controller=not args.no_controller, progress=progress)
     finally:
         if bar is not None:
             bar.close()
-    paths = rp.write_replay(result, args.out)
+    paths = write_replay(result, args.out)
     if not args.no_figures:
         from repro.plotting.replay_figures import draw_replay_figures
 

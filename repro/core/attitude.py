@@ -4,9 +4,10 @@ The model (eq. 1) uses ZYX Euler angles, ``R = Rz(psi) Ry(theta) Rx(phi)`` (body
 thrust along body z). A simulator or a motion-capture system that reports a unit quaternion is
 converted here, and only here, so that the loop and the controller see one convention.
 
-Quaternions are scalar-last ``[x, y, z, w]`` (scipy's and RotorPy's order) and rotate body vectors
-into the world frame. The conversion uses :class:`scipy.spatial.transform.Rotation` with intrinsic
-``"ZYX"`` axes, which is exactly the product Rz(psi) Ry(theta) Rx(phi).
+Quaternions are scalar-last ``[x, y, z, w]`` here (RotorPy's order) and rotate body vectors into the
+world frame. The conversions are :mod:`repro.core.rotations` (NaN-safe wrappers on scipy's ``Rotation``,
+scalar first) behind a reordering of the components; scipy's intrinsic ``"ZYX"`` axes are exactly the
+product Rz(psi) Ry(theta) Rx(phi).
 
 Numerical core: numpy/scipy only, no files, no prints.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from repro.core import rotations
 from repro.errors import ShapeError
 
 __all__ = ["euler_zyx_from_quaternion", "quaternion_from_euler_zyx", "model_state", "unwrap_yaw"]
@@ -29,12 +31,16 @@ def euler_zyx_from_quaternion(q) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
         raise ShapeError(f"euler_zyx_from_quaternion: expected quaternions of shape (..., 4), got {q.shape}")
-    zyx = Rotation.from_quat(q.reshape(-1, 4)).as_euler("ZYX")  # columns psi, theta, phi
-    return zyx[:, ::-1].reshape(q.shape[:-1] + (3,))
+    return rotations.euler_zyx_from_quaternion(q[..., [3, 0, 1, 2]])  # a pure reordering: same numbers to scipy
 
 
 def quaternion_from_euler_zyx(phi, theta, psi) -> np.ndarray:
-    """Unit quaternion ``[x, y, z, w]`` (..., 4) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (angles [rad], broadcast)."""
+    """Unit quaternion ``[x, y, z, w]`` (..., 4) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (angles [rad], broadcast).
+
+    scipy's own sign, not the canonical w >= 0 of :func:`repro.core.rotations.quaternion_from_euler_zyx`:
+    this is the initial and commanded attitude of RotorPy vehicles, and keeping scipy's sign keeps
+    their runs bit-identical to those made before the rotations module existed.
+    """
     phi, theta, psi = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (phi, theta, psi)))
     zyx = np.stack([psi.ravel(), theta.ravel(), phi.ravel()], axis=-1)
     return Rotation.from_euler("ZYX", zyx).as_quat().reshape(phi.shape + (4,))

@@ -34,7 +34,7 @@ import numpy as np
 
 from repro.core.dynamics import QuadrotorParams
 from repro.core.plant import ModelPlant
-from repro.fly.attitude import quaternion_from_euler
+from repro.core.rotations import quaternion_from_euler_zyx
 from repro.fly.setpoint import THRUST_CLAMP, THRUST_DEAD, ThrustMap
 
 PROTOCOL_VERSION = 12
@@ -155,7 +155,7 @@ class EmulatedCrazyflie:
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) [m] and quaternion (w, x, y, z) of the vehicle now."""
         with self._lock:
-            return self.x[:3].copy(), quaternion_from_euler(self.x[6:9])
+            return self.x[:3].copy(), quaternion_from_euler_zyx(self.x[6:9])
 
     def _log_value(self, name: str) -> float:
         roll, pitch, yawrate, c = self.wire

@@ -21,8 +21,8 @@ import numpy as np
 
 from repro.core import faults
 from repro.core.dynamics import QuadrotorParams
+from repro.core.rotations import euler_zyx_from_quaternion
 from repro.errors import ReproError
-from repro.fly.attitude import euler_from_quaternion
 from repro.fly.flightlog import FlightLog
 from repro.fly.setpoint import Limits, Setpoint, to_setpoint
 from repro.fly.supervisor import Mode, Supervisor, battery_check
@@ -126,7 +126,7 @@ class CrazyfliePlant:
             elif prev is None:
                 self._prev[i] = pose
             self._x[i, :3] = pose.p
-            self._x[i, 6:9] = euler_from_quaternion(pose.q)
+            self._x[i, 6:9] = euler_zyx_from_quaternion(pose.q)
             if self.extpose and fresh[i] is not None:
                 self.link.send_extpose(i, pose.p, pose.q)
         self.log.pose_row(self.k, fresh)

@@ -23,7 +23,7 @@ import pytest
 from repro import cli
 from repro.errors import ConfigError
 from repro.experiments import sweep, sweep_summary
-from repro.io import vicon
+from repro.io import vicon, vicon_sections
 from repro.io.paths import contained
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -216,7 +216,7 @@ def test_vicon_log_that_is_no_regular_file_is_one_line(tmp_path, capsys, path):
 
 def test_chunked_parsing_equals_one_chunk(monkeypatch):
     whole = vicon.read_vicon(TRACKER).frames
-    monkeypatch.setattr(vicon, "_CHUNK_ROWS", 2)  # several chunks, the last one short
+    monkeypatch.setattr(vicon_sections, "_CHUNK_ROWS", 2)  # several chunks, the last one short
     pd.testing.assert_frame_equal(vicon.read_vicon(TRACKER).frames, whole)
 
 

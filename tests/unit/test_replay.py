@@ -1,12 +1,12 @@
-"""Tests of repro.replays.pipeline, `repro replay` and `repro export-vicon`: log -> CSVs, Savitzky-Golay
-velocities, resampling with gaps, time alignment, attitude conversions, export -> read round trip,
-the open-loop controller replay against the run it was made from, config errors, and C19."""
+"""Tests of repro.replays (pipeline, filters, start, states, metrics, controller, outputs, simulated),
+`repro replay` and `repro export-vicon`: log -> CSVs, Savitzky-Golay velocities, resampling with gaps,
+time alignment, export -> read round trip, the open-loop controller replay against the run it was made
+from, config errors, and C19."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib
 import json
 import math
 from pathlib import Path
@@ -14,17 +14,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.spatial.transform import Rotation
 
 from repro.cli import main
-from repro.core.dynamics import rotation_zyx
+from repro.core import rotations
 from repro.errors import ConfigError
-from repro.io import results, vicon
+from repro.io import results, vicon, vicon_write
 from repro.io.config import load_scenario
+from repro.io.replay_config import ReplayOptions, load_replay_config
+from repro.replays.controller import controller_replay
+from repro.replays.filters import interval_average, resample, savgol_derivative, savgol_window_samples
+from repro.replays.metrics import C19_EPS_F_PER_EDGE_M, C19_EPS_V_MPS
+from repro.replays.pipeline import replay
+from repro.replays.simulated import export_run_to_vicon, simulated_log
+from repro.replays.start import flight_start
+from repro.replays.states import ReplayStates, replay_states
 from repro.sim.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import make_backend
-
-rp = importlib.import_module("repro.replays.pipeline")  # the module (repro.replays.pipeline is the public function)
 
 ROOT = Path(__file__).resolve().parents[2]
 HARDWARE = ROOT / "configs" / "scenarios" / "hardware.toml"
@@ -52,7 +57,7 @@ def _options(cfg, **kw):
 
 def _write_log(path, t, pos, quat, missing=None, fmt="tracker"):
     names = [f"cf{i + 1}" for i in range(pos.shape[1])]
-    vicon.write_vicon(path, t, {nm: (pos[:, i], quat[:, i]) for i, nm in enumerate(names)}, format=fmt,
+    vicon_write.write_vicon(path, t, {nm: (pos[:, i], quat[:, i]) for i, nm in enumerate(names)}, format=fmt,
                       missing_mask=missing)
     return path
 
@@ -100,13 +105,13 @@ def test_savgol_velocity_of_a_noisy_quadratic_matches_the_noise_prediction():
     a, v0 = np.array([0.3, -0.2, 0.05]), np.array([0.06, 0.0, -0.01])
     p_true = 0.5 * a * t[:, None] ** 2 + v0 * t[:, None]
     v_true = a * t[:, None] + v0
-    exact = rp.savgol_derivative(p_true[:, None, :], rate, window_s, 2)[:, 0]
+    exact = savgol_derivative(p_true[:, None, :], rate, window_s, 2)[:, 0]
     # an order-2 fit reproduces a quadratic exactly, edges included (mode "interp"); the residual
     # is float rounding of positions up to ~1.4e3 m scaled by rate: below 1e-9 m/s
     np.testing.assert_allclose(exact, v_true, atol=1e-9)
     p_noisy = p_true + rng.normal(0, sigma, p_true.shape)
-    noisy = rp.savgol_derivative(p_noisy[:, None, :], rate, window_s, 2)[:, 0]
-    n = rp.savgol_window_samples(window_s, rate, 2)
+    noisy = savgol_derivative(p_noisy[:, None, :], rate, window_s, 2)[:, 0]
+    n = savgol_window_samples(window_s, rate, 2)
     assert n == 25
     # centre-point slope of a least-squares fit over n samples: std sigma sqrt(12 / (n (n^2 - 1))) rate
     sigma_v = sigma * math.sqrt(12.0 / (n * (n * n - 1))) * rate  # 2.77 mm/s
@@ -126,7 +131,7 @@ def test_savgol_runs_are_filtered_separately_and_short_runs_are_nan():
     p[90:110] = np.nan  # a gap
     p[150:153] = np.nan
     p[156:160] = np.nan  # leaves a 3-sample island 153-155, too short for an order-2 fit (needs >= 4)
-    v = rp.savgol_derivative(p, rate, 0.25, 2)[:, 0]
+    v = savgol_derivative(p, rate, 0.25, 2)[:, 0]
     assert np.isnan(v[90:110]).all() and np.isnan(v[150:160]).all()
     np.testing.assert_allclose(v[160:, 0], 2 * t[160:], atol=1e-9)  # 40 samples: a full window
     # both sides of the gap are still fitted exactly (no smearing across it); 1e-9: float rounding
@@ -139,24 +144,24 @@ def test_resampling_interpolates_linearly_and_keeps_long_gaps_nan():
     y = np.stack([3 * t - 1, t], axis=1)
     y[40:60] = np.nan  # 0.40 .. 0.59 s missing
     grid = np.arange(0, 1.0001, 0.05) + 0.0025  # grid points between samples
-    out = rp.resample(t, y, grid[:-1])
+    out = resample(t, y, grid[:-1])
     inside = (grid[:-1] > 0.39) & (grid[:-1] < 0.60)  # bracketed by a missing sample
     assert np.isnan(out[inside]).all()
     np.testing.assert_allclose(out[~inside, 0], 3 * grid[:-1][~inside] - 1, atol=1e-12)  # linear is exact
-    exact = rp.resample(t, y, t[:40])  # on the samples themselves: the samples, NaN neighbours or not
+    exact = resample(t, y, t[:40])  # on the samples themselves: the samples, NaN neighbours or not
     np.testing.assert_array_equal(exact, y[:40])
-    assert np.isnan(rp.resample(t, y, [1.5])).all()  # no extrapolation
+    assert np.isnan(resample(t, y, [1.5])).all()  # no extrapolation
 
 
 def test_replay_states_fill_short_gaps_and_keep_long_ones(run, tmp_path):
     s, res, _ = run
-    sim = rp.simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0))
+    sim = simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0))
     missing = np.zeros_like(sim.missing)
     missing[50:60, 0] = True  # 0.10 s: filled (max_interpolate_gap_s = 0.2)
     missing[100:130, 1] = True  # 0.30 s: kept
     log = vicon.read_vicon(_write_log(tmp_path / "g.csv", sim.t, sim.positions, sim.quaternions, missing))
-    cfg = _options(rp.load_replay_config(REPLAY_CFG), start=0.0)
-    st = rp.replay_states(log, cfg)
+    cfg = _options(load_replay_config(REPLAY_CFG), start=0.0)
+    st = replay_states(log, cfg)
     assert st.valid[:, 0].all()
     k_gap = (st.t > 1.0 - 1e-9) & (st.t < 1.3 - 1e-9)  # grid points on the missing samples 1.00-1.29 s
     assert k_gap.any() and not st.valid[k_gap, 1].any() and st.valid[~k_gap, 1].all()
@@ -167,35 +172,24 @@ def test_interval_average_removes_the_control_rate_and_keeps_slow_signals():
     t = np.arange(1000) / 100.0
     fast = np.sin(2 * np.pi * 20.0 * t + 0.3)  # exactly the control rate 1/h = 20 Hz
     slow = 0.1 * t
-    out = rp.interval_average((fast + slow)[:, None], 5)[:, 0]
+    out = interval_average((fast + slow)[:, None], 5)[:, 0]
     # a boxcar of one period averages the 20 Hz sine to zero; a linear signal is unchanged
     np.testing.assert_allclose(out[2:-2], slow[2:-2], atol=1e-12)
 
 
-def test_euler_quaternion_conversions_match_the_dynamics_rotation():
-    rng = np.random.default_rng(3)
-    ang = np.column_stack([rng.uniform(-1.2, 1.2, 200), rng.uniform(-1.4, 1.4, 200), rng.uniform(-3, 3, 200)])
-    q = rp.euler_zyx_to_quaternion(ang)
-    # independent oracle: scipy's rotation of the quaternion against R = Rz Ry Rx of repro.core.dynamics
-    r_scipy = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
-    np.testing.assert_allclose(r_scipy, rotation_zyx(ang[:, 0], ang[:, 1], ang[:, 2]), atol=1e-12)
-    np.testing.assert_allclose(rp.quaternion_to_euler_zyx(q), ang, atol=1e-9)  # |theta| < pi/2: unique
-    assert (q[:, 0] >= 0).all()
-
-
 def test_flight_start_finds_the_root_leaving_hover():
-    opts = rp.ReplayOptions()
+    opts = ReplayOptions()
     t = np.arange(600) / 100.0
     v = np.zeros((600, 3))
     v[300:, 0] = 0.06 * (1 - np.exp(-2.0 * (t[300:] - 3.0)))  # leaves hover at 3.00 s
     v[:, 0] += np.random.default_rng(0).normal(0, 0.002, 600) * (t < 3.0)
-    start, rule = rp.flight_start(t, v, [0.06, 0, 0], opts)
+    start, rule = flight_start(t, v, [0.06, 0, 0], opts)
     # the last sample at <= 0.1 |v*| before the 0.5 |v*| crossing: rest ends 0.05 s after departure
     assert 3.0 <= start <= 3.06 and rule.startswith("auto")
-    start, rule = rp.flight_start(t, 0 * v, [0.06, 0, 0], opts)
+    start, rule = flight_start(t, 0 * v, [0.06, 0, 0], opts)
     assert start == 0.0 and "never" in rule
-    assert rp.flight_start(t, v, [0, 0, 0], opts)[0] == 0.0
-    assert rp.flight_start(t, v, [0.06, 0, 0], dataclasses.replace(opts, start=1.5))[0] == 1.5
+    assert flight_start(t, v, [0, 0, 0], opts)[0] == 0.0
+    assert flight_start(t, v, [0.06, 0, 0], dataclasses.replace(opts, start=1.5))[0] == 1.5
 
 
 # --------------------------------------------------------------------------------------------------
@@ -205,14 +199,14 @@ def test_flight_start_finds_the_root_leaving_hover():
 def test_export_read_round_trip_reproduces_the_run(run, tmp_path):
     s, res, run_dir = run
     out = tmp_path / "exact.csv"
-    info = rp.export_run_to_vicon(run_dir, out, noise_mm=0.0, n_gaps=0, resolution_mm=None)
+    info = export_run_to_vicon(run_dir, out, noise_mm=0.0, n_gaps=0, resolution_mm=None)
     assert info["simulated"] and info["subjects"] == [f"cf{i}" for i in range(1, 8)]
     log = vicon.read_vicon(out)
     t, pos, quat = log.to_arrays(from_t0=True)
     assert log.rate_hz == 100.0 and t.size == STEPS * 5 + 1
     k = np.arange(0, t.size, 5)  # the run's samples fall on every fifth frame
     np.testing.assert_allclose(pos[k], res.x[..., :3], atol=WRITE_PRECISION)
-    np.testing.assert_allclose(rp.quaternion_to_euler_zyx(quat[k]), res.x[..., 6:9], atol=WRITE_PRECISION)
+    np.testing.assert_allclose(rotations.euler_zyx_from_quaternion(quat[k]), res.x[..., 6:9], atol=WRITE_PRECISION)
 
 
 def test_export_adds_the_requested_noise_and_gaps(run, tmp_path):
@@ -223,7 +217,7 @@ def test_export_adds_the_requested_noise_and_gaps(run, tmp_path):
     log = vicon.read_vicon(out)
     assert log.format == "nexus" and log.pose_section == "Segments"
     _, pos, _ = log.to_arrays(from_t0=True)
-    exact = rp.simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0)).positions
+    exact = simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0)).positions
     err = (pos - exact)[np.isfinite(pos)]
     # 7 x 3 x ~1400 samples of N(0, 1 mm): the sample std is within 2 % of 1 mm (1 sigma 0.5 %)
     assert float(np.std(err)) == pytest.approx(1e-3, rel=0.02)
@@ -239,7 +233,7 @@ def test_export_adds_the_requested_noise_and_gaps(run, tmp_path):
 
 def _states_from_run(s, res):
     n = s.n_agents
-    return rp.ReplayStates(t=res.t, x=res.x, x_bridged=res.x, phase=res.phase, t_start=0.0, start_rule="test",
+    return ReplayStates(t=res.t, x=res.x, x_bridged=res.x, phase=res.phase, t_start=0.0, start_rule="test",
                            subjects=tuple(f"cf{i + 1}" for i in range(n)), attitude_source="log",
                            implied_tilt_ref=np.full(res.x.shape[:2] + (2,), np.nan), raw_t=res.t,
                            raw_p=res.x[..., :3], raw_v=res.x[..., 3:6], rate_hz=20.0)
@@ -247,8 +241,8 @@ def _states_from_run(s, res):
 
 def test_controller_replay_on_the_run_states_reproduces_the_run_inputs(run):
     s, res, _ = run
-    cfg = _options(rp.load_replay_config(REPLAY_CFG), reference_init="rest")  # A2, as the simulation
-    c = rp.controller_replay(cfg, _states_from_run(s, res), make_backend)
+    cfg = _options(load_replay_config(REPLAY_CFG), reference_init="rest")  # A2, as the simulation
+    c = controller_replay(cfg, _states_from_run(s, res), make_backend)
     # the same controller code, fed the same states, references and warm starts in the same order:
     # the same floating-point operations, so equal to the last bit (1e-12 leaves room for nothing else)
     np.testing.assert_allclose(c.u, res.u, rtol=0, atol=1e-12)
@@ -260,13 +254,13 @@ def test_controller_replay_on_the_run_states_reproduces_the_run_inputs(run):
 
 def test_controller_replay_of_a_noise_free_log_gives_the_run_inputs(run, tmp_path):
     s, res, _ = run
-    sim = rp.simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0), lead_in_s=0.5)
+    sim = simulated_log(res.t, res.x, noise_m=0.0, n_gaps=0, rng=np.random.default_rng(0), lead_in_s=0.5)
     log = _write_log(tmp_path / "nf.csv", sim.t, sim.positions, sim.quaternions)
     # order 3 over 0.07 s: the positions are piecewise cubic (Hermite), so the velocity error is
     # the fit's residual across the control steps; start at the run's own t = 0 (after the hover)
-    cfg = _options(rp.load_replay_config(REPLAY_CFG), start=sim.run_start_s, savgol_order=3,
+    cfg = _options(load_replay_config(REPLAY_CFG), start=sim.run_start_s, savgol_order=3,
                    savgol_window_s=0.07, reference_init="rest")
-    out = rp.replay(log, cfg)
+    out = replay(log, cfg)
     st, c = out.states, out.controller
     K = res.u.shape[0]
     assert c.u.shape[0] == K
@@ -317,17 +311,17 @@ def test_bad_replay_config_errors_name_the_file_and_key(tmp_path, edit, key):
     path.write_text(edit(text))
     assert edit(text) != text
     with pytest.raises(ConfigError) as exc:
-        rp.load_replay_config(path)
+        load_replay_config(path)
     assert str(exc.value).startswith(f"{path}: ") and key in str(exc.value)
 
 
 def test_subject_missing_from_the_log_names_config_and_key(run, tmp_path):
     s, res, run_dir = run
     log = tmp_path / "log.csv"
-    rp.export_run_to_vicon(run_dir, log, noise_mm=0.0, n_gaps=0, subject_prefix="uav")
+    export_run_to_vicon(run_dir, log, noise_mm=0.0, n_gaps=0, subject_prefix="uav")
     assert main(["replay", str(log), "--config", str(REPLAY_CFG), "--out", str(tmp_path / "o")]) == 2
     with pytest.raises(ConfigError, match=r"hardware\.toml: subjects\.cf1: expected a subject of the log"):
-        rp.replay(log, REPLAY_CFG)
+        replay(log, REPLAY_CFG)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -365,7 +359,7 @@ def test_c19_holds_on_the_shipped_simulated_log():
     (r,) = evaluate(["C19"], ctx)
     c = repro.experiments.claims_replay.hardware_replay(ctx).summary["c19"]
     assert r.holds is True and "simulated" in r.code_gives
-    assert c["eps_f_per_edge_m"] < rp.C19_EPS_F_PER_EDGE_M and c["max_eps_v_mps"] < rp.C19_EPS_V_MPS
+    assert c["eps_f_per_edge_m"] < C19_EPS_F_PER_EDGE_M and c["max_eps_v_mps"] < C19_EPS_V_MPS
     assert c["min_dim_m"] > 0 and c["box_excursion_m"] == 0.0
 
 
@@ -374,8 +368,8 @@ def test_replay_figures_have_the_paper_panels_and_file_stems(run, tmp_path):
 
     s, res, run_dir = run
     log = tmp_path / "sim_tracker.csv"
-    rp.export_run_to_vicon(run_dir, log, noise_mm=1.0, n_gaps=0, seed=1)
-    result = rp.replay(log, REPLAY_CFG)
+    export_run_to_vicon(run_dir, log, noise_mm=1.0, n_gaps=0, seed=1)
+    result = replay(log, REPLAY_CFG)
     st, m = result.states, result.metrics
     times = [0.0, 1.5]
     plot = rf.fig_formation_scenario(s, st, m, times, log_name=log.name)

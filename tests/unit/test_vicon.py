@@ -1,6 +1,6 @@
-"""Tests of repro.io.vicon: Vicon layouts and quirks, error messages, orientation conversions
-(checked against scipy.spatial.transform as an independent oracle), gap filling, and the
-write -> read round trip."""
+"""Tests of the Vicon reader and writer (repro.io.vicon, vicon_sections, vicon_poses, vicon_write): layouts and
+quirks, error messages, gap filling, and the write -> read round trip. The orientation conversions are tested in
+test_rotations.py."""
 
 from __future__ import annotations
 
@@ -15,24 +15,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
+from repro.core.rotations import quaternion_from_rotvec
 from repro.errors import ConfigError, DataFormatError, ShapeError
-from repro.io.vicon import (
-    FRAME_COLUMNS,
-    GAP_COLUMNS,
-    TRAJECTORY_CSV_COLUMNS,
-    euler_xyz_to_quaternion,
-    gaps_to_csv,
-    helical_to_quaternion,
-    interpolate_gaps,
-    quaternion_to_helical,
-    read_vicon,
-    slerp,
-    to_trajectories_csv,
-    write_vicon,
-    xyzw_to_wxyz,
-)
+from repro.io.vicon import FRAME_COLUMNS, GAP_COLUMNS, TRAJECTORY_CSV_COLUMNS, interpolate_gaps, read_vicon
+from repro.io.vicon_write import gaps_to_csv, to_trajectories_csv, write_vicon
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "vicon"
 TRACKER_DEG = DATA / "tracker_helical_deg.csv"
@@ -326,68 +314,6 @@ def test_undecodable_bytes_are_reported_with_their_line(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------------
-# Orientation conversions against scipy (independent oracle)
-
-
-def _random_rotvecs(rng, n):
-    axes = rng.normal(size=(n, 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    # angles across (0, 2 pi), plus tiny ones where the series branch is used
-    angles = np.concatenate([rng.uniform(0, 2 * np.pi, n - 6), [0.0, 1e-12, 1e-7, 5e-5, 1e-4, 2e-4]])
-    return axes * angles[:, None]
-
-
-def test_helical_to_quaternion_matches_scipy():
-    rng = np.random.default_rng(1)
-    v = _random_rotvecs(rng, 200)
-    oracle = Rotation.from_rotvec(v).as_quat(scalar_first=True)
-    q = helical_to_quaternion(v)
-    assert _quat_close(q, oracle, 1e-14)  # both are closed-form in double precision: a few ulp
-    assert (q[:, 0] >= 0).all()
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
-    assert _quat_close(helical_to_quaternion(np.rad2deg(v), degrees=True), oracle, 1e-14)
-
-
-def test_quaternion_to_helical_matches_scipy():
-    rng = np.random.default_rng(2)
-    q = rng.normal(size=(200, 4))
-    q[:3] = [[1, 0, 0, 0], [1, 1e-10, 0, 0], [-1, 0, 1e-9, 0]]  # identity and tiny rotations
-    v = quaternion_to_helical(q)
-    oracle = Rotation.from_quat(q, scalar_first=True).as_rotvec()  # angles in [0, pi] as here
-    # atan2 and scipy's formula agree to ~1e-15 rad except near pi, where the rotation vector is
-    # only defined up to sign; no sampled angle is within 1e-6 of pi
-    np.testing.assert_allclose(v, oracle, atol=1e-13)
-
-
-def test_euler_xyz_matches_scipy_intrinsic_xyz():
-    rng = np.random.default_rng(3)
-    a = rng.uniform(-np.pi, np.pi, size=(200, 3))
-    oracle = Rotation.from_euler("XYZ", a).as_quat(scalar_first=True)
-    assert _quat_close(euler_xyz_to_quaternion(a), oracle, 1e-14)  # products of sin/cos: a few ulp
-    assert _quat_close(euler_xyz_to_quaternion(np.rad2deg(a), degrees=True), oracle, 1e-14)
-
-
-def test_xyzw_reorder_matches_scipy():
-    rng = np.random.default_rng(4)
-    xyzw = rng.normal(size=(100, 4)) * 3.0  # not normalised on purpose
-    oracle = Rotation.from_quat(xyzw).as_quat(scalar_first=True)  # scipy's default is scalar-last
-    q = xyzw_to_wxyz(xyzw)
-    assert _quat_close(q, oracle, 1e-15) and (q[:, 0] >= 0).all()
-
-
-def test_slerp_matches_scipy():
-    rng = np.random.default_rng(5)
-    tau = np.linspace(0, 1, 11)
-    for _ in range(20):
-        q0, q1 = Rotation.random(2, rng=rng).as_quat(scalar_first=True)
-        oracle = Slerp([0, 1], Rotation.from_quat([q0, q1], scalar_first=True))(tau)
-        assert _quat_close(slerp(q0, q1, tau), oracle.as_quat(scalar_first=True), 1e-12)  # trig roundoff
-    q = Rotation.from_rotvec([0, 0, 1e-9]).as_quat(scalar_first=True)  # nearly equal ends: lerp branch
-    assert _quat_close(slerp([1, 0, 0, 0], q, [0.5]), Rotation.from_rotvec([0, 0, 5e-10]).as_quat(
-        scalar_first=True), 1e-15)
-
-
-# --------------------------------------------------------------------------------------------------
 # Gap filling
 
 
@@ -396,7 +322,7 @@ def _log_with_gaps(tmp_path, rate=100.0):
     n = 40
     t = np.arange(n) / rate
     pos = np.stack([0.5 * t, -0.2 * t, 1.0 + 0 * t], axis=1)
-    quat = helical_to_quaternion(np.stack([0 * t, 0 * t, 1.0 * t], axis=1))
+    quat = quaternion_from_rotvec(np.stack([0 * t, 0 * t, 1.0 * t], axis=1))
     mask = np.zeros(n, dtype=bool)
     mask[[0, 10, 11]] = True
     mask[20:30] = True

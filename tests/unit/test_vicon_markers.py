@@ -24,7 +24,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from repro import cli
-from repro.io.vicon import read_vicon, rigid_body_fit
+from repro.core.rigid_body import rigid_body_fit
+from repro.io.vicon import read_vicon
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "vicon"
 MARKERS = DATA / "nexus_marker_trajectories.csv"
