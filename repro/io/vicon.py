@@ -71,7 +71,7 @@ import numpy as np
 import pandas as pd
 
 from repro.core import rotations
-from repro.errors import ConfigError
+from repro.errors import ConfigError, ShapeError
 from repro.io.vicon_poses import check_devices, extract_markers, extract_poses, marker_poses, markers_table
 from repro.io.vicon_sections import SECTION_NAMES, log_error, read_sections
 
@@ -207,21 +207,21 @@ class ViconLog:
         return self.times(from_t0=from_t0), pos.transpose(1, 0, 2), quat.transpose(1, 0, 2)
 
 
-def frames_table(frames: np.ndarray, rate: float, subjects: list[str], pos: np.ndarray,
-                  quat: np.ndarray) -> pd.DataFrame:
-    """Tidy table from frames (T,), positions (S, T, 3), quaternions (S, T, 4)."""
+def frames_table(frames: np.ndarray, rate: float, subjects: list[str], poses: np.ndarray) -> pd.DataFrame:
+    """Tidy table (:data:`FRAME_COLUMNS`), subject-major, from frames (T,) and poses (7, S, T).
+
+    ``poses`` holds ``x, y, z`` [m] and ``qw, qx, qy, qz`` per subject and frame; the table's pose
+    columns are a view of it (no copy), so a caller hands over an array it no longer changes.
+    """
     s, t = len(subjects), len(frames)
+    if poses.shape != (7, s, t):
+        raise ShapeError(f"frames_table: expected poses of shape (7, {s}, {t}), got {poses.shape}")
+    table = pd.DataFrame(poses.reshape(7, s * t).T, columns=list(FRAME_COLUMNS[3:]), copy=False)
     all_frames = np.tile(frames, s)
-    data = {
-        "frame": all_frames,
-        "time_s": all_frames / rate,
-        "subject": np.repeat(np.array(subjects, dtype=object), t),
-    }
-    for k, col in enumerate(("x_m", "y_m", "z_m")):
-        data[col] = pos[:, :, k].reshape(-1)
-    for k, col in enumerate(("qw", "qx", "qy", "qz")):
-        data[col] = quat[:, :, k].reshape(-1)
-    return pd.DataFrame(data)
+    table.insert(0, "frame", all_frames)
+    table.insert(1, "time_s", all_frames / rate)
+    table.insert(2, "subject", np.repeat(np.array(subjects, dtype=object), t))
+    return table
 
 
 def gap_table(subjects: list[str], missing: np.ndarray, rate: float) -> pd.DataFrame:
@@ -288,38 +288,37 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     if marker_pose not in _MARKER_POSES:
         raise ConfigError(f"read_vicon(marker_pose=...): expected one of {_MARKER_POSES}, got {marker_pose!r}")
     check_devices(source, sections, pose.rate_hz)
+    section_names = tuple(s.name for s in sections)
+    pose_name, rate, name_line = pose.name, pose.rate_hz, pose.name_line
     markers = rigid = None
     if "Trajectories" in by_name:
         traj = by_name["Trajectories"]
         m_frames, keys, xyz = extract_markers(source, traj)
         markers = markers_table(m_frames, keys, xyz, traj.rate_hz)
-    if pose.name == "Trajectories":
+    if pose_name == "Trajectories":
         frames, representation = m_frames, "none"
-        poses, rigid = marker_poses(m_frames, keys, xyz, traj.rate_hz, marker_pose)
+        names, poses, rigid = marker_poses(m_frames, keys, xyz, rate, marker_pose)
     else:
-        frames, poses, representation = extract_poses(source, pose, rotation)
-    if not poses:
-        raise log_error(source, pose.name_line, f"expected at least one labelled subject in section "
-                     f"{pose.name!r}", "only unlabelled trajectories")
+        frames, names, poses, representation = extract_poses(source, pose, rotation)
+    del sections, by_name, pose  # memory: the parsed cells are no longer needed once the poses are out
+    if not names:
+        raise log_error(source, name_line, f"expected at least one labelled subject in section "
+                        f"{pose_name!r}", "only unlabelled trajectories")
     if subjects is not None:
         wanted = list(subjects)
-        unknown = [s for s in wanted if s not in poses]
+        unknown = [s for s in wanted if s not in names]
         if unknown:
-            raise log_error(source, pose.name_line, f"expected the requested subjects {unknown} among "
-                         "the subjects of the file", f"{list(poses)}")
-        poses = {k: v for k, v in poses.items() if k in wanted}
-        if not poses:
-            raise log_error(source, pose.name_line, "expected at least one requested subject",
-                         "an empty selection")
-    names = list(poses)
-    pos = np.stack([poses[k][0] for k in names])
-    quat = np.stack([poses[k][1] for k in names])
-    table = frames_table(frames, pose.rate_hz, names, pos, quat)
-    gaps = gap_table(names, np.isnan(pos).any(axis=2), pose.rate_hz)
+            raise log_error(source, name_line, f"expected the requested subjects {unknown} among "
+                            "the subjects of the file", f"{names}")
+        keep = [k for k, name in enumerate(names) if name in wanted]
+        if not keep:
+            raise log_error(source, name_line, "expected at least one requested subject", "an empty selection")
+        names, poses = [names[k] for k in keep], poses[:, keep]
+    gaps = gap_table(names, np.isnan(poses[:3]).any(axis=0), rate)
+    table = frames_table(frames, rate, names, poses)
     if rigid is not None:
         rigid = rigid[rigid["subject"].isin(names)].reset_index(drop=True)
-    return ViconLog(path, fmt, pose.rate_hz, table, gaps, tuple(s.name for s in sections),
-                    pose.name, representation, markers, rigid)
+    return ViconLog(path, fmt, rate, table, gaps, section_names, pose_name, representation, markers, rigid)
 
 
 def interpolate_gaps(log: ViconLog, max_gap_s: float) -> ViconLog:
@@ -366,7 +365,8 @@ def interpolate_gaps(log: ViconLog, max_gap_s: float) -> ViconLog:
             if np.isfinite(quat[i, a - 1]).all() and np.isfinite(quat[i, b]).all():
                 quat[i, a:b] = rotations.slerp(quat[i, a - 1], quat[i, b], tau)
             filled[i, a:b] = True
-    frames = frames_table(log.frames["frame"].to_numpy()[:t], log.rate_hz, list(log.subjects), pos, quat)
+    poses = np.concatenate([pos, quat], axis=-1).transpose(2, 0, 1).copy()  # (7, S, T)
+    frames = frames_table(log.frames["frame"].to_numpy()[:t], log.rate_hz, list(log.subjects), poses)
     frames["interpolated"] = filled.reshape(-1)
     gaps = gap_table(list(log.subjects), np.isnan(pos).any(axis=2), log.rate_hz)
     return replace(log, frames=frames, gaps=gaps)

@@ -150,25 +150,38 @@ def extract_markers(source: str, sec: Section):
     Unlabelled trajectories (Nexus names them ``*<n>``) are kept with subject ``""``.
     """
     f0, grid, line_of = _frame_grid(source, sec)
-    keys, xyz = [], []
-    for g in _groups(source, sec):
+    groups = _groups(source, sec)
+    keys: list[tuple[str, str]] = []
+    xyz = np.empty((len(groups), grid.shape[0], 3))
+    for k, g in enumerate(groups):
         key = ("", g.name) if g.name.startswith("*") else _subject_key(g.name)
         if key in keys:
             raise log_error(source, sec.name_line, "expected unique Subject:Marker names", f"{g.name!r} twice")
         keys.append(key)
-        xyz.append(_scaled_cells(source, sec, g, grid, line_of))
-    return np.arange(f0, f0 + grid.shape[0], dtype=np.int64), keys, np.stack(xyz)
+        xyz[k] = _scaled_cells(source, sec, g, grid, line_of)
+    return np.arange(f0, f0 + grid.shape[0], dtype=np.int64), keys, xyz
 
 
 def marker_poses(frames, keys, xyz, rate: float, marker_pose: str):
-    """Subject positions from their markers, and the per-frame rigid-body table (see read_vicon)."""
+    """Subject positions from their markers, and the per-frame rigid-body table (see read_vicon).
+
+    Returns
+    -------
+    names : list of str
+        Labelled subjects in file order.
+    poses : ndarray, shape (7, S, T)
+        Per subject and frame ``x, y, z`` [m] and ``qw, qx, qy, qz`` (NaN: a marker set's orientation
+        is relative to its reference frame, so it goes into the rigid-body table, not here).
+    rigid : DataFrame or None
+        The rigid-body table (:data:`repro.io.vicon.RIGID_BODY_COLUMNS`), None if no subject was fitted.
+    """
     by_subject: dict[str, list[int]] = {}
     for k, (subject, _) in enumerate(keys):
         if subject:
             by_subject.setdefault(subject, []).append(k)
-    poses, rows = {}, []
-    nan_q = np.full((len(frames), 4), np.nan)
-    for subject, idx in by_subject.items():
+    poses = np.full((7, len(by_subject), len(frames)), np.nan)
+    rows = []
+    for s, (subject, idx) in enumerate(by_subject.items()):
         stack = xyz[idx]
         if marker_pose == "rigid" and len(idx) >= 3:
             pos, quat, rms, n_used, ref = rigid_body_fit(stack)
@@ -179,39 +192,55 @@ def marker_poses(frames, keys, xyz, rate: float, marker_pose: str):
         else:  # the mean where every marker is present (one or two markers fix no orientation)
             complete = ~np.isnan(stack).any(axis=(0, 2))
             pos = np.where(complete[:, None], stack.mean(axis=0), np.nan)
-        poses[subject] = (pos, nan_q.copy())
+        poses[:3, s] = pos.T
     rigid = pd.concat(rows, ignore_index=True) if rows else None
-    return poses, rigid
+    return list(by_subject), poses, rigid
 
 
 def markers_table(frames, keys, xyz, rate: float) -> pd.DataFrame:
-    """Tidy per-marker table (:data:`MARKER_COLUMNS`), marker-major."""
+    """Tidy per-marker table (:data:`repro.io.vicon.MARKER_COLUMNS`), marker-major; positions not copied."""
     m, t = len(keys), len(frames)
-    return pd.DataFrame({
-        "frame": np.tile(frames, m), "time_s": np.tile(frames, m) / rate,
-        "subject": np.repeat(np.array([k[0] for k in keys], dtype=object), t),
-        "marker": np.repeat(np.array([k[1] for k in keys], dtype=object), t),
-        "x_m": xyz[:, :, 0].reshape(-1), "y_m": xyz[:, :, 1].reshape(-1), "z_m": xyz[:, :, 2].reshape(-1),
-    })
+    table = pd.DataFrame(xyz.reshape(m * t, 3), columns=["x_m", "y_m", "z_m"], copy=False)
+    all_frames = np.tile(frames, m)
+    table.insert(0, "frame", all_frames)
+    table.insert(1, "time_s", all_frames / rate)
+    table.insert(2, "subject", np.repeat(np.array([k[0] for k in keys], dtype=object), t))
+    table.insert(3, "marker", np.repeat(np.array([k[1] for k in keys], dtype=object), t))
+    return table
 
 
 def extract_poses(source: str, sec: Section, rotation: str):
-    """Segments / Objects section -> (frames (T,), {subject: (positions (T,3) m, quaternions (T,4))},
-    representation)."""
+    """Segments / Objects section -> frames, subject names, poses and how orientations were stored.
+
+    Returns
+    -------
+    frames : ndarray, shape (T,)
+        Every frame number from the first to the last of the section.
+    names : list of str
+        Subjects (``Subject`` or, for subjects with several segments, ``Subject:Segment``).
+    poses : ndarray, shape (7, S, T)
+        Per subject and frame ``x, y, z`` [m] and unit quaternions ``qw, qx, qy, qz`` (w >= 0); NaN
+        where a cell of the group is empty. One array, written group by group, so that the frames
+        table can use it without another copy.
+    representation : str
+        ``"helical"``, ``"quaternion"``, ``"euler_xyz"`` or ``"mixed"``.
+    """
     src = source
     f0, grid, line_of = _frame_grid(source, sec)
     n_frames = grid.shape[0]
     groups = _groups(source, sec)
-    poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     keys = [_subject_key(g.name) for g in groups]
     per_subject: dict[str, int] = {}
     for subject, _ in keys:
         per_subject[subject] = per_subject.get(subject, 0) + 1
+    names: list[str] = []
+    poses = np.empty((7, len(groups), n_frames))
     kinds = set()
-    for g, (subject, part) in zip(groups, keys, strict=True):
+    for k, (g, (subject, part)) in enumerate(zip(groups, keys, strict=True)):
         key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
-        if key in poses:
+        if key in names:
             raise log_error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
+        names.append(key)
         cells = _scaled_cells(source, sec, g, grid, line_of)  # to m and rad
         present = ~np.isnan(cells).any(axis=1)
         if g.layout == QUATERNION:
@@ -221,7 +250,7 @@ def extract_poses(source: str, sec: Section, rotation: str):
             if zero.any():
                 r = int(np.flatnonzero(zero)[0])
                 raise log_error(src, line_of[r], f"expected a non-zero quaternion in columns "
-                             f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
+                                f"{g.start + 1}-{g.start + 4} ({g.name})", "(0, 0, 0, 0)")
             quat = rotations.wxyz_from_xyzw(np.where(present[:, None], raw, np.nan))
             kinds.add("quaternion")
         elif rotation == "euler_xyz":
@@ -230,13 +259,12 @@ def extract_poses(source: str, sec: Section, rotation: str):
         else:
             quat = rotations.quaternion_from_rotvec(cells[:, :3])
             kinds.add("helical")
-        pos = cells[:, -3:].copy()
-        pos[~present] = np.nan
-        quat[~present] = np.nan
-        poses[key] = (pos, quat)
+        poses[:3, k] = cells[:, -3:].T
+        poses[3:, k] = quat.T
+        poses[:, k, ~present] = np.nan  # a sample counts only if every cell of its group is present
     representation = kinds.pop() if len(kinds) == 1 else "mixed"
     frames = np.arange(f0, f0 + n_frames, dtype=np.int64)
-    return frames, poses, representation
+    return frames, names, poses, representation
 
 
 def check_devices(source: str, sections: list[Section], frame_rate: float) -> None:

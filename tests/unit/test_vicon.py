@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from repro.core.rotations import quaternion_from_rotvec
 from repro.errors import ConfigError, DataFormatError, ShapeError
+from repro.io import vicon_sections
 from repro.io.vicon import FRAME_COLUMNS, GAP_COLUMNS, TRAJECTORY_CSV_COLUMNS, interpolate_gaps, read_vicon
 from repro.io.vicon_write import gaps_to_csv, to_trajectories_csv, write_vicon
 
@@ -310,6 +311,41 @@ def test_bad_input_names_file_line_expected_and_got(tmp_path, case):
 def test_undecodable_bytes_are_reported_with_their_line(tmp_path):
     path = _write(tmp_path, b"Objects\n100\n,,Global Angle cf\xff1:cf1,,,,,,\n")
     with pytest.raises(DataFormatError, match=rf"^{path}:3: expected UTF-8 text, got the byte 0xff$"):
+        read_vicon(path)
+
+
+# --------------------------------------------------------------------------------------------------
+# Streaming: the file is decoded block by block; tiny blocks must read exactly like one block
+
+
+LINE_ENDS = {"lf": "\n", "crlf": "\r\n", "cr": "\r"}
+
+
+@pytest.mark.parametrize("fixture", sorted(DATA.glob("*.csv")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("ending", sorted(LINE_ENDS))
+def test_tiny_blocks_read_like_one_block(tmp_path, monkeypatch, fixture, ending):
+    # a BOM, two-byte UTF-8 characters in the subject names, and every line end split across blocks of 7
+    # bytes (a CR at a block's end is the first half of a CRLF until the next block says otherwise)
+    text = fixture.read_text(encoding="utf-8").replace("\r\n", "\n").replace("\n", LINE_ENDS[ending])
+    path = _write(tmp_path, "\ufeff".encode() + text.replace("cf", "c\u00e9f").encode())
+    whole = read_vicon(path)
+    monkeypatch.setattr(vicon_sections, "_BLOCK_BYTES", 7)
+    small = read_vicon(path)
+    pd.testing.assert_frame_equal(small.frames, whole.frames)
+    pd.testing.assert_frame_equal(small.gaps, whole.gaps)
+    assert small.section_names == whole.section_names
+    pd.testing.assert_frame_equal(read_vicon(fixture).frames.drop(columns="subject"),
+                                  whole.frames.drop(columns="subject"))
+
+
+@pytest.mark.parametrize("block", [3, 5, 1 << 20])
+def test_undecodable_bytes_deep_in_the_file_name_their_line(tmp_path, monkeypatch, block):
+    good = TRACKER_DEG.read_bytes().replace(b"\r\n", b"\n")
+    lines = good.split(b"\n")
+    lines[6] = lines[6][:4] + "\u00e9".encode()[:1] + lines[6][4:]  # half of a two-byte character
+    path = _write(tmp_path, b"\n".join(lines))
+    monkeypatch.setattr(vicon_sections, "_BLOCK_BYTES", block)
+    with pytest.raises(DataFormatError, match=rf"^{path}:7: expected UTF-8 text, got the byte 0xc3$"):
         read_vicon(path)
 
 
