@@ -1,4 +1,4 @@
-"""``repro bench nmpc|scale|all|render``: measured benchmarks, written as JSON and as BENCHMARKS.md
+"""``repro bench nmpc|scale|fly|vicon|all|render``: measured benchmarks, written as JSON and as BENCHMARKS.md
 (rendered by :mod:`repro.benchmarks.report`).
 
 Every number is measured in the same process run, side by side; medians and ratios are reported,
@@ -16,7 +16,7 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
-    p.add_argument("which", choices=["nmpc", "scale", "fly", "all", "render"],
+    p.add_argument("which", choices=["nmpc", "scale", "fly", "vicon", "all", "render"],
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
@@ -145,6 +145,10 @@ def run(args) -> int:
         from repro.benchmarks import fly_loop as bench_fly
 
         result["fly"] = bench_fly.fly_benchmark(quick=args.quick)
+    if args.which in ("vicon", "all"):
+        from repro.benchmarks import vicon_memory
+
+        result["vicon"] = vicon_memory.vicon_memory_benchmark(quick=args.quick)
     if args.which == "all":
         from repro.benchmarks import suite as bench_suite
 

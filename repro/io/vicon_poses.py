@@ -96,9 +96,11 @@ def _limits(layout: tuple[str, ...]) -> np.ndarray:
     return np.full(len(layout), _MAX_POSITION_M)
 
 
-def _scaled_cells(source: str, sec: Section, g: _Group, grid: np.ndarray, line_of: np.ndarray) -> np.ndarray:
-    """The group's cells in m and rad, refusing magnitudes no capture can produce (e.g. 1e308 mm)."""
-    cells = grid[:, g.start:g.stop] * g.scale
+def _scaled_cells(source: str, sec: Section, g: _Group, grid: _Grid) -> np.ndarray:
+    """The group's cells (T, width) in m and rad on the frame grid, refusing magnitudes no capture can produce
+    (e.g. 1e308 mm). The group's columns are taken from the section (:meth:`Section.take`)."""
+    cells = grid.place(sec.take(g.start, g.stop)) * g.scale
+    line_of = grid.line_of
     with np.errstate(invalid="ignore"):
         bad = np.abs(cells) > _limits(g.layout)
     if bad.any():
@@ -120,8 +122,31 @@ def _subject_key(name: str) -> tuple[str, str]:
     return subject.strip(), (part or subject).strip()
 
 
-def _frame_grid(source: str, sec: Section):
-    """Rows of a frame-rate section on the full frame range: (first frame, grid (T, n_cols), line of each)."""
+@dataclass(frozen=True)
+class _Grid:
+    """The full frame range of a frame-rate section: first frame, number of frames, row of each data row, line of
+    each frame (0 for frames missing from the file)."""
+
+    f0: int
+    n_frames: int
+    index: np.ndarray | None  # (n_rows,) frame - f0, None when no frame is missing (rows are the grid)
+    line_of: np.ndarray  # (n_frames,) int64
+
+    @property
+    def frames(self) -> np.ndarray:
+        return np.arange(self.f0, self.f0 + self.n_frames, dtype=np.int64)
+
+    def place(self, rows: np.ndarray) -> np.ndarray:
+        """Data rows (n_rows, k) on the grid (n_frames, k): NaN for frames missing from the file."""
+        if self.index is None:
+            return rows
+        out = np.full((self.n_frames, rows.shape[1]), np.nan)
+        out[self.index] = rows
+        return out
+
+
+def _frame_grid(source: str, sec: Section) -> _Grid:
+    """The frame grid of a frame-rate section, checking its frame range and that Sub Frame is 0."""
     src = source
     f0 = int(sec.frame[0])
     n_frames = int(sec.frame[-1]) - f0 + 1
@@ -134,14 +159,9 @@ def _frame_grid(source: str, sec: Section):
         raise log_error(src, sec.row_lines[r], f"expected Sub Frame 0 (column 2) in the pose section "
                      f"{sec.name!r}", f"{sec.sub_frame[r]}")
     idx = sec.frame - f0
-    if len(idx) == n_frames:  # no frame missing from the file: the rows are the grid (no copy)
-        grid = sec.values
-    else:
-        grid = np.full((n_frames, sec.n_cols), np.nan)
-        grid[idx] = sec.values
     line_of = np.zeros(n_frames, dtype=np.int64)
     line_of[idx] = sec.row_lines
-    return f0, grid, line_of
+    return _Grid(f0, n_frames, None if len(idx) == n_frames else idx, line_of)
 
 
 def extract_markers(source: str, sec: Section):
@@ -149,17 +169,17 @@ def extract_markers(source: str, sec: Section):
 
     Unlabelled trajectories (Nexus names them ``*<n>``) are kept with subject ``""``.
     """
-    f0, grid, line_of = _frame_grid(source, sec)
+    grid = _frame_grid(source, sec)
     groups = _groups(source, sec)
     keys: list[tuple[str, str]] = []
-    xyz = np.empty((len(groups), grid.shape[0], 3))
+    xyz = np.empty((len(groups), grid.n_frames, 3))
     for k, g in enumerate(groups):
         key = ("", g.name) if g.name.startswith("*") else _subject_key(g.name)
         if key in keys:
             raise log_error(source, sec.name_line, "expected unique Subject:Marker names", f"{g.name!r} twice")
         keys.append(key)
-        xyz[k] = _scaled_cells(source, sec, g, grid, line_of)
-    return np.arange(f0, f0 + grid.shape[0], dtype=np.int64), keys, xyz
+        xyz[k] = _scaled_cells(source, sec, g, grid)
+    return grid.frames, keys, xyz
 
 
 def marker_poses(frames, keys, xyz, rate: float, marker_pose: str):
@@ -226,22 +246,22 @@ def extract_poses(source: str, sec: Section, rotation: str):
         ``"helical"``, ``"quaternion"``, ``"euler_xyz"`` or ``"mixed"``.
     """
     src = source
-    f0, grid, line_of = _frame_grid(source, sec)
-    n_frames = grid.shape[0]
+    grid = _frame_grid(source, sec)
+    line_of = grid.line_of
     groups = _groups(source, sec)
     keys = [_subject_key(g.name) for g in groups]
     per_subject: dict[str, int] = {}
     for subject, _ in keys:
         per_subject[subject] = per_subject.get(subject, 0) + 1
     names: list[str] = []
-    poses = np.empty((7, len(groups), n_frames))
+    poses = np.empty((7, len(groups), grid.n_frames))
     kinds = set()
     for k, (g, (subject, part)) in enumerate(zip(groups, keys, strict=True)):
         key = subject if per_subject[subject] == 1 else f"{subject}:{part}"
         if key in names:
             raise log_error(src, sec.name_line, "expected unique subject names", f"{key!r} twice")
         names.append(key)
-        cells = _scaled_cells(source, sec, g, grid, line_of)  # to m and rad
+        cells = _scaled_cells(source, sec, g, grid)  # to m and rad
         present = ~np.isnan(cells).any(axis=1)
         if g.layout == QUATERNION:
             raw = cells[:, :4]
@@ -263,8 +283,7 @@ def extract_poses(source: str, sec: Section, rotation: str):
         poses[3:, k] = quat.T
         poses[:, k, ~present] = np.nan  # a sample counts only if every cell of its group is present
     representation = kinds.pop() if len(kinds) == 1 else "mixed"
-    frames = np.arange(f0, f0 + n_frames, dtype=np.int64)
-    return frames, names, poses, representation
+    return grid.frames, names, poses, representation
 
 
 def check_devices(source: str, sections: list[Section], frame_rate: float) -> None:

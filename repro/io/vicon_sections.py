@@ -5,8 +5,11 @@ names, components, units) and then data rows (:mod:`repro.io.vicon` describes th
 quirks accepted). The file is streamed, never held whole: a first pass decodes it block by block,
 finds the delimiter (in the first 64 lines), the decimal mark and the blank lines, and keeps only
 the lines that can be section headers; a second pass parses each section's data rows,
-:data:`_CHUNK_ROWS` at a time, into an array preallocated from the row count of the first pass. So
-the memory needed is the parsed numbers (8 bytes per cell) plus one chunk of text.
+about :data:`_CHUNK_CELLS` cells at a time, into one array per column preallocated from the row
+count of the first pass. So the memory needed is the parsed numbers (8 bytes per cell) plus one chunk
+of text; a pose section's columns are then handed out group by group (:meth:`Section.take`) and
+released, and sections checked for structure only (``Devices``, ``Joints``, ``Model Outputs``) keep
+only their frame numbers.
 
 Every error is a :class:`~repro.errors.DataFormatError` reading ``"<file>:<line>: <expected>, got <found>"``.
 """
@@ -33,6 +36,8 @@ __all__ = ["SECTION_NAMES", "Section", "read_sections", "log_error", "column_lab
 
 #: section names Vicon Nexus and Tracker write (the first line of every section)
 SECTION_NAMES = ("Trajectories", "Model Outputs", "Segments", "Devices", "Joints", "Objects")
+#: sections checked for structure only: their numbers are parsed and checked, then dropped
+_STRUCTURE_ONLY = ("Devices", "Joints", "Model Outputs")
 
 _MAX_FRAME_NUMBER = 2**53  # floats hold integers exactly up to here; beyond, a frame number is corrupt
 
@@ -42,7 +47,9 @@ _DECIMAL_COMMA = re.compile(r"\d,\d")
 
 _LINE_END = re.compile(r"\r\n|\r|\n")
 
-_CHUNK_ROWS = 20_000  # data rows parsed per pandas call: bounds the text copies to a few MB
+#: cells parsed per pandas call (about 3 MB of text at 12 bytes a cell). The text of a chunk is held three times
+#: (lines, checked rows, joined) plus pandas' tokens: 20k rows of 62 columns cost 130 MB at once, 4k rows 30 MB.
+_CHUNK_CELLS = 250_000
 
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE)
 
@@ -204,12 +211,25 @@ class Section:
     unit_line: int
     frame: np.ndarray  # (n_rows,) int64
     sub_frame: np.ndarray  # (n_rows,) int64
-    values: np.ndarray  # (n_rows, n_cols) float, NaN for empty cells
+    columns: list[np.ndarray | None]  # per column from the third: (n_rows,) float, NaN for empty cells; None once taken
     row_lines: np.ndarray  # (n_rows,) int64
 
     @property
     def n_cols(self) -> int:
         return len(self.components)
+
+    def take(self, start: int, stop: int) -> np.ndarray:
+        """Columns [start, stop) (0-based, start >= 2) as an (n_rows, stop - start) array, released from the section.
+
+        Each column is handed out once: a pose section is read group by group, and releasing what has been
+        read keeps the parsed numbers and the poses made from them from being held in full at the same time.
+        """
+        cols = [self.columns[c - 2] for c in range(start, stop)]
+        if any(c is None for c in cols):
+            raise RuntimeError(f"section {self.name!r}: columns {start + 1}-{stop} were already taken")
+        for c in range(start, stop):
+            self.columns[c - 2] = None
+        return np.stack(cols, axis=1)
 
     def label(self, col: int) -> str:
         return column_label(self.names, self.components, col)
@@ -293,7 +313,7 @@ def _parse_section(text: _Scan, rows: _DataRows, i: int) -> tuple[Section, int]:
         got = "end of file" if j >= n else "a blank line"
         raise log_error(src, j + 1, f"expected data rows after the units row of section {name!r}", got)
     section = Section(name, i + 1, rate, i + 2, names, i + 3, components, i + 4, units, i + 5,
-                       *_parse_rows(text, rows, start, j, components, names))
+                       *_parse_rows(text, rows, start, j, components, names, name not in _STRUCTURE_ONLY))
     return section, j
 
 
@@ -303,27 +323,32 @@ def _float_or_none(field: str, decimal: str) -> float | None:
     return float(field) if _NUMBER.fullmatch(field) else None
 
 
-def _parse_rows(text: _Scan, rows: _DataRows, start: int, stop: int, components: list[str], names: list[str]):
-    """Data rows (line indices [start, stop)) -> frame, sub_frame, values (NaN for empty cells), line numbers.
+def _parse_rows(text: _Scan, rows: _DataRows, start: int, stop: int, components: list[str], names: list[str],
+                keep: bool):
+    """Data rows (line indices [start, stop)) -> frame, sub_frame, columns (NaN for empty cells), line numbers.
 
-    The rows are read :data:`_CHUNK_ROWS` at a time into ``values``, allocated once from the row
-    count of the first pass; each chunk is checked for its field counts one line at a time (string
-    operations only), parsed by pandas (never cell by cell) and checked for finite numbers and
-    integer frame numbers while its text is at hand. Frame order is checked on the whole section.
+    The rows are read :data:`_CHUNK_CELLS` cells at a time into one array per column, allocated once from
+    the row count of the first pass; each chunk is checked for its field counts one line at a time
+    (string operations only), parsed by pandas (never cell by cell) and checked for finite numbers
+    and integer frame numbers while its text is at hand. Frame order is checked on the whole
+    section. Without ``keep`` only the frame numbers are kept (the columns list is empty).
     """
-    n_cols = len(components)
-    values = np.empty((stop - start, n_cols))
-    for a in range(start, stop, _CHUNK_ROWS):  # chunks: a long log never needs its text held whole
-        b = min(a + _CHUNK_ROWS, stop)
+    n, n_cols = stop - start, len(components)
+    frame, sub = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    columns = [np.empty(n) for _ in range(n_cols - 2)] if keep else []
+    chunk_rows = max(1, _CHUNK_CELLS // n_cols)
+    for a in range(start, stop, chunk_rows):  # chunks: a long log never needs its text held whole
+        b = min(a + chunk_rows, stop)
         lines = rows.take(a, b)
-        chunk = values[a - start:b - start]
-        chunk[:] = _parse_chunk(text, lines, a, start, components, names)
+        chunk = _parse_chunk(text, lines, a, start, components, names)
         _check_chunk(text, lines, a, chunk, components, names)
-    frame = values[:, 0].astype(np.int64)
-    sub = np.nan_to_num(values[:, 1], nan=0.0).astype(np.int64)  # frame-number-only rows leave Sub Frame empty
+        frame[a - start:b - start] = chunk[:, 0]
+        sub[a - start:b - start] = np.nan_to_num(chunk[:, 1], nan=0.0)  # frame-only rows leave Sub Frame empty
+        for c, column in enumerate(columns, start=2):
+            column[a - start:b - start] = chunk[:, c]
     row_lines = np.arange(start + 1, stop + 1, dtype=np.int64)
     _check_order(text.source, frame, sub, row_lines)
-    return frame, sub, values, row_lines
+    return frame, sub, columns, row_lines
 
 
 def _parse_chunk(text: _Scan, lines: list[str], start: int, first: int, components: list[str],

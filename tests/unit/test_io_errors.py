@@ -216,7 +216,7 @@ def test_vicon_log_that_is_no_regular_file_is_one_line(tmp_path, capsys, path):
 
 def test_chunked_parsing_equals_one_chunk(monkeypatch):
     whole = vicon.read_vicon(TRACKER).frames
-    monkeypatch.setattr(vicon_sections, "_CHUNK_ROWS", 2)  # several chunks, the last one short
+    monkeypatch.setattr(vicon_sections, "_CHUNK_CELLS", 2 * 9)  # 2 rows of 9 columns a chunk, the last one short
     pd.testing.assert_frame_equal(vicon.read_vicon(TRACKER).frames, whole)
 
 
