@@ -1,6 +1,9 @@
-"""Read and write Vicon CSV exports (Nexus and Tracker) as tidy pose tables.
+"""Read Vicon CSV exports (Nexus and Tracker) into a tidy pose table with a gap report; fill short gaps.
 
-I/O edge module: it may import pandas and touch files; the numerical core never imports it. It
+This module owns the log (:class:`ViconLog`), the reader's choices and its output; the text layer is
+:mod:`repro.io.vicon_sections`, column groups and poses :mod:`repro.io.vicon_poses`, the writer
+:mod:`repro.io.vicon_write`. I/O edge module: it may import pandas and touch files; the numerical core
+never imports it. It
 feeds the hardware-like replay (docs/scenarios.md#hardware-like) through the same ``metrics`` as simulated runs.
 
 What the reader accepts (the layouts Vicon software writes):
@@ -21,7 +24,7 @@ What the reader accepts (the layouts Vicon software writes):
   per ``Subject:Segment``), else ``Trajectories`` (``X,Y,Z`` per ``Subject:Marker``). Every marker
   of a ``Trajectories`` section is kept in :attr:`ViconLog.markers`, keyed by (subject, marker).
   A subject with >= 3 markers is fitted as a rigid body in every frame with >= 3 of them present
-  (:func:`rigid_body_fit`; position = centroid of its marker layout, orientation relative to the
+  (:func:`repro.core.rigid_body.rigid_body_fit`; position = centroid of its marker layout, orientation relative to the
   reference frame and RMS residual in :attr:`ViconLog.rigid_bodies`); a subject with 1 or 2
   markers gets their mean where all are present; ``frames`` orientation stays NaN.
   ``Devices``, ``Joints`` and ``Model Outputs`` are checked for structure and skipped; ``Devices``
@@ -53,11 +56,8 @@ of its column group is present; otherwise its whole pose is NaN. Gaps are never 
 
 Every :class:`~repro.errors.DataFormatError` reads ``"<file>:<line>: <expected>, got <found>"``.
 
-Precision of :func:`write_vicon`: every number is written with 10 significant digits, a relative
-error of at most 5e-10. A position p is then off by at most 5e-10 |p| (5e-9 m at 10 m). A helical
-angle up to pi rad (or 180 deg) is off by at most 1.6e-9 rad. A quaternion component is off by at
-most 5e-10. So write -> read reproduces positions within 20 m of the origin to 1e-8 m, and unit
-quaternions to 1e-8 per component (compared up to sign). Frame numbers and rates are exact.
+Writing (:func:`repro.io.vicon_write.write_vicon`) and its precision: :mod:`repro.io.vicon_write`. The file
+is streamed, never held whole (:mod:`repro.io.vicon_sections`).
 """
 
 from __future__ import annotations
@@ -256,7 +256,7 @@ def read_vicon(path, *, subjects: Iterable[str] | None = None, rotation: str = "
     marker_pose : {"rigid", "mean"}
         Subject positions from a ``Trajectories`` section (used when there is no ``Segments``).
         ``"rigid"``: a subject with >= 3 markers is fitted as a rigid body in every frame
-        (:func:`rigid_body_fit`), so its position survives the occlusion of some markers, and
+        (:func:`repro.core.rigid_body.rigid_body_fit`), so its position survives the occlusion of some markers, and
         :attr:`ViconLog.rigid_bodies` reports the orientation relative to the reference frame and
         the fit residual; a subject with 1 or 2 markers gets their mean where all are present.
         ``"mean"``: the mean of a subject's markers where all of them are present.

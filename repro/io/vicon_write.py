@@ -58,7 +58,7 @@ def _frames_for_writing(times_or_frames, rate_hz: float, start_frame: int) -> np
 def write_vicon(path, times_or_frames, subjects: Mapping[str, tuple], *, rate_hz: float = 100.0,
                 format: str = "tracker", start_frame: int = 1, missing_mask=None,
                 rotation: str = "helical") -> None:
-    """Write poses as a Vicon CSV export in the layout :func:`read_vicon` reads.
+    """Write poses as a Vicon CSV export in the layout :func:`repro.io.vicon.read_vicon` reads.
 
     Tracker: one ``Objects`` section, ``Global Angle <s>:<s>`` groups, rotations in rad
     (helical ``RX,RY,RZ`` or quaternion ``RX,RY,RZ,RW``), translations in mm. Nexus: a
@@ -130,8 +130,8 @@ def write_vicon(path, times_or_frames, subjects: Mapping[str, tuple], *, rate_hz
             norm = np.linalg.norm(quat, axis=1)
             if ((norm < 1e-9) & ~missing).any():
                 raise ConfigError(f"write_vicon: quaternions of {name!r}: expected non-zero, got a zero row")
-            # identity where missing keeps the conversions free of 0/0; those cells are blanked
-            q = np.where(missing[:, None], [1.0, 0.0, 0.0, 0.0], quat / np.where(missing, 1.0, norm)[:, None])
+            # missing rows go through the conversions as NaN (the rotations module passes them through) and are blanked
+            q = np.where(missing[:, None], np.nan, quat / np.where(missing, 1.0, norm)[:, None])
             q = rotations.canonical(q)
             if rotation == "quaternion":
                 rot, rot_units = q[:, [1, 2, 3, 0]], ["", "", "", ""]
@@ -201,7 +201,7 @@ def to_trajectories_csv(log: ViconLog, path) -> None:
 
 
 def gaps_to_csv(log: ViconLog, path) -> None:
-    """Write the gap report (:data:`GAP_COLUMNS`) as CSV, atomically.
+    """Write the gap report (:data:`repro.io.vicon.GAP_COLUMNS`) as CSV, atomically.
 
     Parameters
     ----------

@@ -153,7 +153,7 @@ def fit_reference_start(cfg: ReplayConfig, states: ReplayStates,
 
 def controller_replay(cfg: ReplayConfig, states: ReplayStates, backend_factory,
                       progress: Callable[[int, int], None] | None = None) -> ControllerReplay:
-    """Feed the logged states into every UAV's reference model and NMPC (module docstring, step 8).
+    """Feed the logged states into every UAV's reference model and NMPC (module docstring).
 
     Parameters
     ----------

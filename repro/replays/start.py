@@ -25,7 +25,7 @@ __all__ = ["flight_start", "root_indices"]
 
 
 def flight_start(t, v_root, v_star, opts: ReplayOptions) -> tuple[float, str]:
-    """Start of the formation flight on the log's time axis (module docstring, step 5).
+    """Start of the formation flight on the log's time axis (module docstring).
 
     Parameters
     ----------

@@ -100,7 +100,7 @@ class ReplayStates:
 
 
 def replay_states(log: vicon.ViconLog, cfg: ReplayConfig) -> ReplayStates:
-    """States on the control grid from a log (module docstring, steps 2-6).
+    """States on the control grid from a log (module docstring, steps 1-5).
 
     Raises
     ------

@@ -349,6 +349,17 @@ def test_undecodable_bytes_deep_in_the_file_name_their_line(tmp_path, monkeypatc
         read_vicon(path)
 
 
+def test_a_file_that_shrinks_between_the_two_passes_is_one_line(tmp_path, monkeypatch):
+    text = TRACKER_DEG.read_text(encoding="utf-8")
+    path, shorter = _write(tmp_path, text), _write(tmp_path, "\n".join(text.splitlines()[:-2]) + "\n", "short.csv")
+    opened = vicon_sections._DataRows.__init__
+    monkeypatch.setattr(vicon_sections._DataRows, "__init__", lambda self, p, src: opened(self, shorter, src))
+    n = len(text.splitlines())
+    with pytest.raises(DataFormatError, match=rf"^{path}:{n - 1}: expected the file not to change while it is read, "
+                                              "got fewer lines than on the first pass$"):
+        read_vicon(path)
+
+
 # --------------------------------------------------------------------------------------------------
 # Gap filling
 
