@@ -14,7 +14,8 @@ warns at gimbal lock. Here every function works row by row over the leading axes
 NaN in it (or a quaternion of zero norm, which is no rotation) gives NaN out; it never raises and never
 turns into the identity. At gimbal lock (|theta| = pi/2) only psi - phi (theta = pi/2) or psi + phi
 (theta = -pi/2) is determined; :func:`euler_zyx_from_quaternion` then sets phi = 0, as scipy does,
-without a warning.
+without a warning. scipy takes a rotation within about 1e-7 rad of the lock as locked, so there the
+angles rebuild the rotation to about 1e-7 rather than to rounding.
 
 Numerical core: numpy and scipy only, no files, no prints.
 """

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro.core import reference
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.io.replay_config import ReplayConfig
 from repro.replays.nanstats import last_finite, nan_max, nan_median, nan_pct
 from repro.replays.states import ReplayStates

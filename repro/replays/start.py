@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
+from repro.core.scenario import Scenario
 from repro.core.topology import Digraph
 from repro.errors import ConfigError
-from repro.io.config import Scenario
 from repro.io.replay_config import ReplayOptions
 
 __all__ = ["flight_start", "root_indices"]

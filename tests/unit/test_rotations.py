@@ -89,7 +89,10 @@ def test_zyx_quaternion_is_rz_ry_rx_and_reads_back(phi, theta, psi):
 def test_zyx_angles_of_any_quaternion_rebuild_its_matrix(q):
     e = rotations.euler_zyx_from_quaternion(q)
     assert -np.pi / 2 - ANGLE <= e[1] <= np.pi / 2 + ANGLE
-    np.testing.assert_allclose(rz(e[2]) @ ry(e[1]) @ rx(e[0]), matrix(q / np.linalg.norm(q)), atol=EXACT)
+    # within 1e-7 rad of gimbal lock scipy treats theta as +-pi/2 and sets phi = 0 (the module docstring), which
+    # moves the matrix by up to that much; elsewhere the angles rebuild it to rounding
+    tol = EXACT if np.pi / 2 - abs(e[1]) > 1e-6 else 1e-6
+    np.testing.assert_allclose(rz(e[2]) @ ry(e[1]) @ rx(e[0]), matrix(q / np.linalg.norm(q)), atol=tol)
 
 
 @settings(max_examples=200, deadline=None)
