@@ -1,6 +1,6 @@
-"""Tests of repro.io.vicon: Vicon layouts and quirks, error messages, orientation conversions
-(checked against scipy.spatial.transform as an independent oracle), gap filling, and the
-write -> read round trip."""
+"""Tests of the Vicon reader and writer (repro.io.vicon, vicon_sections, vicon_poses, vicon_write): layouts and
+quirks, error messages, gap filling, and the write -> read round trip. The orientation conversions are tested in
+test_rotations.py."""
 
 from __future__ import annotations
 
@@ -15,24 +15,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
+from repro.core.rotations import quaternion_from_rotvec
 from repro.errors import ConfigError, DataFormatError, ShapeError
-from repro.io.vicon import (
-    FRAME_COLUMNS,
-    GAP_COLUMNS,
-    TRAJECTORY_CSV_COLUMNS,
-    euler_xyz_to_quaternion,
-    gaps_to_csv,
-    helical_to_quaternion,
-    interpolate_gaps,
-    quaternion_to_helical,
-    read_vicon,
-    slerp,
-    to_trajectories_csv,
-    write_vicon,
-    xyzw_to_wxyz,
-)
+from repro.io import vicon_sections
+from repro.io.vicon import FRAME_COLUMNS, GAP_COLUMNS, TRAJECTORY_CSV_COLUMNS, interpolate_gaps, read_vicon
+from repro.io.vicon_write import gaps_to_csv, to_trajectories_csv, write_vicon
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "vicon"
 TRACKER_DEG = DATA / "tracker_helical_deg.csv"
@@ -326,65 +315,49 @@ def test_undecodable_bytes_are_reported_with_their_line(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------------
-# Orientation conversions against scipy (independent oracle)
+# Streaming: the file is decoded block by block; tiny blocks must read exactly like one block
 
 
-def _random_rotvecs(rng, n):
-    axes = rng.normal(size=(n, 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    # angles across (0, 2 pi), plus tiny ones where the series branch is used
-    angles = np.concatenate([rng.uniform(0, 2 * np.pi, n - 6), [0.0, 1e-12, 1e-7, 5e-5, 1e-4, 2e-4]])
-    return axes * angles[:, None]
+LINE_ENDS = {"lf": "\n", "crlf": "\r\n", "cr": "\r"}
 
 
-def test_helical_to_quaternion_matches_scipy():
-    rng = np.random.default_rng(1)
-    v = _random_rotvecs(rng, 200)
-    oracle = Rotation.from_rotvec(v).as_quat(scalar_first=True)
-    q = helical_to_quaternion(v)
-    assert _quat_close(q, oracle, 1e-14)  # both are closed-form in double precision: a few ulp
-    assert (q[:, 0] >= 0).all()
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
-    assert _quat_close(helical_to_quaternion(np.rad2deg(v), degrees=True), oracle, 1e-14)
+@pytest.mark.parametrize("fixture", sorted(DATA.glob("*.csv")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("ending", sorted(LINE_ENDS))
+def test_tiny_blocks_read_like_one_block(tmp_path, monkeypatch, fixture, ending):
+    # a BOM, two-byte UTF-8 characters in the subject names, and every line end split across blocks of 7
+    # bytes (a CR at a block's end is the first half of a CRLF until the next block says otherwise)
+    text = fixture.read_text(encoding="utf-8").replace("\r\n", "\n").replace("\n", LINE_ENDS[ending])
+    path = _write(tmp_path, "\ufeff".encode() + text.replace("cf", "c\u00e9f").encode())
+    whole = read_vicon(path)
+    monkeypatch.setattr(vicon_sections, "_BLOCK_BYTES", 7)
+    small = read_vicon(path)
+    pd.testing.assert_frame_equal(small.frames, whole.frames)
+    pd.testing.assert_frame_equal(small.gaps, whole.gaps)
+    assert small.section_names == whole.section_names
+    pd.testing.assert_frame_equal(read_vicon(fixture).frames.drop(columns="subject"),
+                                  whole.frames.drop(columns="subject"))
 
 
-def test_quaternion_to_helical_matches_scipy():
-    rng = np.random.default_rng(2)
-    q = rng.normal(size=(200, 4))
-    q[:3] = [[1, 0, 0, 0], [1, 1e-10, 0, 0], [-1, 0, 1e-9, 0]]  # identity and tiny rotations
-    v = quaternion_to_helical(q)
-    oracle = Rotation.from_quat(q, scalar_first=True).as_rotvec()  # angles in [0, pi] as here
-    # atan2 and scipy's formula agree to ~1e-15 rad except near pi, where the rotation vector is
-    # only defined up to sign; no sampled angle is within 1e-6 of pi
-    np.testing.assert_allclose(v, oracle, atol=1e-13)
+@pytest.mark.parametrize("block", [3, 5, 1 << 20])
+def test_undecodable_bytes_deep_in_the_file_name_their_line(tmp_path, monkeypatch, block):
+    good = TRACKER_DEG.read_bytes().replace(b"\r\n", b"\n")
+    lines = good.split(b"\n")
+    lines[6] = lines[6][:4] + "\u00e9".encode()[:1] + lines[6][4:]  # half of a two-byte character
+    path = _write(tmp_path, b"\n".join(lines))
+    monkeypatch.setattr(vicon_sections, "_BLOCK_BYTES", block)
+    with pytest.raises(DataFormatError, match=rf"^{path}:7: expected UTF-8 text, got the byte 0xc3$"):
+        read_vicon(path)
 
 
-def test_euler_xyz_matches_scipy_intrinsic_xyz():
-    rng = np.random.default_rng(3)
-    a = rng.uniform(-np.pi, np.pi, size=(200, 3))
-    oracle = Rotation.from_euler("XYZ", a).as_quat(scalar_first=True)
-    assert _quat_close(euler_xyz_to_quaternion(a), oracle, 1e-14)  # products of sin/cos: a few ulp
-    assert _quat_close(euler_xyz_to_quaternion(np.rad2deg(a), degrees=True), oracle, 1e-14)
-
-
-def test_xyzw_reorder_matches_scipy():
-    rng = np.random.default_rng(4)
-    xyzw = rng.normal(size=(100, 4)) * 3.0  # not normalised on purpose
-    oracle = Rotation.from_quat(xyzw).as_quat(scalar_first=True)  # scipy's default is scalar-last
-    q = xyzw_to_wxyz(xyzw)
-    assert _quat_close(q, oracle, 1e-15) and (q[:, 0] >= 0).all()
-
-
-def test_slerp_matches_scipy():
-    rng = np.random.default_rng(5)
-    tau = np.linspace(0, 1, 11)
-    for _ in range(20):
-        q0, q1 = Rotation.random(2, rng=rng).as_quat(scalar_first=True)
-        oracle = Slerp([0, 1], Rotation.from_quat([q0, q1], scalar_first=True))(tau)
-        assert _quat_close(slerp(q0, q1, tau), oracle.as_quat(scalar_first=True), 1e-12)  # trig roundoff
-    q = Rotation.from_rotvec([0, 0, 1e-9]).as_quat(scalar_first=True)  # nearly equal ends: lerp branch
-    assert _quat_close(slerp([1, 0, 0, 0], q, [0.5]), Rotation.from_rotvec([0, 0, 5e-10]).as_quat(
-        scalar_first=True), 1e-15)
+def test_a_file_that_shrinks_between_the_two_passes_is_one_line(tmp_path, monkeypatch):
+    text = TRACKER_DEG.read_text(encoding="utf-8")
+    path, shorter = _write(tmp_path, text), _write(tmp_path, "\n".join(text.splitlines()[:-2]) + "\n", "short.csv")
+    opened = vicon_sections._DataRows.__init__
+    monkeypatch.setattr(vicon_sections._DataRows, "__init__", lambda self, p, src: opened(self, shorter, src))
+    n = len(text.splitlines())
+    with pytest.raises(DataFormatError, match=rf"^{path}:{n - 1}: expected the file not to change while it is read, "
+                                              "got fewer lines than on the first pass$"):
+        read_vicon(path)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -396,7 +369,7 @@ def _log_with_gaps(tmp_path, rate=100.0):
     n = 40
     t = np.arange(n) / rate
     pos = np.stack([0.5 * t, -0.2 * t, 1.0 + 0 * t], axis=1)
-    quat = helical_to_quaternion(np.stack([0 * t, 0 * t, 1.0 * t], axis=1))
+    quat = quaternion_from_rotvec(np.stack([0 * t, 0 * t, 1.0 * t], axis=1))
     mask = np.zeros(n, dtype=bool)
     mask[[0, 10, 11]] = True
     mask[20:30] = True
