@@ -1,7 +1,8 @@
 """Replay config files (``configs/replay/*.toml``): which scenario a log flew and which subject is which UAV.
 
 A small TOML of its own; the scenario file it names provides the formation. What each ``[replay]`` key does is in
-:mod:`repro.replays.pipeline` (steps 2-8 of its docstring).
+the overview of :mod:`repro.replays.pipeline` and in the modules of its steps (:mod:`repro.replays.states`,
+:mod:`repro.replays.start`, :mod:`repro.replays.controller`).
 """
 
 from __future__ import annotations

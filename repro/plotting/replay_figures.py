@@ -1,8 +1,8 @@
 """Figures of a replayed motion-capture log: the paper's hardware figures (Sec. V) and replay diagnostics.
 
 The three paper figures are drawn by the *same* functions as the simulated hardware-like run
-(:mod:`repro.plotting.figures`), fed with :class:`repro.replays.pipeline.ReplayStates` (which carries ``t``,
-``x`` and ``phase`` like a SimResult) and :func:`repro.replays.pipeline.replay_metrics`, so replayed and
+(:mod:`repro.plotting.figures`), fed with :class:`repro.replays.states.ReplayStates` (which carries ``t``,
+``x`` and ``phase`` like a SimResult) and :func:`repro.replays.metrics.replay_metrics`, so replayed and
 simulated figures cannot drift apart. Only what a log needs on top is added here: views that
 tolerate missing samples, snapshot times moved off occlusions, the safety ellipses, the title
 naming the log, and two figures of the replay itself.
@@ -218,13 +218,13 @@ def fig_controller_disagreement(states, ctrl, fig=None) -> Plot:
     """Per UAV: the tilt the NMPC would have commanded against the tilt the log shows.
 
     Tilt = angle of the thrust axis from vertical, acos(cos phi cos theta) [deg]. Solid: commanded
-    (open-loop controller replay, :func:`repro.replays.pipeline.controller_replay`); thin grey: logged
+    (open-loop controller replay, :func:`repro.replays.controller.controller_replay`); thin grey: logged
     attitude; dotted: the reference the logged attitude implies through (1c)-(1d),
     (phi + tau phi_dot) / K. The attitude loop lags its reference by tau = 0.116 s, so the logged
     tilt trails the command; the implied reference does not. Shaded: steps at which an input bound
     of the QP was active (saturated command). Each panel also states how far the replayed
     reference model drifted from the logged position (max and final ||z - p||): commands that
-    grow with that drift come from the open-loop replay, not from the flight (:mod:`repro.replays.pipeline`).
+    grow with that drift come from the open-loop replay, not from the flight (:mod:`repro.replays.controller`).
     """
     K, n = ctrl.u.shape[:2]
     if fig is None:
