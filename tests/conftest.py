@@ -7,6 +7,8 @@ import time (in ``parametrize`` lists); the fixtures below are the same objects.
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -50,3 +52,31 @@ def write_toml(tmp_path):
         return path
 
     return write
+
+
+# --------------------------------------------------------------------------------------------------
+# Leaving the test process
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Leave right after pytest is done, without the interpreter's teardown.
+
+    Why: one full run in three on this project's machine printed "1161 passed", then "terminate called without an
+    active exception" and exited 134: a C++ extension loaded by the suite (casadi, motioncapture, ...) aborting in
+    its static destructors at interpreter exit, after every test and the summary. The status pytest computed is
+    the result; a crash in a third-party destructor after it says nothing about the code under test. Every other
+    plugin's unconfigure has run (trylast), and the streams are flushed first.
+    """
+    status = config.stash.get(_EXIT_STATUS, None)
+    if status is not None and os.environ.get("REPRO_TEST_TEARDOWN") != "1":  # =1: the normal interpreter exit
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+
+
+_EXIT_STATUS = pytest.StashKey[int]()
