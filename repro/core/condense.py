@@ -18,8 +18,8 @@ states of one stage ``l_r`` only: ``C_r = [c_rᵀ G_{l_r} | slack coefficient]``
 ``lo' = lo - c_rᵀ a_{l_r}``. The row coefficients are read from the sparse QP's own values
 (COO order of the layout), so both paths linearise through the same code and solve the same QP.
 
-Pure numpy: no solver, no I/O. Shapes: B batch, N horizon, R constraint rows per UAV,
-nz = 8 N decision variables.
+The arithmetic is compiled (:mod:`repro.core.condense_kernel`); no solver, no I/O. Shapes: B batch,
+N horizon, R constraint rows per UAV, nz = 8 N decision variables.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from repro.core import condense_kernel
 from repro.core.qp import _AD_COLS, _AD_ROWS, _BD_COLS, _BD_ROWS, NS, NU, NX, QPLayout
 
 #: the constraint row blocks that are kept as rows of the condensed QP (in the layout's order)
@@ -105,6 +106,18 @@ class CondensedLayout:
         self.shift_rows = _stage_shift(self.row_stage, N)
         self.shift_vars = np.concatenate([_stage_shift(np.repeat(np.arange(N), NU), N - 1),
                                           NU * N + _stage_shift(np.repeat(np.arange(N), NS), N - 1)])
+        # the layout arguments of repro.core.condense_kernel.condense_into, in its order
+        rb = layout.row_blocks
+        i64 = np.int64
+        self.kernel_args = (
+            _AD_ROWS.astype(i64), _AD_COLS.astype(i64), self.dyn_A.start, _BD_ROWS.astype(i64),
+            _BD_COLS.astype(i64), self.dyn_B.start,
+            np.array([rb["init"].start, rb["dyn"].start, rb["inputs"].start, rb["slack"].start, layout.n_x,
+                      layout.s0], dtype=i64),
+            np.ascontiguousarray(self.px), np.ascontiguousarray(self.pu), np.ascontiguousarray(self.ps),
+            np.zeros((NU * N, NU * N)) if self.pu_extra is None else np.ascontiguousarray(self.pu_extra),
+            self.rows.astype(i64), self.row_stage.astype(i64), self.x_entries.astype(i64), self.x_target.astype(i64),
+            self.s_entries.astype(i64), self.s_rows.astype(i64), self.s_cols.astype(i64))
 
     @staticmethod
     def _coo(layout: QPLayout):
@@ -156,119 +169,72 @@ class CondensedQP:
         return self.a + np.einsum("blkm,bm->blk", self.G, u)
 
 
-#: rows of the augmented state [x; 1]: the affine term c_l rides in the propagation matrix
-NA = NX + 1
+def _workspace(cl: CondensedLayout, K: int) -> dict:
+    """The output arrays of a condensing of K QPs, reused from call to call (one set per K).
 
-
-def _workspace(cl: CondensedLayout, B: int) -> dict:
-    """Arrays of a batch of B reused from call to call, their structural zeros and ones written once.
-
-    Why: these arrays are 0.1-0.5 MB each, above glibc's mmap threshold, so fresh ones cost page
-    faults on every call; measured, that tripled the time of :func:`condense` (1.5 ms against 0.5
-    ms for B = 7, CPU time).
+    Why: these arrays are 0.1-0.5 MB each for a batch, above glibc's mmap threshold, so fresh ones
+    cost page faults on every call (measured: they tripled the time of a numpy condensing).
     """
     ws = cl.__dict__.setdefault("_ws", {})
-    if B not in ws:
-        N, nu, Rs = cl.layout.N, NU * cl.layout.N, cl.rows_per_stage
-        d = np.arange(cl.nz)
-        H = np.zeros((B, cl.nz, cl.nz))
-        H[:, d[nu:], d[nu:]] = cl.ps  # slack block: constant and diagonal
-        A = np.zeros((B, N, NA, NA))
-        A[:, :, NX, NX] = 1.0
-        aG = np.zeros((B, N + 1, NA, 1 + nu))
-        aG[:, :, NX, 0] = 1.0
-        px = np.zeros((N + 1, NA))
-        px[:, :NX] = cl.px
-        ws.clear()  # one batch size per controller: keep the newest only
-        ws[B] = {"A": A, "Bm": np.zeros((B, N, NA, NU)), "aG": aG, "Gw": np.empty((B, (N + 1) * NA, 1 + nu)),
-                 "px": px.reshape(-1), "v": np.zeros((B, N + 1, NA)), "H": H, "f": np.empty((B, cl.nz)),
-                 "coef": np.zeros((B, cl.n_rows * NA)), "Cu": np.empty((B, N, Rs, 1 + nu)),
-                 "C": np.zeros((B, cl.n_rows, cl.nz)),
-                 # flat positions in one stage's (NA, NA) / (NA, NU) block, and in the (R, NA) row coefficients
-                 "iA": _AD_ROWS * NA + _AD_COLS, "ic": np.arange(NX) * NA + NX, "iB": _BD_ROWS * NU + _BD_COLS,
-                 "icoef": (cl.x_target // NX) * NA + cl.x_target % NX,
-                 "Hdiag": np.einsum("bii->bi", H)[:, :nu]}  # a writable view of H's input diagonal
-    return ws[B]
+    if K not in ws:
+        N, nz, R = cl.layout.N, cl.nz, cl.n_rows
+        ws[K] = {"H": np.empty((K, nz, nz)), "f": np.empty((K, nz)), "z_lo": np.empty((K, nz)),
+                 "z_hi": np.empty((K, nz)), "C": np.empty((K, R, nz)), "lo": np.empty((K, R)),
+                 "hi": np.empty((K, R)), "a": np.empty((K, N + 1, NX)), "G": np.empty((K, N + 1, NX, NU * N)),
+                 "keep": np.empty((K, R), dtype=np.bool_), "finite": np.empty((K, R), dtype=np.bool_),
+                 "cols": np.empty((K, nz), dtype=np.bool_)}
+    return ws[K]
 
 
-def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> CondensedQP:
+def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+             members: np.ndarray | None = None) -> CondensedQP:
     """Condense a batch of sparse QPs given by :func:`repro.core.qp.linearise_coo` (values in COO order).
 
-    ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con). Returns :class:`CondensedQP`,
-    whose arrays are the layout's workspace: valid until the next call with the same B.
-
-    The states are propagated in the augmented form ``[x_{l+1}; 1] = [[A_l, c_l], [0, 1]] [x_l; 1]
-    + [B_l; 0] u_l``, with ``[a | G]`` side by side, so that one product per stage carries both
-    (fewer, larger products: the Python call overhead, not the flops, is what costs here).
+    ``vals`` (B, nnz), ``q`` (B, n_var), ``lo``/``hi`` (B, n_con); ``members`` (K,) the batch rows to
+    condense (all B if None). Returns :class:`CondensedQP` of K QPs, whose arrays are the layout's
+    workspace: valid until the next call with the same K. The equations and the loops that
+    exploit their structure are in :func:`repro.core.condense_kernel.condense_into` (compiled).
     """
-    lay = cl.layout
-    B, N, nu = vals.shape[0], lay.N, NU * lay.N
-    rb = lay.row_blocks
-    ws = _workspace(cl, B)
-    A, Bm, aG = ws["A"], ws["Bm"], ws["aG"]
-    Af = A.reshape(B, N, NA * NA)
-    Af[:, :, ws["iA"]] = -vals[:, cl.dyn_A].reshape(B, N, _AD_ROWS.size)
-    Af[:, :, ws["ic"]] = lo[:, rb["dyn"]].reshape(B, N, NX)
-    Bm.reshape(B, N, NA * NU)[:, :, ws["iB"]] = -vals[:, cl.dyn_B].reshape(B, N, _BD_ROWS.size)
-    aG[:, 0, :NX, 0] = lo[:, rb["init"]]
-    for l in range(N):  # block lower triangular: only the columns of inputs k < l are non-zero (never written)
-        k = 1 + NU * l
-        aG[:, l + 1, :, :k] = np.matmul(A[:, l], aG[:, l, :, :k])
-        aG[:, l + 1, :, k : k + NU] = Bm[:, l]
-    a, G = aG[:, :, :NX, 0], aG[:, :, :NX, 1:]
-    # cost: states substituted (P is diagonal: a weighted Gram matrix of G, one batched matmul; the
-    # constant row of the augmented state has weight 0)
-    aGf = aG.reshape(B, (N + 1) * NA, 1 + nu)
-    Gw = np.multiply(aGf, ws["px"][None, :, None], out=ws["Gw"])
-    H = ws["H"]
-    H[:, :nu, :nu] = np.matmul(Gw[:, :, 1:].transpose(0, 2, 1), aGf[:, :, 1:])
-    ws["Hdiag"] += cl.pu
-    v = ws["v"]  # P_x a + q_x, padded
-    np.multiply(cl.px, a, out=v[:, :, :NX])
-    v[:, :, :NX] += q[:, : lay.n_x].reshape(B, N + 1, NX)
-    if cl.pu_extra is not None:  # the input-rate term of qp.input_rate_hessian (off the diagonal)
-        H[:, :nu, :nu] += cl.pu_extra
-    f = ws["f"]
-    f[:, :nu] = np.matmul(v.reshape(B, 1, -1), aGf[:, :, 1:])[:, 0] + q[:, lay.n_x : lay.s0]
-    f[:, nu:] = q[:, lay.s0 :]
-    # constraint rows (grouped by stage): the coefficients on one stage's states times that stage's
-    # [a | G]: column 0 is the rows' value at u = 0 (their bounds' shift), the rest their input coefficients
-    coef = ws["coef"]
-    coef[:, ws["icoef"]] = vals[:, cl.x_entries]
-    coef = coef.reshape(B, N, cl.rows_per_stage, NA)
-    rows_aG = np.matmul(coef, aG[:, 1:], out=ws["Cu"]).reshape(B, cl.n_rows, 1 + nu)
-    C = ws["C"]
-    C[:, :, :nu] = rows_aG[:, :, 1:]
-    C[:, cl.s_rows, cl.s_cols] = vals[:, cl.s_entries]
-    shift = rows_aG[:, :, 0]
-    z_lo = np.concatenate([lo[:, rb["inputs"]], lo[:, rb["slack"]]], axis=1)
-    z_hi = np.concatenate([hi[:, rb["inputs"]], hi[:, rb["slack"]]], axis=1)
-    return CondensedQP(H=H, f=f, z_lo=z_lo, z_hi=z_hi, C=C, lo=lo[:, cl.rows] - shift, hi=hi[:, cl.rows] - shift,
-                       a=a, G=G)
+    members = np.arange(vals.shape[0], dtype=np.int64) if members is None else np.asarray(members, np.int64)
+    ws = _workspace(cl, members.size)
+    condense_kernel.condense_into(ws["H"], ws["f"], ws["z_lo"], ws["z_hi"], ws["C"], ws["lo"], ws["hi"], ws["a"],
+                                  ws["G"], members, vals, q, lo, hi, *cl.kernel_args)
+    return CondensedQP(H=ws["H"], f=ws["f"], z_lo=ws["z_lo"], z_hi=ws["z_hi"], C=ws["C"], lo=ws["lo"], hi=ws["hi"],
+                       a=ws["a"], G=ws["G"])
 
 
 def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: float,
-           active_rows: np.ndarray | None = None):
+           active_rows: np.ndarray | None = None, have_active: np.ndarray | None = None):
     """Rows worth handing to an active-set solver, and the variables they involve, for a batch.
 
-    A row is kept if it has a finite bound within ``margin`` of its value at ``z_guess`` (B, nz)
-    (the linearisation point), or is flagged in ``active_rows`` (B, R) (the previous active set).
-    Inputs are always kept; a slack only if a kept row involves it (otherwise it is 0 at the
-    optimum). Returns ``rows`` (B, R) and ``cols`` (B, nz) bool. Leaving rows out is a relaxation:
-    the solver must check them at its solution (:meth:`repro.solvers.daqp_backend.DAQPBackend.solve_dense`).
+    A row is kept if it has a finite bound within ``margin`` of its value at ``z_guess`` (K, nz)
+    (the linearisation point), or is flagged in ``active_rows`` (K, R) (the previous active set;
+    only for the members where ``have_active`` (K,) is set, all if it is None). Inputs are always
+    kept; a slack only if a kept row involves it (otherwise it is 0 at the optimum). Returns
+    ``rows`` (K, R) and ``cols`` (K, nz) bool, workspace arrays valid until the next call (the rows
+    with a finite bound are :func:`finite_rows`). Leaving
+    rows out is a relaxation: the solver must check them at its solution
+    (:meth:`repro.solvers.daqp_backend.DAQPBackend.solve_dense`).
     """
-    g = np.matmul(qp.C, z_guess[..., None])[..., 0]
-    finite = np.isfinite(qp.lo) | np.isfinite(qp.hi)
-    rows = finite & ((g - qp.lo < margin) | (qp.hi - g < margin))
-    if active_rows is not None:
-        rows |= finite & (active_rows != 0)
-    cols = np.matmul(rows.astype(np.float64), cl.slack_of_row) > 0.0
-    cols[:, : NU * cl.layout.N] = True
-    return rows, cols
+    K = qp.f.shape[0]
+    ws = _workspace(cl, K)
+    if active_rows is None:
+        active_rows, have_active = np.zeros((K, cl.n_rows), np.int32), np.zeros(K, np.bool_)
+    elif have_active is None:
+        have_active = np.ones(K, np.bool_)
+    condense_kernel.screen_into(ws["keep"], ws["cols"], ws["finite"], qp.C, qp.lo, qp.hi,
+                                np.ascontiguousarray(z_guess, float), float(margin), np.ascontiguousarray(active_rows, np.int32),
+                                np.ascontiguousarray(have_active, np.bool_), cl.s_rows, cl.s_cols, NU * cl.layout.N)
+    return ws["keep"], ws["cols"]
+
+
+def finite_rows(cl: CondensedLayout, K: int) -> np.ndarray:
+    """(K, R) bool: the rows with a finite bound, as found by the last :func:`screen` of K QPs."""
+    return _workspace(cl, K)["finite"]
 
 
 def expand(cl: CondensedLayout, qp: CondensedQP, z: np.ndarray) -> np.ndarray:
-    """Decision vectors (B, n_var) of the sparse QP from condensed solutions ``z`` (B, nz)."""
-    nu = NU * cl.layout.N
-    x = qp.states(z[:, :nu])
-    return cl.layout.join(x, z[:, :nu].reshape(-1, cl.layout.N, NU), z[:, nu:].reshape(-1, cl.layout.N, NS))
+    """Decision vectors (K, n_var) of the sparse QP from condensed solutions ``z`` (K, nz) (a fresh array)."""
+    w = np.empty((z.shape[0], cl.layout.n_var))
+    condense_kernel.expand_into(w, qp.a, qp.G, np.ascontiguousarray(z, float), cl.layout.n_x, cl.layout.s0)
+    return w

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from repro.core import dynamics
+from repro.core import dynamics, linearise_kernel
 from repro.core.dynamics import QuadrotorParams
 
 NX, NU, NS = 9, 4, 4
@@ -346,101 +346,39 @@ def linearise(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarr
 
 
 def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.ndarray, params: QuadrotorParams,
-                  h: float):
+                  h: float, out=None):
     """:func:`linearise` with the constraint values in the layout's COO entry order (``layout.blocks``).
 
     The condensed path (:mod:`repro.core.condense`) reads the stage-wise Jacobians from these blocks.
+    The equations are those of :mod:`repro.core.linearise_kernel` (compiled). ``out``, if given, is a
+    tuple ``(vals, q, lo, hi)`` of arrays of the right shapes filled in place (the controller's
+    preallocated buffers); otherwise fresh arrays are returned.
     """
-    N, M, J = layout.N, layout.M, layout.J
     B = data.x0.shape[0]
-    w = layout.weights
     template, idx_a, idx_b, lo0, hi0, q_slack = _dynamics_constants(layout, params, h)
-    vals = np.empty((B, layout.nnz))
-    vals[:] = template
-    lo = np.empty((B, layout.n_con))
-    lo[:] = lo0
-    hi = np.empty((B, layout.n_con))
-    hi[:] = hi0
-    rb = layout.row_blocks
-
-    # init
-    lo[:, rb["init"]] = data.x0
-    hi[:, rb["init"]] = data.x0
-    # Euler dynamics linearised at (x̄_l, ū_l): x_{l+1} - A_l x_l - B_l u_l = c_l. Only the thrust
-    # direction varies: with d = R(φ,θ,ψ) e3 and J_d = dd/d(φ,θ,ψ),
-    # A_l[v, ang] = h T J_d, B_l[v, T] = h d, and c_l = h (-g e3 - T J_d ang̅) on the v rows, 0 elsewhere.
-    ang = x_lin[:, :N, 6:9]
-    thrust = u_lin[..., 0]
-    cf, sf = np.cos(ang[..., 0]), np.sin(ang[..., 0])
-    ct, st = np.cos(ang[..., 1]), np.sin(ang[..., 1])
-    cp, sp_ = np.cos(ang[..., 2]), np.sin(ang[..., 2])
-    jd = np.empty((B, N, 3, 3))  # d(R e3)/d(φ, θ, ψ), rows x, y, z
-    cpst, spst = cp * st, sp_ * st  # shared products (same rounding as the expanded expressions)
-    jd[..., 0, 0] = -cpst * sf + sp_ * cf
-    jd[..., 1, 0] = -spst * sf - cp * cf
-    jd[..., 2, 0] = -ct * sf
-    jd[..., 0, 1] = cp * ct * cf
-    jd[..., 1, 1] = sp_ * ct * cf
-    jd[..., 2, 1] = -st * cf
-    jd[..., 0, 2] = -spst * cf + cp * sf
-    jd[..., 1, 2] = cpst * cf + sp_ * sf
-    jd[..., 2, 2] = 0.0
-    d = np.empty((B, N, 3))  # R e3 = (dR e3/dψ)_y, -(dR e3/dψ)_x, cθ cφ: exactly, so copied
-    d[..., 0] = jd[..., 1, 2]
-    d[..., 1] = -jd[..., 0, 2]
-    d[..., 2] = ct * cf
-    hT = (h * thrust)[..., None, None]
-    vals[:, idx_a] = -(hT * jd).reshape(B, -1)
-    vals[:, idx_b] = -(h * d).reshape(B, -1)
-    c = np.zeros((B, N, NX))
-    c[..., 3:6] = -hT[..., 0] * np.einsum("bnij,bnj->bni", jd, ang)
-    c[..., 5] -= h * params.g
-    lo[:, rb["dyn"]] = c.reshape(B, -1)
-    hi[:, rb["dyn"]] = lo[:, rb["dyn"]]
-    # area: side 0 lower bound p_min, side 1 upper bound p_max (stage 1 is fixed by x_0: left unbounded)
-    area_lo = lo[:, rb["area"]].reshape(B, N, 3, 2)
-    area_hi = hi[:, rb["area"]].reshape(B, N, 3, 2)
-    area_lo[:, 1:, :, 0] = data.p_min[:, None, :]
-    area_hi[:, 1:, :, 1] = data.p_max[:, None, :]
-    # speed: tangent of the ball at the linearisation velocity (outer approximation, hence the margin)
-    vbar = x_lin[:, 1:, 3:6]
-    vn = np.sqrt(np.einsum("bnk,bnk->bn", vbar, vbar))[..., None]
-    nrm = np.where(vn > 1e-9, vbar / np.maximum(vn, 1e-9), _EX)
-    vals[:, layout.blocks["speed_v"]] = nrm.reshape(B, -1)
-    hi[:, rb["speed"]] = data.v_limit
-    # Stage 1 positions are p_0 + h v_0, fixed by the measured state whatever the inputs: a
-    # position constraint there cannot change the optimal (x, u) and would only force a slack
-    # (and hard, slow QPs) after plant-model mismatch. Its rows stay unbounded.
-    if M:  # obstacles: half-space tangent to the inflated disc at the point nearest the linearised position
-        dxy = x_lin[:, 1:, None, :2] - data.obstacles[:, None, :, :2]  # (B, N, M, 2)
-        dn = np.sqrt(np.einsum("bnmk,bnmk->bnm", dxy, dxy))[..., None]
-        n_obs = np.where(dn > 1e-9, dxy / np.maximum(dn, 1e-9), _EX[:2])
-        vals[:, layout.blocks["obs_p"]] = n_obs.reshape(B, -1)
-        bound = data.obstacles[:, None, :, 2] + np.einsum("bnmk,bmk->bnm", n_obs[:, 1:], data.obstacles[..., :2])
-        obs_lo = lo[:, rb["obstacle"]].reshape(B, N, M)
-        obs_lo[:, 1:] = np.where(data.obstacle_used[:, None, :], bound, -INF)
-    if J:  # reciprocal: half-space tangent to the outer ellipsoid around the predicted neighbour
-        th = data.theta_tilde[1:]  # (N, 3)
-        pj = data.neighbours[:, :, 1:].transpose(0, 2, 1, 3)  # (B, N, J, 3)
-        y = (x_lin[:, 1:, None, :3] - pj) / th[None, :, None, :]
-        yn = np.sqrt(np.einsum("bnjk,bnjk->bnj", y, y))[..., None]
-        yhat = np.where(yn > 1e-9, y / np.maximum(yn, 1e-9), _EZ)
-        a = yhat / th[None, :, None, :]  # gradient direction in p
-        vals[:, layout.blocks["rec_p"]] = a.reshape(B, -1)
-        act = data.rec_active[:, :, 1:].transpose(0, 2, 1).copy()
-        act[:, 0] = False  # stage 1: fixed by x_0
-        bound = 1.0 + np.einsum("bnjk,bnjk->bnj", a, pj)
-        lo[:, rb["reciprocal"]] = np.where(act, bound, -INF).reshape(B, -1)
-
-    # linear cost: -2 Q x_ref, -2 Qu u_ref, l1 on slacks
-    q = np.empty((B, layout.n_var))
-    q[:, : layout.n_x] = (-2.0 * np.asarray(w.q_diag) * data.x_ref).reshape(B, -1)
-    q[:, layout.n_x : layout.s0] = np.tile(-2.0 * data.u_ref * np.asarray(w.qu_diag), (1, N))
-    q[:, layout.s0 :] = q_slack
+    if out is None:
+        out = (np.empty((B, layout.nnz)), np.empty((B, layout.n_var)), np.empty((B, layout.n_con)),
+               np.empty((B, layout.n_con)))
+    vals, q, lo, hi = out
+    w = layout.weights
     if w.du_diag is not None and data.u_prev is not None and np.any(w.du_diag):
-        q[:, layout.u0 : layout.u0 + NU] += input_rate_linear(data.u_prev, w.du_diag)
+        rate = input_rate_linear(np.asarray(data.u_prev, float), w.du_diag)
+    else:
+        rate = np.zeros((B, NU))
+    offsets = layout.__dict__.get("_kernel_offsets")
+    if offsets is None:
+        offsets = layout.__dict__.setdefault("_kernel_offsets", linearise_kernel.offsets_of(layout))
+    f64 = float
+    linearise_kernel.linearise_into(
+        vals, q, lo, hi, template, lo0, hi0, q_slack, idx_a, idx_b, offsets, _f(data.x0), _f(x_lin), _f(u_lin),
+        _f(data.x_ref), _f(data.u_ref), _f(data.p_min), _f(data.p_max), f64(data.v_limit), _f(data.obstacles),
+        np.ascontiguousarray(data.obstacle_used, dtype=np.bool_), _f(data.neighbours),
+        np.ascontiguousarray(data.rec_active, dtype=np.bool_), _f(data.theta_tilde), _f(w.q_diag),
+        _f(w.qu_diag), rate, f64(h), f64(params.g))
     return vals, q, lo, hi
 
 
-_EX = np.array([1.0, 0.0, 0.0])
-_EZ = np.array([0.0, 0.0, 1.0])
+def _f(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array (no copy when it already is one): the kernel's argument type."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+

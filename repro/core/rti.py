@@ -15,15 +15,14 @@ its sensing range (no trajectory communication, claim C13).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import dynamics, ellipsoid, sqp
-from repro.core.condense import CondensedLayout, condense, expand, screen
+from repro.core import ellipsoid, linearise_kernel, sqp
+from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
 from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
 from repro.core.status import QPSolution, QPStatus
@@ -133,12 +132,17 @@ class RTIController:
         l_idx = np.arange(self.N + 1)
         self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
+        self._drag = params.drag_array
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
         self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
         self._active: list[np.ndarray | None] = [None] * batch  # condensed QP's active set (shifted next step)
+        # the QP's arrays, refilled every linearisation (fresh 0.1-1 MB arrays per step cost page faults)
+        lay = self.layout
+        self._qp_buffers = (np.empty((batch, lay.nnz)), np.empty((batch, lay.n_var)), np.empty((batch, lay.n_con)),
+                            np.empty((batch, lay.n_con)))
 
     # ------------------------------------------------------------------------------------------
     def _check(self, inp: ControllerInput) -> None:
@@ -157,16 +161,23 @@ class RTIController:
             x = np.empty((self.B, self.N + 1, NX))
             x[:, 0] = x_meas
             for l in range(self.N):
-                x[:, l + 1] = dynamics.euler_step(x[:, l], u[:, l], self.h, self.params)
+                self._euler(x[:, l + 1], x[:, l], u[:, l])
             return x, u
         xp, up = self._x_plan, self._u_plan
         x = np.empty_like(xp)
         u = np.empty_like(up)
         x[:, :-1] = xp[:, 1:]
-        x[:, -1] = dynamics.euler_step(xp[:, -1], up[:, -1], self.h, self.params)
+        self._euler(x[:, -1], xp[:, -1], up[:, -1])
         u[:, :-1] = up[:, 1:]
         u[:, -1] = up[:, -1]
         return x, u
+
+    def _euler(self, out, x, u) -> None:
+        """``out = x + h f(x, u)`` for (B, 9) / (B, 4) arrays (:func:`repro.core.dynamics.euler_step`, compiled)."""
+        p = self.params
+        linearise_kernel.euler_steps_into(out, np.ascontiguousarray(x), np.ascontiguousarray(u), float(self.h),
+                                          self._drag, float(p.g), float(p.k_phi), float(p.k_theta),
+                                          float(p.tau_phi), float(p.tau_theta))
 
     def collision_check(self, p_bar: np.ndarray, others_pred: np.ndarray, used: np.ndarray) -> np.ndarray:
         """Stages to constrain (docs/model.md#collision-check): (B, J, N+1) bool.
@@ -275,7 +286,7 @@ class RTIController:
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
-            vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h)
+            vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h, out=self._qp_buffers)
             u_guess = u_lin.reshape(B, -1)
             if self.condensed:
                 sols = self._solve_condensed(np.nonzero(active)[0], vals, q, lo, hi, u_guess, shift=sqp_k == 0)
@@ -359,22 +370,21 @@ class RTIController:
         if members.size == 0:
             return []
         solvers = solvers if solvers is not None else [self.backends[b] for b in members]
-        context = getattr(solvers[0], "dense_context", None)
-        with context() if context is not None else contextlib.nullcontext():
-            return self._condense_and_solve(members, vals, q, lo, hi, u_guess, shift, solvers)
+        return self._condense_and_solve(members, vals, q, lo, hi, u_guess, shift, solvers)
 
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
-        cqp = condense(cl, vals[members], q[members], lo[members], hi[members])
+        cqp = condense(cl, vals, q, lo, hi, members)
         warm = [self._active[b] for b in members]
         if shift:  # the plan moved one stage: so does its active set
             warm = [None if a is None else (a[0][cl.shift_vars], a[1][cl.shift_rows]) for a in warm]
-        have = [a is not None for a in warm]
+        have = np.array([a is not None for a in warm])
         prev_rows = np.stack([a[1] if a is not None else np.zeros(cl.n_rows, np.int32) for a in warm]) \
-            if any(have) else None
-        guess = np.concatenate([u_guess[members], np.zeros((members.size, cl.nz - u_guess.shape[1]))], axis=1)
-        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows)
-        finite = np.isfinite(cqp.lo) | np.isfinite(cqp.hi)
+            if have.any() else None
+        guess = np.zeros((members.size, cl.nz))
+        guess[:, : u_guess.shape[1]] = u_guess[members]
+        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows, have)
+        finite = finite_rows(cl, members.size)
         z = np.zeros((members.size, cl.nz))
         sols = []
         for k, b in enumerate(members):

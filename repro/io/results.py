@@ -74,7 +74,7 @@ def versions() -> dict[str, str]:
     import importlib.metadata as md
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
-    for name in ("mracon-repro", "numpy", "scipy", "osqp", "daqp", "clarabel", "threadpoolctl", "pandas", "matplotlib",
+    for name in ("mracon-repro", "numpy", "scipy", "osqp", "daqp", "clarabel", "numba", "pandas", "matplotlib",
                  "control", "rotorpy"):
         try:
             out[name] = md.version(name)

@@ -24,9 +24,10 @@ import daqp
 import numpy as np
 
 from repro.core.status import QPStatus
+from repro.solvers import daqp_kernels as kernels
 
-#: DAQP's ``sense`` flags (DAQP documentation, "parameters")
-ACTIVE, LOWER = 1, 2
+ACTIVE, LOWER = kernels.ACTIVE, kernels.LOWER
+_NO_FLAGS = np.zeros(0, dtype=np.int32)
 #: a bound beyond this is infinite for DAQP
 _INF = 1e30
 #: multipliers below this fraction of the largest one do not enter the next warm start
@@ -50,22 +51,6 @@ class DenseSolution:
     solve_time_s: float
 
 
-_THREADPOOLS = None
-
-
-def one_blas_thread():
-    """Context limiting BLAS to one thread: the condensed path's products are small (40 x 100 x 40
-    for N = 10), and a threaded OpenBLAS spends more time waking threads than multiplying (measured
-    on 2 cores: a 160 x 440 Gram product 3.3 ms CPU with 2 threads, 0.42 ms with 1). Entering it costs
-    ~11 µs (threadpoolctl finds the libraries once)."""
-    global _THREADPOOLS
-    if _THREADPOOLS is None:
-        from threadpoolctl import ThreadpoolController
-
-        _THREADPOOLS = ThreadpoolController()
-    return _THREADPOOLS.limit(limits=1, user_api="blas")
-
-
 class DAQPBackend:
     """One UAV's DAQP solver with its settings (stateless between calls: the controller keeps the warm start).
 
@@ -76,8 +61,6 @@ class DAQPBackend:
     """
 
     condensed = True
-    #: context the controller condenses and solves in (see :func:`one_blas_thread`)
-    dense_context = staticmethod(one_blas_thread)
 
     def __init__(self, settings=None):
         self._kw = {"iter_limit": int(getattr(settings, "daqp_iter_limit", 1000))}
@@ -100,65 +83,38 @@ class DAQPBackend:
         t0 = time.perf_counter()
         if finite is None:
             finite = np.isfinite(lo) | np.isfinite(hi)
-        keep = finite if rows is None else rows
-        if cols is None:
-            cols = np.ones(H.shape[0], dtype=bool)
+        full = rows is None
+        keep = finite.copy() if full else np.array(rows, dtype=np.bool_)
+        cols = np.ones(H.shape[0], dtype=np.bool_) if cols is None else np.array(cols, dtype=np.bool_)
         iters = 0
         for k in range(_MAX_SCREEN_ROUNDS + 1):
-            if k == _MAX_SCREEN_ROUNDS:
-                keep, cols = finite, np.ones(H.shape[0], dtype=bool)  # last resort: everything
-            z, flag, it, lam, n = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
+            if k == _MAX_SCREEN_ROUNDS:  # last resort: everything
+                full, keep, cols = True, finite.copy(), np.ones(H.shape[0], dtype=np.bool_)
+            z, flag, it, lam = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
             iters += it
-            if flag not in (1, 2) or keep is finite:
+            if flag not in (1, 2) or full:
                 break
-            r = C @ z
-            bad = finite & ~keep & ((r > hi + _PRIMAL_TOL) | (r < lo - _PRIMAL_TOL))
-            if not bad.any():
+            if not kernels.add_violated_rows(keep, cols, C, z, lo, hi, finite, _PRIMAL_TOL):
                 break
-            keep = keep | bad
-            cols = cols | np.any(C[bad] != 0.0, axis=0)
         status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        return DenseSolution(z=z, active=self._flags(lam, cols, keep, n), status=status, iterations=iters,
+        active = kernels.active_flags(np.asarray(lam, dtype=np.float64), cols, keep, int(cols.sum()), _LAM_THRESHOLD)
+        return DenseSolution(z=z, active=active, status=status, iterations=iters,
                              solve_time_s=time.perf_counter() - t0)
 
     def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
-        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0)."""
-        # integer takes: 4-5x faster than np.ix_ on boolean masks for these 40-100 x 80 matrices
-        ci, ki = np.flatnonzero(cols), np.flatnonzero(keep)
-        A = C.take(ki, axis=0).take(ci, axis=1)
-        Hr = H.take(ci, axis=0).take(ci, axis=1)
-        bu = np.concatenate([z_hi.take(ci), hi.take(ki)])
-        bl = np.concatenate([z_lo.take(ci), lo.take(ki)])
-        np.minimum(bu, _INF, out=bu)
-        np.maximum(bl, -_INF, out=bl)
-        fr = f.take(ci)
-        if warm_active is None:
-            sense = np.zeros(bu.size, dtype=np.int32)
-        else:
-            sense = np.concatenate([warm_active[0].take(ci), warm_active[1].take(ki)])
+        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0): ``(z, flag, iterations, λ)``."""
+        warm = warm_active is not None
+        wb, wr = warm_active if warm else (_NO_FLAGS, _NO_FLAGS)
+        Hr, fr, A, bu, bl, sense, ci, _ = kernels.reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, wb, wr,
+                                                                  warm, _INF)
         x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, sense, **self._kw)
         iters = int(info["iterations"])
-        if flag in _RETRY_COLD and warm_active is not None:
+        if flag in _RETRY_COLD and warm:
             x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
-        z = np.zeros(H.shape[0])
-        z[ci] = x
-        return z, int(flag), iters, info["lam"], ci.size
-
-    @staticmethod
-    def _flags(lam, cols, keep, n):
-        """Active-set flags (bounds (nz,), rows (R,)) from DAQP's multipliers (the first ``n`` on the
-        variables ``cols``, the rest on the rows ``keep``), thresholded."""
-        # a multiplier that is zero to rounding marks no active constraint for the next start
-        lam = np.asarray(lam)
-        mag = np.abs(lam)
-        on = mag > _LAM_THRESHOLD * max(1.0, float(mag.max(initial=0.0)))
-        flags = on.astype(np.int32) * (ACTIVE + LOWER * (lam < 0.0))
-        bounds = np.full(cols.size, ACTIVE | LOWER, dtype=np.int32)  # a slack left out sits at its bound s = 0
-        bounds[cols] = flags[:n]
-        rows = np.zeros(keep.size, dtype=np.int32)
-        rows[keep] = flags[n:]
-        return bounds, rows
+        z = np.empty(H.shape[0])
+        kernels.scatter(z, np.asarray(x, dtype=np.float64), ci)
+        return z, int(flag), iters, info["lam"]
 
 
 def make_backend(P=None, A=None, settings=None) -> DAQPBackend:
