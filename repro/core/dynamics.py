@@ -8,7 +8,8 @@ Every function broadcasts over leading axes: ``x`` has shape ``(..., 9)`` and ``
 and the leading shapes broadcast as in numpy. The NMPC linearises all agents and stages in one
 call, so nothing here loops over samples.
 
-This module is numerical core: it imports only numpy and :mod:`repro.errors`.
+This module is numerical core: it imports only numpy, :mod:`repro.errors` and its compiled integrators
+(:mod:`repro.core.dynamics_kernel`, the same expressions in the same order).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from repro.core import dynamics_kernel
 from repro.errors import ConfigError, ShapeError
 
 __all__ = [
@@ -275,7 +277,10 @@ def euler_step(x, u, h: float, params: QuadrotorParams) -> np.ndarray:
     ndarray, shape (..., 9)
     """
     x, u = _check_xu(x, u, "dynamics.euler_step")
-    return x + h * f(x, u, params)
+    xs, us, lead = _samples(x, u)
+    out = np.empty_like(xs)
+    dynamics_kernel.euler_steps_into(out, xs, us, float(h), *kernel_constants(params))
+    return out.reshape(lead + (NX,))
 
 
 def euler_jacobians(x, u, h: float, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -322,13 +327,23 @@ def rk4_step(x, u, h: float, params: QuadrotorParams, substeps: int = 5) -> np.n
     x, u = _check_xu(x, u, "dynamics.rk4_step")
     if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
         raise ConfigError(f"dynamics.rk4_step: substeps expected an integer >= 1, got {substeps!r}")
-    dt = h / substeps
+    xs, us, lead = _samples(x, u)
+    out = np.empty_like(xs)
+    # y += (dt/6)(k1 + 2 k2 + 2 k3 + k4), dt = h / substeps, per sample (compiled: repro.core.dynamics_kernel)
+    dynamics_kernel.rk4_steps_into(out, xs, us, float(h), int(substeps), *kernel_constants(params))
+    return out.reshape(lead + (NX,))
+
+
+def _samples(x: np.ndarray, u: np.ndarray):
+    """``x``, ``u`` broadcast to (n, 9), (n, 4) C-contiguous float arrays, and their leading shape."""
     lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    y = np.broadcast_to(x, lead + (NX,)).copy()
-    for _ in range(substeps):  # a handful of sub-steps; the samples stay vectorised
-        k1 = f(y, u, params)
-        k2 = f(y + 0.5 * dt * k1, u, params)
-        k3 = f(y + 0.5 * dt * k2, u, params)
-        k4 = f(y + dt * k3, u, params)
-        y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return y
+    xs = np.ascontiguousarray(np.broadcast_to(x, lead + (NX,)), dtype=float).reshape(-1, NX)
+    us = np.ascontiguousarray(np.broadcast_to(u, lead + (NU,)), dtype=float).reshape(-1, NU)
+    return xs, us, lead
+
+
+def kernel_constants(params: QuadrotorParams) -> tuple:
+    """The model constants ``(drag (3,), g, k_φ, k_θ, τ_φ, τ_θ)`` in the order of :mod:`repro.core.dynamics_kernel`'s
+    kernels."""
+    return (params.drag_array, float(params.g), float(params.k_phi), float(params.k_theta), float(params.tau_phi),
+            float(params.tau_theta))

@@ -169,28 +169,3 @@ def linearise_into(vals, q, lo, hi, template, lo0, hi0, q_slack, idx_a, idx_b, o
         for k in range(q_slack.size):
             q[b, s0 + k] = q_slack[k]
 
-
-@njit(cache=True)
-def euler_steps_into(out, x, u, h, drag, g, k_phi, k_theta, tau_phi, tau_theta):  # pragma: no cover (compiled)
-    """Forward-Euler steps ``out[b] = x[b] + h f(x[b], u[b])`` of eq. (1)-(2) for a batch: x, out (B, 9), u (B, 4).
-
-    The expressions and their order are those of :func:`repro.core.dynamics.f` (bit-identical results):
-    ``v̇ = R e3 T - D_a v - g e3``, ``φ̇ = (k_φ φ_ref - φ) / τ_φ`` (θ alike), ``ψ̇ = ψ_rate``.
-    """
-    for b in range(x.shape[0]):
-        phi, theta, psi = x[b, 6], x[b, 7], x[b, 8]
-        cf, sf = math.cos(phi), math.sin(phi)
-        ct, st = math.cos(theta), math.sin(theta)
-        cp, sp = math.cos(psi), math.sin(psi)
-        T = u[b, 0]
-        d0 = cp * st * cf + sp * sf
-        d1 = sp * st * cf - cp * sf
-        d2 = ct * cf
-        for i in range(3):
-            out[b, i] = x[b, i] + h * x[b, 3 + i]
-        out[b, 3] = x[b, 3] + h * (d0 * T - drag[0] * x[b, 3])
-        out[b, 4] = x[b, 4] + h * (d1 * T - drag[1] * x[b, 4])
-        out[b, 5] = x[b, 5] + h * ((d2 * T - drag[2] * x[b, 5]) - g)
-        out[b, 6] = x[b, 6] + h * ((k_phi * u[b, 1] - x[b, 6]) / tau_phi)
-        out[b, 7] = x[b, 7] + h * ((k_theta * u[b, 2] - x[b, 7]) / tau_theta)
-        out[b, 8] = x[b, 8] + h * u[b, 3]

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import ellipsoid, linearise_kernel, sqp
+from repro.core import dynamics, dynamics_kernel, ellipsoid, sqp
 from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
 from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
@@ -132,7 +132,7 @@ class RTIController:
         l_idx = np.arange(self.N + 1)
         self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
-        self._drag = params.drag_array
+        self._model = dynamics.kernel_constants(params)
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
         self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
@@ -174,10 +174,8 @@ class RTIController:
 
     def _euler(self, out, x, u) -> None:
         """``out = x + h f(x, u)`` for (B, 9) / (B, 4) arrays (:func:`repro.core.dynamics.euler_step`, compiled)."""
-        p = self.params
-        linearise_kernel.euler_steps_into(out, np.ascontiguousarray(x), np.ascontiguousarray(u), float(self.h),
-                                          self._drag, float(p.g), float(p.k_phi), float(p.k_theta),
-                                          float(p.tau_phi), float(p.tau_theta))
+        dynamics_kernel.euler_steps_into(out, np.ascontiguousarray(x), np.ascontiguousarray(u), float(self.h),
+                                         *self._model)
 
     def collision_check(self, p_bar: np.ndarray, others_pred: np.ndarray, used: np.ndarray) -> np.ndarray:
         """Stages to constrain (docs/model.md#collision-check): (B, J, N+1) bool.

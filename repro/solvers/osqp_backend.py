@@ -28,12 +28,14 @@ _SETTINGS = ("eps_abs", "eps_rel", "max_iter", "polishing", "warm_starting", "ch
 _BOOL_SETTINGS = ("polishing", "warm_starting", "check_dualgap")
 
 
+#: the calls of OSQP's extension solver object the hot path uses (osqp >= 1.0); without them the wrapper's
+_EXT_CALLS = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+#: OSQP's status values mapped once (an enum look-up per solve is measurable at this rate)
+_BY_VALUE = {int(s.value): _FROM_OSQP.get(s.name, QPStatus.FAILED) for s in osqp.SolverStatus}
+
+
 def _status(info) -> QPStatus:
-    try:
-        name = osqp.SolverStatus(info.status_val).name
-    except ValueError:
-        return QPStatus.FAILED
-    return _FROM_OSQP.get(name, QPStatus.FAILED)
+    return _BY_VALUE.get(int(info.status_val), QPStatus.FAILED)
 
 
 class OSQPBackend:
@@ -57,6 +59,8 @@ class OSQPBackend:
             kw[name] = bool(kw[name])
         self._setup_args = (sp.triu(P, format="csc"), A, kw)
         self._ready = False
+        self._ext = None  # OSQP's extension solver, once set up (see solve)
+        self._inf = float(osqp.constant("OSQP_INFTY"))
         fallback = getattr(settings, "fallback", "none")
         self._fallback = fallback == "clarabel"
         if self._fallback:
@@ -86,15 +90,30 @@ class OSQPBackend:
         """Update the numbers (pattern unchanged), warm-start and solve."""
         if not self._ready:
             self._setup(q, lo, hi, Ax)
+            ext = getattr(self._prob, "_solver", None)
+            self._ext = ext if all(hasattr(ext, a) for a in _EXT_CALLS) else None
+        elif self._ext is not None:
+            # The extension's own calls, with the clipping to ±OSQP_INFTY the wrapper's update does:
+            # the same data reach the same C code, while the wrapper's per-call bookkeeping (its
+            # derivative cache, constant look-ups, an info namespace per solve) was measured at
+            # ~25 % of a step on the letters run. Fresh copies, as below.
+            self._ext.update_data_vec(q=np.array(q), l=np.maximum(lo, -self._inf), u=np.minimum(hi, self._inf))
+            self._ext.update_data_mat(P_x=None, P_i=None, A_x=np.array(Ax), A_i=None)
         else:
             # Fresh copies: with views into the caller's 2-D arrays, OSQP 1.1.3's update was seen to
             # read wrong data (QPs reported infeasible that solve from a fresh setup).
             self._prob.update(q=np.array(q), l=np.array(lo), u=np.array(hi), Ax=np.array(Ax))
         if warm_x is not None:
             self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
-        res = self._prob.solve(raise_error=False)  # a non-converged solve is data: the fallback takes it
-        status = _status(res.info)
-        seconds = float(res.info.solve_time) + float(res.info.update_time)
+        if self._ext is not None:
+            self._ext.solve()
+            info, sol = self._ext.info, self._ext.solution
+        else:
+            res = self._prob.solve(raise_error=False)  # a non-converged solve is data: the fallback takes it
+            info, sol = res.info, res
+        status = _status(info)
+        seconds = float(info.solve_time) + float(info.update_time)
+        iterations = int(info.iter)
         if status is not QPStatus.SOLVED and self._fallback:
             from repro.solvers.clarabel_backend import solve_qp
 
@@ -102,9 +121,9 @@ class OSQPBackend:
             A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=A.shape)
             x, y, fb_status, _, fb_seconds = solve_qp(P, q, A, lo, hi, cache=self._fallback_cache)
             if fb_status.usable:
-                return QPSolution(x=x, y=y, status=fb_status, iterations=int(res.info.iter),
+                return QPSolution(x=x, y=y, status=fb_status, iterations=iterations,
                                   solve_time_s=seconds + fb_seconds, fallback=True)
-        return QPSolution(x=np.array(res.x), y=np.array(res.y), status=status, iterations=int(res.info.iter),
+        return QPSolution(x=np.array(sol.x), y=np.array(sol.y), status=status, iterations=iterations,
                           solve_time_s=seconds)
 
 

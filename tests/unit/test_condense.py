@@ -198,3 +198,24 @@ def test_clarabel_fallback_without_clarabel_is_a_one_line_config_error(monkeypat
     lay = QPLayout(N, M, J, WEIGHTS)
     with pytest.raises(ConfigError, match='solver.fallback = "clarabel" needs the clarabel package'):
         make_backend(lay.P, lay.pattern(), SolverConfig(fallback="clarabel"))
+
+
+def test_osqp_extension_calls_solve_what_the_wrapper_solves():
+    """The backend's direct calls into OSQP's extension give, step after step, the solutions the
+    wrapper's public update/solve give (the same data reach the same C code: identical to the bit)."""
+    from repro.solvers import osqp_backend
+
+    layout = QPLayout(N, M, J, WEIGHTS)
+    settings = SolverConfig()
+    fast = osqp_backend.OSQPBackend(layout.P, layout.pattern(), settings)
+    public = osqp_backend.OSQPBackend(layout.P, layout.pattern(), settings)
+    for seed in range(4):
+        vals, q, lo, hi = sampled_qp(layout, seed)
+        Ax = vals[:, layout.csc_perm]
+        a = fast.solve(q[0], lo[0], hi[0], Ax[0])
+        b = public.solve(q[0], lo[0], hi[0], Ax[0])
+        public._ext = None  # after the set-up, every update and solve through the wrapper's public calls
+        assert fast._ext is not None
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.y, b.y)
+        assert (a.status, a.iterations) == (b.status, b.iterations)

@@ -23,7 +23,7 @@ ROOT = Path(repro.__file__).resolve().parent
 #: the closed loop, files, motion-capture replay, plotting (drawing from data handed in), experiments and paper
 #: checks, flying real vehicles, benchmarks, and the command line on top
 LAYERS = ("errors", "core", "solvers", "sim", "io", "replays", "plotting", "experiments", "fly", "benchmarks", "cli")
-#: numba compiles the core's hot loops (repro.core.linearise_kernel, repro.core.condense_kernel): pure numerics,
+#: numba compiles the core's hot loops (repro.core.*_kernel modules): pure numerics,
 #: no I/O, kernels kept in Python source
 THIRD_PARTY_IN_CORE = {"numpy", "scipy", "numba"}
 #: deferred imports that run up a layer or leave the core's third-party set, each with its reason; any other fails
