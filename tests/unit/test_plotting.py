@@ -300,6 +300,26 @@ def test_cli_all_reuses_a_finished_run_from_the_manifest(tiny, tmp_path, capsys)
     assert written == {"fig_safe_distance.pdf", "fig_safe_distance.png"}
 
 
+def test_cli_all_draws_figures_on_worker_processes_in_manifest_order(tiny, tmp_path, capsys):
+    """With --jobs 2 the figures are drawn by two worker processes; the table lists them in the
+    manifest's order (not the order they finish in) and every file is written."""
+    s, res, _ = tiny
+    save_run(tmp_path / "results" / "tiny", res, s)
+    sets = ", ".join(f'"{k}={v}"' for k, v in TINY.items())
+    config = (CONFIGS / "hexagon_short.toml").as_posix()
+    (tmp_path / "m.toml").write_text(
+        f'[[runs]]\nname = "tiny"\nconfig = "{config}"\nset = [{sets}]\n\n'
+        '[[figures]]\nstem = "fig_z_formation"\nkind = "formation_error"\nruns = ["tiny"]\n\n'
+        '[[figures]]\nstem = "fig_a_safe"\nkind = "safe_distance"\nruns = ["tiny"]\n')
+    code = main(["figures", "--all", "--manifest", str(tmp_path / "m.toml"), "--out", str(tmp_path / "figs"),
+                 "--results", str(tmp_path / "results"), "--no-progress", "--jobs", "2"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert text.index("fig_z_formation ") < text.index("fig_a_safe ")
+    written = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert written == {f"{stem}.{ext}" for stem in ("fig_z_formation", "fig_a_safe") for ext in ("pdf", "png")}
+
+
 def test_report_is_written_through_the_claims_module(tmp_path):
     # no saved runs under results_root: the run-based claims are reported as not evaluated, the rest are
     path = write_report(tmp_path / "REPORT.md", {}, config_root=CONFIGS, results_root=tmp_path / "no_runs",
