@@ -64,7 +64,7 @@ class CondensedLayout:
         if (stage[rows] < 1).any():
             raise RuntimeError("CondensedLayout: a constraint row without state entries")  # programming error
         self.rows = rows[np.argsort(stage[rows], kind="stable")]
-        self.row_stage = stage[self.rows]
+        self.row_stage = np.ascontiguousarray(stage[self.rows], dtype=np.int64)
         R = self.rows.size
         counts = np.bincount(self.row_stage, minlength=N + 1)
         if np.any(counts[1:] != counts[1]):
@@ -92,6 +92,10 @@ class CondensedLayout:
         # which slack variable each row involves (one per row): (R, nz) incidence for the row screening
         self.slack_of_row = np.zeros((R, self.nz), dtype=bool)
         self.slack_of_row[self.s_rows, self.s_cols] = True
+        self.row_slack = np.full(R, -1, dtype=np.int64)  # the one slack variable of each row
+        self.row_slack[self.s_rows] = self.s_cols
+        if (self.row_slack < 0).any():
+            raise RuntimeError("CondensedLayout: a constraint row without its slack")  # programming error
         # the state coefficients of a row are all at one stage: its row of G is gathered per stage
         self.dyn_A = layout.blocks["dyn_A"]
         self.dyn_B = layout.blocks["dyn_B"]
@@ -151,7 +155,8 @@ class CondensedQP:
     """A batch of dense QPs ``min ½zᵀHz + fᵀz, z_lo <= z <= z_hi, lo <= C z <= hi`` and the state map.
 
     Shapes: H (B, nz, nz), f (B, nz), z_lo/z_hi (B, nz), C (B, R, nz), lo/hi (B, R),
-    a (B, N+1, 9) and G (B, N+1, 9, 4N): the states ``x = a + G u``.
+    a (B, N+1, 9) and G (B, N+1, 9, 4N): the states ``x = a + G u``. A row with no finite bound
+    constrains nothing, and its input coefficients in C are 0.
     """
 
     H: np.ndarray
@@ -224,7 +229,8 @@ def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: fl
         have_active = np.ones(K, np.bool_)
     condense_kernel.screen_into(ws["keep"], ws["cols"], ws["finite"], qp.C, qp.lo, qp.hi,
                                 np.ascontiguousarray(z_guess, float), float(margin), np.ascontiguousarray(active_rows, np.int32),
-                                np.ascontiguousarray(have_active, np.bool_), cl.s_rows, cl.s_cols, NU * cl.layout.N)
+                                np.ascontiguousarray(have_active, np.bool_), cl.row_stage, cl.row_slack,
+                                NU * cl.layout.N)
     return ws["keep"], ws["cols"]
 
 

@@ -31,6 +31,8 @@ def condense_into(H, f, z_lo, z_hi, C, clo, chi, a, G, members, vals, q, lo, hi,
     ``clo``/``chi`` (R,), ``a`` (N+1, 9), ``G`` (N+1, 9, 4N). ``row_offsets`` holds the starts of the
     sparse QP's row blocks init, dyn, inputs, slack and the columns n_x, s0 of its inputs and slacks.
     ``pu_extra`` (4N, 4N) is the input Hessian's off-diagonal part (zeros when the cost has none).
+    Rows without a finite bound (unused obstacle or neighbour slots, unflagged stages) constrain
+    nothing: their input coefficients are left 0 (only their slack coefficient is written).
     """
     K = members.size
     N1 = a.shape[1]
@@ -150,46 +152,52 @@ def condense_into(H, f, z_lo, z_hi, C, clo, chi, a, G, members, vals, q, lo, hi,
             sh = 0.0
             for i in range(NX):
                 sh += coef[r, i] * a[k, st, i]
+            clo[k, r] = lo[b, rows[r]] - sh
+            chi[k, r] = hi[b, rows[r]] - sh
             crow = C[k, r]
             crow[:] = 0.0
+            if not (np.isfinite(clo[k, r]) or np.isfinite(chi[k, r])):
+                continue  # a row without a bound (unused slot, unflagged stage) constrains nothing: left 0
             for i in range(NX):
                 ci = coef[r, i]
                 if ci != 0.0:
                     g = G[k, st, i]
                     for col in range(NU * st):
                         crow[col] += ci * g[col]
-            clo[k, r] = lo[b, rows[r]] - sh
-            chi[k, r] = hi[b, rows[r]] - sh
         for e in range(s_entries.size):
             C[k, s_rows[e], s_cols[e]] = vals[b, s_entries[e]]
 
 
 @njit(cache=True)
-def screen_into(keep, cols, finite_out, C, clo, chi, z_guess, margin, prev_rows, have_prev, s_rows, s_cols,
+def screen_into(keep, cols, finite_out, C, clo, chi, z_guess, margin, prev_rows, have_prev, row_stage, row_slack,
                 nu):  # pragma: no cover (compiled)
     """Rows worth handing to an active-set solver (:func:`repro.core.condense.screen`), for K condensed QPs.
 
     ``finite_out`` (K, R) bool: the row has a finite bound. ``keep`` (K, R) bool: a finite bound within
-    ``margin`` of the row's value at ``z_guess`` (K, nz), or flagged in ``prev_rows`` (K, R) where ``have_prev`` (K,) is set. ``cols`` (K, nz) bool: the
-    inputs and the slacks of kept rows (``s_rows``/``s_cols``: the slack each row involves).
+    ``margin`` of the row's value at ``z_guess`` (K, nz), or flagged in ``prev_rows`` (K, R) where
+    ``have_prev`` (K,) is set. ``cols`` (K, nz) bool: the inputs and the slacks of kept rows. A row of
+    stage l involves only the inputs before it (the first 4 l columns) and its slack ``row_slack`` (R,):
+    its value is summed over those alone.
     """
     K, R = clo.shape
-    nz = z_guess.shape[1]
     for k in range(K):
+        for c in range(z_guess.shape[1]):
+            cols[k, c] = c < nu
         for r in range(R):
             lo_, hi_ = clo[k, r], chi[k, r]
             finite = np.isfinite(lo_) or np.isfinite(hi_)
             finite_out[k, r] = finite
-            g = 0.0
-            for c in range(nz):
+            if not finite:
+                keep[k, r] = False
+                continue
+            sc = row_slack[r]
+            g = C[k, r, sc] * z_guess[k, sc]
+            for c in range(NU * row_stage[r]):
                 g += C[k, r, c] * z_guess[k, c]
-            keep[k, r] = finite and ((g - lo_ < margin) or (hi_ - g < margin)
-                                     or (have_prev[k] and prev_rows[k, r] != 0))
-        for c in range(nz):
-            cols[k, c] = c < nu
-        for e in range(s_rows.size):
-            if keep[k, s_rows[e]]:
-                cols[k, s_cols[e]] = True
+            kept = (g - lo_ < margin) or (hi_ - g < margin) or (have_prev[k] and prev_rows[k, r] != 0)
+            keep[k, r] = kept
+            if kept:
+                cols[k, sc] = True
 
 
 @njit(cache=True)

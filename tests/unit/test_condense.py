@@ -14,7 +14,7 @@ import pytest
 import scipy.sparse as sp
 
 from repro.core.condense import CondensedLayout, condense, expand, screen
-from repro.core.qp import NS, QPLayout, linearise_coo
+from repro.core.qp import NS, NU, QPLayout, linearise_coo
 from repro.core.status import QPStatus
 from repro.io.config import SolverConfig, load_scenario
 from repro.sim.simulate import simulate
@@ -56,8 +56,9 @@ def clarabel_qp(P, q, A, lo, hi, tol=1e-10):
 
 
 def test_condensing_is_a_change_of_variables(layout):
-    """At sampled z, the expanded w satisfies the sparse equality rows, the condensed rows equal the
-    sparse rows, and the two costs differ by one constant: rounding-level agreement (1e-9 relative)."""
+    """At sampled z, the expanded w satisfies the sparse equality rows, the condensed rows with a bound
+    equal the sparse rows (a row with none constrains nothing and is left 0), and the two costs differ
+    by one constant: rounding-level agreement (1e-9 relative)."""
     cl = CondensedLayout(layout)
     vals, q, lo, hi = sampled_qp(layout, 1)
     cqp = condense(cl, vals, q, lo, hi)
@@ -66,6 +67,8 @@ def test_condensing_is_a_change_of_variables(layout):
     eq_rows = np.r_[rb["init"], rb["dyn"]]
     w0 = expand(cl, cqp, np.zeros((1, cl.nz)))[0]  # the affine part a of x = a + G u
     fin = np.isfinite(lo[0, cl.rows])
+    bounded = fin | np.isfinite(hi[0, cl.rows])
+    assert not bounded.all()  # the case has unused slots
     np.testing.assert_allclose(cqp.lo[0][fin], (lo[0, cl.rows] - A[cl.rows] @ w0)[fin], atol=1e-12)
     rng = np.random.default_rng(2)
     consts = []
@@ -73,7 +76,9 @@ def test_condensing_is_a_change_of_variables(layout):
         z = rng.normal(0.0, 1.0, cl.nz)
         w = expand(cl, cqp, z[None])[0]
         np.testing.assert_allclose(A[eq_rows] @ w, lo[0, eq_rows], atol=1e-9)
-        np.testing.assert_allclose(cqp.C[0] @ z, A[cl.rows] @ w - A[cl.rows] @ w0, atol=1e-9)
+        np.testing.assert_allclose((cqp.C[0] @ z)[bounded], (A[cl.rows] @ w - A[cl.rows] @ w0)[bounded], atol=1e-9)
+        nu = NU * layout.N
+        assert not cqp.C[0][~bounded, :nu].any()
         sparse_cost = 0.5 * w @ (layout.pdiag * w) + q[0] @ w
         dense_cost = 0.5 * z @ cqp.H[0] @ z + cqp.f[0] @ z
         consts.append(sparse_cost - dense_cost)

@@ -25,6 +25,16 @@ RTOL = 1e-12
 FIELDS = ("H", "f", "z_lo", "z_hi", "C", "lo", "hi", "a", "G")
 
 
+def _unbounded_rows_zeroed(want: dict) -> dict:
+    """The oracle's arrays with what the kernel leaves out: the input coefficients of rows with no
+    finite bound (they constrain nothing, so the kernel does not compute them) set to 0."""
+    free = ~(np.isfinite(want["lo"]) | np.isfinite(want["hi"]))
+    C = want["C"].copy()
+    nu = C.shape[-1] // 2
+    C[..., :nu][free] = 0.0
+    return {**want, "C": C}
+
+
 def _close(got, want, what):
     finite = np.isfinite(want)
     np.testing.assert_array_equal(np.isfinite(got), finite, err_msg=what)
@@ -43,7 +53,8 @@ def test_condensing_matches_the_numpy_formulation(rate):
         data, x_lin, u_lin = random_batch(rng, 4)
         vals, q, lo, hi = qp.linearise_coo(layout, data, x_lin, u_lin, PARAMS, H)
         want = condense_numpy(cl, vals, q, lo, hi)
-        want = {f: getattr(want, f).copy() for f in FIELDS}
+        want = _unbounded_rows_zeroed({f: getattr(want, f).copy() for f in FIELDS})
+        assert (~(np.isfinite(want["lo"]) | np.isfinite(want["hi"]))).any()  # the case is exercised
         got = condense(cl, vals, q, lo, hi)
         for f in FIELDS:
             _close(getattr(got, f), want[f], f"{f}, seed {seed}")
