@@ -62,11 +62,14 @@ def _stage_cost(x, u, x_ref, u_ref, q, qu):
 
 
 def run_single(solver: SolverConfig | None = None, nmpc: NMPCConfig | None = None, backend_factory=None,
-               params=None) -> dict:
-    """Closed loop of the *single* case; per-step wall time of the whole controller step."""
+               params=None, *, warmup: int | None = None, steps: int | None = None) -> dict:
+    """Closed loop of the *single* case; per-step wall time of the whole controller step.
+
+    ``warmup`` and ``steps`` (unmeasured and measured steps) default to the case's 30 and 200.
+    """
     from repro.solvers import make_backend
 
-    c = SINGLE
+    c = SINGLE | {k: v for k, v in (("warmup", warmup), ("steps", steps)) if v is not None}
     solver = solver or SolverConfig()
     nmpc = nmpc or single_nmpc()
     params = params or dynamics.QuadrotorParams()
@@ -158,6 +161,46 @@ def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
         except (OSError, ValueError, KeyError, IndexError, subprocess.SubprocessError) as exc:
             return {"note": f"yardstick probe {script} failed ({type(exc).__name__}): ratios to it skipped"}
     return {"median_ms": float(res["median_ms"]), "p95_ms": float(res["p95_ms"]), "script": str(PROBE)}
+
+
+#: a fresh interpreter's first use of the compiled kernels: one single-case step per backend and one plant step
+_FIRST_USE = """
+import sys, time
+t0 = time.perf_counter()
+from repro.benchmarks import nmpc
+from repro.core import dynamics
+for backend in ("daqp", "osqp"):
+    nmpc.run_single(solver=nmpc.with_backend(None, backend), warmup=0, steps=1)
+dynamics.rk4_step(dynamics.np.zeros(9), dynamics.np.array([9.81, 0.0, 0.0, 0.0]), 0.05, dynamics.QuadrotorParams())
+sys.stdout.write(repr(time.perf_counter() - t0))
+"""
+
+
+def kernel_compile_time(timeout_s: float = 600.0) -> dict:
+    """Seconds a fresh process needs for its first controller steps: ``compile_s`` with an empty numba
+    cache (what a machine pays once: the kernels are compiled and written to the cache) and
+    ``cached_s`` with that cache (what every later process pays: the kernels are loaded).
+
+    Each is measured in a separate interpreter given its own cache directory (``NUMBA_CACHE_DIR``), so
+    neither touches the package's cache; both include the imports. The benchmark's timed steps come
+    after warm-up steps in an already warm process, so neither is part of its medians.
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = os.environ | {"NUMBA_CACHE_DIR": cache}
+        for key in ("compile_s", "cached_s"):
+            try:
+                done = subprocess.run([sys.executable, "-c", _FIRST_USE], env=env, capture_output=True, text=True,
+                                      timeout=timeout_s, check=True)
+                out[key] = float(done.stdout.strip())
+            except (OSError, ValueError, subprocess.SubprocessError) as exc:
+                return {"note": f"kernel compile time not measured ({type(exc).__name__})"}
+    return out
 
 
 def with_backend(solver: SolverConfig | None, backend: str) -> SolverConfig:

@@ -94,8 +94,17 @@ def _nmpc_section(nm: dict) -> list[str]:
                             [[t["what"], t["by"], t["goal"], _met(t["met"])] for t in nm["targets"]])]
         if any(not t["met"] for t in nm["targets"]):
             lines += ["", "Missed targets: see the profiles below for where the time goes (linearisation, "
-                      "condensing and the controller's preparation are numpy on small arrays; their Python "
-                      "overhead, not the QP solve, dominates the condensed path)."]
+                      "condensing and the active-set glue are compiled kernels; what remains is the "
+                      "controller step's Python around them and DAQP's set-up, which factorises the dense "
+                      "Hessian at every call)."]
+    comp = nm.get("kernel_compile", {})
+    if "compile_s" in comp:
+        lines += ["", f"Compiled kernels (numba, cached on disk): a fresh process's first controller steps take "
+                  f"{comp['compile_s']:.1f} s with an empty cache (the kernels are compiled, once per machine) "
+                  f"and {comp['cached_s']:.1f} s with the cache (they are loaded), imports included; both "
+                  "fall in warm-up, outside the timed medians."]
+    elif comp.get("note"):
+        lines += ["", f"Note: {comp['note']}."]
     lines.append("")
     return lines
 

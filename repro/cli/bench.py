@@ -49,7 +49,7 @@ def nmpc_benchmark(quick: bool = False) -> dict:
     single_nmpc = bench.single_nmpc()
     daqp = bench.with_backend(None, "daqp")
     sqp = dataclasses.replace(SolverConfig(), mode="sqp")
-    out = {"probe": bench.run_probe(), "single": {}, "hexagon": {}}
+    out = {"probe": bench.run_probe(), "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
     out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
     out["single"]["per_uav_daqp"] = bench.run_single(solver=daqp, nmpc=single_nmpc)
     out["single"]["full_sqp"] = bench.run_single(solver=sqp, nmpc=single_nmpc)

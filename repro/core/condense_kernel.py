@@ -21,7 +21,7 @@ from numba import njit
 NX, NU = 9, 4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def condense_into(H, f, z_lo, z_hi, C, clo, chi, a, G, members, vals, q, lo, hi, ad_rows, ad_cols, e_dyn_a,
                   bd_rows, bd_cols, e_dyn_b, row_offsets, px, pu, ps, pu_extra, rows, row_stage, x_entries,
                   x_target, s_entries, s_rows, s_cols):  # pragma: no cover (compiled)
@@ -168,7 +168,7 @@ def condense_into(H, f, z_lo, z_hi, C, clo, chi, a, G, members, vals, q, lo, hi,
             C[k, s_rows[e], s_cols[e]] = vals[b, s_entries[e]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def screen_into(keep, cols, finite_out, C, clo, chi, z_guess, margin, prev_rows, have_prev, row_stage, row_slack,
                 nu):  # pragma: no cover (compiled)
     """Rows worth handing to an active-set solver (:func:`repro.core.condense.screen`), for K condensed QPs.
@@ -200,7 +200,7 @@ def screen_into(keep, cols, finite_out, C, clo, chi, z_guess, margin, prev_rows,
                 cols[k, sc] = True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def expand_into(w, a, G, z, n_x, s0):  # pragma: no cover (compiled)
     """Sparse decision vectors ``w`` (K, n_var) = [x = a + G u | u | s] of condensed solutions ``z`` (K, nz)."""
     K, N1, _, nu = G.shape

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def _f_into(xdot, x, u, drag, g, k_phi, k_theta, tau_phi, tau_theta):  # pragma: no cover (compiled)
     """``xdot = f(x, u)`` of eq. (1) for one sample (9,) / (4,), in :func:`repro.core.dynamics.f`'s order."""
     cf, sf = math.cos(x[6]), math.sin(x[6])
@@ -34,7 +34,7 @@ def _f_into(xdot, x, u, drag, g, k_phi, k_theta, tau_phi, tau_theta):  # pragma:
     xdot[8] = u[3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def euler_steps_into(out, x, u, h, drag, g, k_phi, k_theta, tau_phi, tau_theta):  # pragma: no cover (compiled)
     """Forward-Euler steps ``out[b] = x[b] + h f(x[b], u[b])`` (eq. 2) for x, out (B, 9), u (B, 4)."""
     xdot = np.empty(9)
@@ -44,7 +44,7 @@ def euler_steps_into(out, x, u, h, drag, g, k_phi, k_theta, tau_phi, tau_theta):
             out[b, i] = x[b, i] + h * xdot[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_steps_into(out, x, u, h, substeps, drag, g, k_phi, k_theta, tau_phi, tau_theta):  # pragma: no cover
     """``substeps`` classical RK4 steps of length ``h / substeps`` with u held, for x, out (B, 9), u (B, 4):
     ``y += (dt/6) (k1 + 2 k2 + 2 k3 + k4)`` with the stages of :func:`repro.core.dynamics.rk4_step`."""

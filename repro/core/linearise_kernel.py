@@ -42,7 +42,7 @@ def offsets_of(layout) -> np.ndarray:
     return np.array(starts + [layout.n_x, layout.s0], dtype=np.int64)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover (compiled)
     """``a · b`` of two 3-vectors, summed as ``(a0 b0 + a2 b2) + a1 b1``.
 
@@ -53,7 +53,7 @@ def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover (compiled)
     return (a0 * b0 + a2 * b2) + a1 * b1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def linearise_into(vals, q, lo, hi, template, lo0, hi0, q_slack, idx_a, idx_b, offsets, x0, x_lin, u_lin,
                    x_ref, u_ref, p_min, p_max, v_limit, obstacles, obstacle_used, neighbours, rec_active,
                    theta_tilde, q_diag, qu_diag, rate_lin, h, g):  # pragma: no cover (compiled)

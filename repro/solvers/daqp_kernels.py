@@ -18,7 +18,7 @@ from numba import njit
 ACTIVE, LOWER = 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_bounds, warm_rows, warm, inf):  # pragma: no cover
     """DAQP's data for the variables ``cols`` (nz,) and rows ``keep`` (R,) of a condensed QP.
 
@@ -55,7 +55,7 @@ def reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_bounds, warm_r
     return Hr, fr, A, bu, bl, sense, ci, ki
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_violated_rows(keep, cols, C, z, lo, hi, finite, tol):  # pragma: no cover (compiled)
     """Add to ``keep`` the finite rows left out that ``z`` violates by more than ``tol``, and to ``cols``
     the variables they involve (in place). Returns how many rows were added."""
@@ -76,7 +76,7 @@ def add_violated_rows(keep, cols, C, z, lo, hi, finite, tol):  # pragma: no cove
     return added
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def active_flags(lam, cols, keep, n, threshold):  # pragma: no cover (compiled)
     """Active-set flags (bounds (nz,), rows (R,)) int32 from DAQP's multipliers ``lam`` (the first ``n`` on
     the variables ``cols``, the rest on the rows ``keep``): ``ACTIVE`` (+ ``LOWER`` for a negative
@@ -102,7 +102,7 @@ def active_flags(lam, cols, keep, n, threshold):  # pragma: no cover (compiled)
     return bounds, rows
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scatter(z, x, ci):  # pragma: no cover (compiled)
     """``z[ci] = x``, every other entry 0 (the variables left out are at 0)."""
     z[:] = 0.0
