@@ -18,12 +18,14 @@ __all__ = ["PROFILE_CATEGORIES", "profile_single", "ipopt_profile"]
 class _Timed:
     """Proxy timing chosen methods of an object (benchmark instrumentation only)."""
 
-    def __init__(self, inner, categories: dict[str, str], sink):
+    def __init__(self, inner, categories: dict, sink):
         self._inner, self._categories, self._sink = inner, categories, sink
 
     def __getattr__(self, name):
         attr = getattr(self._inner, name)
         cat = self._categories.get(name)
+        if isinstance(cat, dict):  # time the methods of that attribute's object in turn
+            return _Timed(attr, cat, self._sink)
         if cat is None or not callable(attr):
             return attr
 
@@ -73,9 +75,11 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
     def backend_factory(P, A, settings):
         b = make_backend(P, A, settings)
         if hasattr(b, "_prob"):  # OSQP: update/warm_start vs solve are separate calls
+            # (the backend calls the wrapper's extension solver object ``_solver`` directly once set up)
+            ext = {"update_data_vec": "osqp_update", "update_data_mat": "osqp_update", "solve": "osqp_solve"}
             b._prob = _Timed(b._prob, {"update": "osqp_update", "warm_start": "osqp_update",
                                        "update_settings": "osqp_update", "solve": "osqp_solve",
-                                       "setup": "osqp_setup"}, sink)
+                                       "setup": "osqp_setup", "_solver": ext}, sink)
         if getattr(b, "dense_fallback", None) is not None:
             b.dense_fallback = _Timed(b.dense_fallback, {"solve_dense": "backend_total"}, sink)
         return _Timed(b, {"solve": "backend_total", "solve_dense": "backend_total"}, sink)
