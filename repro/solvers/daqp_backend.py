@@ -90,19 +90,21 @@ class DAQPBackend:
         for k in range(_MAX_SCREEN_ROUNDS + 1):
             if k == _MAX_SCREEN_ROUNDS:  # last resort: everything
                 full, keep, cols = True, finite.copy(), np.ones(H.shape[0], dtype=np.bool_)
-            z, flag, it, lam = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
+            x, flag, it, lam, ci = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
             iters += it
-            if flag not in (1, 2) or full:
-                break
-            if not kernels.add_violated_rows(keep, cols, C, z, lo, hi, finite, _PRIMAL_TOL):
+            check = flag in (1, 2) and not full
+            # the flags are those of the rows and variables of this solve (taken before rows are added)
+            z, added, *active = kernels.after_solve(x, lam, ci, keep, cols, C, lo, hi, finite, _PRIMAL_TOL,
+                                                    _LAM_THRESHOLD, check)
+            if not added:
                 break
         status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        active = kernels.active_flags(np.asarray(lam, dtype=np.float64), cols, keep, int(cols.sum()), _LAM_THRESHOLD)
-        return DenseSolution(z=z, active=active, status=status, iterations=iters,
+        return DenseSolution(z=z, active=tuple(active), status=status, iterations=iters,
                              solve_time_s=time.perf_counter() - t0)
 
     def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
-        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0): ``(z, flag, iterations, λ)``."""
+        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0):
+        ``(x, flag, iterations, λ, ci)``, x and λ on the variables ``ci`` and the kept rows."""
         warm = warm_active is not None
         wb, wr = warm_active if warm else (_NO_FLAGS, _NO_FLAGS)
         Hr, fr, A, bu, bl, sense, ci, _ = kernels.reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, wb, wr,
@@ -112,9 +114,7 @@ class DAQPBackend:
         if flag in _RETRY_COLD and warm:
             x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
-        z = np.empty(H.shape[0])
-        kernels.scatter(z, np.asarray(x, dtype=np.float64), ci)
-        return z, int(flag), iters, info["lam"]
+        return np.asarray(x, dtype=np.float64), int(flag), iters, np.asarray(info["lam"], dtype=np.float64), ci
 
 
 def make_backend(P=None, A=None, settings=None) -> DAQPBackend:

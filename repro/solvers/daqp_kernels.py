@@ -56,55 +56,50 @@ def reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_bounds, warm_r
 
 
 @njit(cache=True, error_model="numpy")
-def add_violated_rows(keep, cols, C, z, lo, hi, finite, tol):  # pragma: no cover (compiled)
-    """Add to ``keep`` the finite rows left out that ``z`` violates by more than ``tol``, and to ``cols``
-    the variables they involve (in place). Returns how many rows were added."""
+def after_solve(x, lam, ci, keep, cols, C, lo, hi, finite, tol, threshold, check):  # pragma: no cover (compiled)
+    """What follows a DAQP call on the reduced problem of ``ci`` (n,) variables and the rows ``keep``.
+
+    Returns ``z`` (nz,): ``x`` (n,) at the variables ``ci``, 0 elsewhere (the variables left out);
+    ``added``: if ``check``, the finite rows left out that ``z`` violates by more than ``tol`` are
+    added to ``keep`` and the variables they involve to ``cols`` (in place), and counted; and the
+    active-set flags ``(bounds (nz,), rows (R,))`` int32 from the multipliers ``lam`` (the first n on
+    the variables, the rest on the kept rows, in order): ``ACTIVE`` (+ ``LOWER`` for a negative one)
+    where |λ| exceeds ``threshold`` times max(1, max |λ|). A variable left out (a slack no kept row
+    involves) sits at its bound s = 0: flagged active at its lower bound.
+    """
     R, nz = C.shape
-    added = 0
-    for r in range(R):
-        if keep[r] or not finite[r]:
-            continue
-        g = 0.0
-        for c in range(nz):
-            g += C[r, c] * z[c]
-        if g > hi[r] + tol or g < lo[r] - tol:
-            keep[r] = True
-            added += 1
-            for c in range(nz):
-                if C[r, c] != 0.0:
-                    cols[c] = True
-    return added
-
-
-@njit(cache=True, error_model="numpy")
-def active_flags(lam, cols, keep, n, threshold):  # pragma: no cover (compiled)
-    """Active-set flags (bounds (nz,), rows (R,)) int32 from DAQP's multipliers ``lam`` (the first ``n`` on
-    the variables ``cols``, the rest on the rows ``keep``): ``ACTIVE`` (+ ``LOWER`` for a negative
-    multiplier) where |λ| exceeds ``threshold`` times max(1, max |λ|). A variable left out (a slack no
-    kept row involves) sits at its bound s = 0: flagged active at its lower bound."""
+    z = np.zeros(nz)
+    for i in range(ci.size):
+        z[ci[i]] = x[i]
     big = 1.0
     for i in range(lam.size):
         big = max(big, abs(lam[i]))
     cut = threshold * big
-    bounds = np.full(cols.size, ACTIVE | LOWER, dtype=np.int32)
-    rows = np.zeros(keep.size, dtype=np.int32)
+    bounds = np.full(nz, ACTIVE | LOWER, dtype=np.int32)
+    rows = np.zeros(R, dtype=np.int32)
     k = 0
-    for c in range(cols.size):
+    for c in range(nz):
         if cols[c]:
             v = lam[k]
             bounds[c] = (ACTIVE + (LOWER if v < 0.0 else 0)) if abs(v) > cut else 0
             k += 1
-    for r in range(keep.size):
+    for r in range(R):
         if keep[r]:
             v = lam[k]
             rows[r] = (ACTIVE + (LOWER if v < 0.0 else 0)) if abs(v) > cut else 0
             k += 1
-    return bounds, rows
-
-
-@njit(cache=True, error_model="numpy")
-def scatter(z, x, ci):  # pragma: no cover (compiled)
-    """``z[ci] = x``, every other entry 0 (the variables left out are at 0)."""
-    z[:] = 0.0
-    for i in range(ci.size):
-        z[ci[i]] = x[i]
+    added = 0
+    if check:
+        for r in range(R):
+            if keep[r] or not finite[r]:
+                continue
+            g = 0.0
+            for c in range(nz):
+                g += C[r, c] * z[c]
+            if g > hi[r] + tol or g < lo[r] - tol:
+                keep[r] = True
+                added += 1
+                for c in range(nz):
+                    if C[r, c] != 0.0:
+                        cols[c] = True
+    return z, added, bounds, rows
