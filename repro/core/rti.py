@@ -383,16 +383,12 @@ class RTIController:
         guess[:, : u_guess.shape[1]] = u_guess[members]
         rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows, have)
         finite = finite_rows(cl, members.size)
-        z = np.zeros((members.size, cl.nz))
-        sols = []
-        for k, b in enumerate(members):
-            sol = solvers[k].solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k],
-                                         cqp.hi[k], warm_active=warm[k], rows=rows[k], cols=cols[k],
-                                         finite=finite[k])
+        # one call for all members (their solvers are alike: the controller's backends, or one fallback)
+        sols = solvers[0].solve_dense_batch(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, warm=warm,
+                                            rows=rows, cols=cols, finite=finite)
+        for b, sol in zip(members, sols, strict=True):
             self._active[b] = sol.active if sol.status.usable else None
-            z[k] = sol.z
-            sols.append(sol)
-        w = expand(cl, cqp, z)
+        w = expand(cl, cqp, np.stack([sol.z for sol in sols]))
         return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
                                solve_time_s=sol.solve_time_s))
                 for k, (b, sol) in enumerate(zip(members, sols, strict=True))]

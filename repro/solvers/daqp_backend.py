@@ -27,7 +27,6 @@ from repro.core.status import QPStatus
 from repro.solvers import daqp_kernels as kernels
 
 ACTIVE, LOWER = kernels.ACTIVE, kernels.LOWER
-_NO_FLAGS = np.zeros(0, dtype=np.int32)
 #: a bound beyond this is infinite for DAQP
 _INF = 1e30
 #: multipliers below this fraction of the largest one do not enter the next warm start
@@ -70,51 +69,91 @@ class DAQPBackend:
 
     def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, rows=None, cols=None,
                     finite=None) -> DenseSolution:
-        """Solve one condensed QP exactly.
+        """Solve one condensed QP exactly (:meth:`solve_dense_batch` of one QP).
 
         ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). ``rows`` (R,) and
         ``cols`` (nz,) bool (from :func:`repro.core.condense.screen`) name the rows and variables to hand
         to DAQP; every other finite row is checked at the solution and added if violated (then
         solved again). That is exact: a solution of a relaxation that satisfies the rows left out
         solves the full QP. Without ``rows`` every row with a finite bound is used. ``finite``
-        (R,) bool, if given, marks the rows with a finite bound (the controller has them for the
-        whole batch at once).
+        (R,) bool, if given, marks the rows with a finite bound.
+        """
+        one = (lambda a: None if a is None else np.asarray(a)[None])  # noqa: E731
+        (sol,) = self.solve_dense_batch(one(H), one(f), one(z_lo), one(z_hi), one(C), one(lo), one(hi),
+                                        warm=[warm_active], rows=one(rows), cols=one(cols), finite=one(finite))
+        return sol
+
+    def solve_dense_batch(self, H, f, z_lo, z_hi, C, lo, hi, warm, rows=None, cols=None,
+                          finite=None) -> list[DenseSolution]:
+        """Solve K condensed QPs exactly, one DAQP call each (the arrays of :class:`repro.core.condense.CondensedQP`,
+        K leading; ``warm`` a list of K previous active sets or None; ``rows`` (K, R), ``cols`` (K, nz),
+        ``finite`` (K, R) as in :meth:`solve_dense`).
+
+        The reduced problems of all K are gathered by one compiled call, and what follows the DAQP calls
+        (solutions, warm-start flags, the check of the rows left out) by another, so that the Python
+        per QP is the DAQP call itself. QPs whose solution violates a row left out are solved again with
+        it, at most ``_MAX_SCREEN_ROUNDS`` times, then with every finite row. ``solve_time_s`` of each is
+        the batch's wall time shared equally.
         """
         t0 = time.perf_counter()
+        K, nz = f.shape
+        R = lo.shape[1]
         if finite is None:
             finite = np.isfinite(lo) | np.isfinite(hi)
-        full = rows is None
-        keep = finite.copy() if full else np.array(rows, dtype=np.bool_)
-        cols = np.ones(H.shape[0], dtype=np.bool_) if cols is None else np.array(cols, dtype=np.bool_)
-        iters = 0
-        for k in range(_MAX_SCREEN_ROUNDS + 1):
-            if k == _MAX_SCREEN_ROUNDS:  # last resort: everything
-                full, keep, cols = True, finite.copy(), np.ones(H.shape[0], dtype=np.bool_)
-            x, flag, it, lam, ci = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
-            iters += it
-            check = flag in (1, 2) and not full
-            # the flags are those of the rows and variables of this solve (taken before rows are added)
-            z, added, *active = kernels.after_solve(x, lam, ci, keep, cols, C, lo, hi, finite, _PRIMAL_TOL,
-                                                    _LAM_THRESHOLD, check)
-            if not added:
+        keep = finite.copy() if rows is None else np.array(rows, dtype=np.bool_)
+        cols = np.ones((K, nz), dtype=np.bool_) if cols is None else np.array(cols, dtype=np.bool_)
+        full = np.full(K, rows is None)
+        has = np.array([a is not None for a in warm], dtype=np.bool_)
+        wb = np.zeros((K, nz), dtype=np.int32)
+        wr = np.zeros((K, R), dtype=np.int32)
+        for k in np.flatnonzero(has):
+            wb[k], wr[k] = warm[k]
+        z = np.zeros((K, nz))
+        bounds = np.zeros((K, nz), dtype=np.int32)
+        flags = np.zeros((K, R), dtype=np.int32)
+        exit_flag = np.zeros(K, dtype=np.int64)
+        iters = np.zeros(K, dtype=np.int64)
+        todo = np.arange(K, dtype=np.int64)
+        for rnd in range(_MAX_SCREEN_ROUNDS + 1):
+            if rnd == _MAX_SCREEN_ROUNDS:  # last resort: everything
+                keep[todo], cols[todo], full[todo] = finite[todo], True, True
+            Hb, Ab, fb, _, bub, blb, senseb, off = kernels.reduced_problems(todo, H, f, z_lo, z_hi, C, lo, hi, keep,
+                                                                            cols, wb, wr, has, _INF)
+            xs, lams = [], []
+            for j, k in enumerate(todo):
+                n, m = off[j + 1, 2] - off[j, 2], off[j + 1, 3] - off[j, 3] - (off[j + 1, 2] - off[j, 2])
+                Hr = Hb[off[j, 0] : off[j + 1, 0]].reshape(n, n)
+                A = Ab[off[j, 1] : off[j + 1, 1]].reshape(m, n)
+                vec = slice(off[j, 3], off[j + 1, 3])
+                x, exit_flag[k], it, lam = self._daqp(Hr, fb[off[j, 2] : off[j + 1, 2]], A, bub[vec], blb[vec],
+                                                      senseb[vec], bool(has[k]))
+                iters[k] += it
+                xs.append(x)
+                lams.append(lam)
+            check = ((exit_flag[todo] == 1) | (exit_flag[todo] == 2)) & ~full[todo]
+            added = kernels.after_solves(todo, _flat(xs), _flat(lams), off, keep, cols, C, lo, hi, finite, check,
+                                         _PRIMAL_TOL, _LAM_THRESHOLD, z, bounds, flags)
+            todo = todo[added > 0]
+            if not todo.size:
                 break
-        status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        return DenseSolution(z=z, active=tuple(active), status=status, iterations=iters,
-                             solve_time_s=time.perf_counter() - t0)
+        seconds = (time.perf_counter() - t0) / K
+        return [DenseSolution(z=z[k], active=(bounds[k], flags[k]),
+                              status=_FROM_DAQP.get(int(exit_flag[k]), QPStatus.FAILED), iterations=int(iters[k]),
+                              solve_time_s=seconds) for k in range(K)]
 
-    def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
-        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0):
-        ``(x, flag, iterations, λ, ci)``, x and λ on the variables ``ci`` and the kept rows."""
-        warm = warm_active is not None
-        wb, wr = warm_active if warm else (_NO_FLAGS, _NO_FLAGS)
-        Hr, fr, A, bu, bl, sense, ci, _ = kernels.reduced_problem(H, f, z_lo, z_hi, C, lo, hi, keep, cols, wb, wr,
-                                                                  warm, _INF)
+    def _daqp(self, Hr, fr, A, bu, bl, sense, warm: bool):
+        """One DAQP call (again cold if the warm working set was unusable): ``(x, exit flag, iterations, λ)``."""
         x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, sense, **self._kw)
         iters = int(info["iterations"])
         if flag in _RETRY_COLD and warm:
             x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
-        return np.asarray(x, dtype=np.float64), int(flag), iters, np.asarray(info["lam"], dtype=np.float64), ci
+        return x, int(flag), iters, info["lam"]
+
+
+def _flat(parts: list) -> np.ndarray:
+    """The float arrays ``parts`` end to end (an empty list gives an empty array)."""
+    return np.concatenate(parts).astype(np.float64, copy=False) if parts else np.zeros(0)
 
 
 def make_backend(P=None, A=None, settings=None) -> DAQPBackend:

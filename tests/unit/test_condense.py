@@ -117,6 +117,32 @@ def test_daqp_solves_the_sparse_qp(layout, seed):
     np.testing.assert_allclose(again.z, sol.z, atol=1e-9)
 
 
+def test_a_batch_of_qps_is_solved_as_each_alone(layout):
+    """solve_dense_batch over four QPs (screened far from their optimum, so rows are added back in
+    further rounds; two warm-started) gives each QP exactly what solving it alone gives: the same
+    DAQP calls on the same data, so identical to the bit."""
+    cl = CondensedLayout(layout)
+    parts = [sampled_qp(layout, 20 + k, scale=0.5) for k in range(4)]
+    vals, q, lo, hi = (np.concatenate([p[i] for p in parts]) for i in range(4))
+    cqp = condense(cl, vals, q, lo, hi)
+    rows, cols = (a.copy() for a in screen(cl, cqp, np.zeros((4, cl.nz)), 0.5))
+    backend = DAQPBackend(SolverConfig())
+    cold = [backend.solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k], cqp.hi[k],
+                                rows=rows[k], cols=cols[k]) for k in range(4)]
+    warm = [None, cold[1].active, None, cold[3].active]
+    batch = backend.solve_dense_batch(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, warm=warm,
+                                      rows=rows, cols=cols)
+    for k, got in enumerate(batch):
+        alone = backend.solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k], cqp.hi[k],
+                                    warm_active=warm[k], rows=rows[k], cols=cols[k])
+        assert got.status is alone.status is QPStatus.SOLVED
+        assert got.iterations == alone.iterations
+        np.testing.assert_array_equal(got.z, alone.z)
+        for a, b in zip(got.active, alone.active, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert any(c.iterations > 0 for c in cold)
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_slacks_are_zero_whenever_the_hard_qp_is_feasible(layout, seed):
     """Exact penalty: on sampled QPs (obstacle moved into the path by up to 0.4 m), if the hard QP
