@@ -20,7 +20,7 @@ def add_parser(sub):
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
-    p.add_argument("--figures", default="figures", help="directory for benchmark plots")
+    p.add_argument("--figures", default=None, help="directory for benchmark plots (none are drawn without it)")
     p.add_argument("--quick", action="store_true", help="fewer steps (smoke test of the benchmark itself)")
     p.set_defaults(func=run)
 
@@ -138,9 +138,10 @@ def run(args) -> int:
             ns = (7, 25) if args.quick else (7, 25, 50, 100)
             result["scale"] = scale.scale_benchmark(ns=ns, backend="daqp")
             result["scale_osqp"] = scale.scale_benchmark(ns=ns, backend="osqp")
-            from repro.plotting.bench import scale_figure
+            if args.figures:
+                from repro.plotting.bench import scale_figure
 
-            scale_figure(result["scale"], args.figures, target_ms=scale.TARGET_MS_PER_STEP)
+                scale_figure(result["scale"], args.figures, target_ms=scale.TARGET_MS_PER_STEP)
     if args.which in ("fly", "all"):
         from repro.benchmarks import fly_loop as bench_fly
 
