@@ -31,6 +31,10 @@ from repro.errors import ShapeError, SolverFailure
 #: rows farther than this from their bounds at the linearisation point are left out of the active-set
 #: solve (and checked at its solution) [m, m/s or 1, the rows' own units]
 SCREEN_MARGIN = 0.5
+#: members condensed and solved together: the dense arrays of a chunk (~0.25 MB per member with 230
+#: rows) stay in cache, where those of a whole 100-UAV swarm (~25 MB) are written to and read back
+#: from memory (measured at n = 100: NMPC 11.8 ms per step unchunked, 10.3 with 32, 10.7 with 16)
+CONDENSE_CHUNK = 32
 
 
 @dataclass
@@ -368,7 +372,11 @@ class RTIController:
         if members.size == 0:
             return []
         solvers = solvers if solvers is not None else [self.backends[b] for b in members]
-        return self._condense_and_solve(members, vals, q, lo, hi, u_guess, shift, solvers)
+        out = []
+        for i in range(0, members.size, CONDENSE_CHUNK):  # (chunks keep the dense arrays in cache)
+            out += self._condense_and_solve(members[i : i + CONDENSE_CHUNK], vals, q, lo, hi, u_guess, shift,
+                                            solvers[i : i + CONDENSE_CHUNK])
+        return out
 
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
