@@ -61,13 +61,32 @@ def _stage_cost(x, u, x_ref, u_ref, q, qu):
     return float(np.sum(dx * dx * q) + np.sum(du * du * qu))
 
 
+def warm_kernels() -> None:
+    """Compile or load every compiled kernel of the controller once in this process, before anything is
+    timed: a short closed loop of each backend, per UAV and batched (the condensed fallback of the OSQP
+    path is first used at its first unfinished QP, which may come after a case's warm-up steps)."""
+    global _WARM
+    if _WARM:
+        return
+    _WARM = True
+    for backend in ("daqp", "osqp"):
+        run_single(solver=with_backend(None, backend), warmup=0, steps=1)
+        run_hexagon(True, steps=2, overrides={"solver.backend": backend})
+
+
+_WARM = False
+
+
 def run_single(solver: SolverConfig | None = None, nmpc: NMPCConfig | None = None, backend_factory=None,
                params=None, *, warmup: int | None = None, steps: int | None = None) -> dict:
     """Closed loop of the *single* case; per-step wall time of the whole controller step.
 
-    ``warmup`` and ``steps`` (unmeasured and measured steps) default to the case's 30 and 200.
+    ``warmup`` and ``steps`` (unmeasured and measured steps) default to the case's 30 and 200. The
+    compiled kernels are warmed first (:func:`warm_kernels`).
     """
     from repro.solvers import make_backend
+
+    warm_kernels()
 
     c = SINGLE | {k: v for k, v in (("warmup", warmup), ("steps", steps)) if v is not None}
     solver = solver or SolverConfig()
@@ -210,9 +229,11 @@ def with_backend(solver: SolverConfig | None, backend: str) -> SolverConfig:
 
 def run_hexagon(batched: bool, config: str = "configs/scenarios/hexagon.toml", steps: int = 200,
                 overrides=None) -> dict:
-    """The hexagon scenario for ``steps`` steps; per-UAV step time = controller wall time / n."""
+    """The hexagon scenario for ``steps`` steps; per-UAV step time = controller wall time / n (after
+    :func:`warm_kernels`)."""
     from repro.solvers import make_backend
 
+    warm_kernels()
     s = load_scenario(config, overrides=overrides)
     res = simulate(s, make_backend, steps=steps, batched=batched)
     p = res.x[..., :3]

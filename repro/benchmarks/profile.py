@@ -105,6 +105,7 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
         return wrapper
 
     daqp_timed = SimpleNamespace(solve=timed(daqp_backend.daqp.solve, "daqp_solve"))
+    bench.warm_kernels()  # before the instrumentation: its closed loops are not part of the profile
     with bench.single_steps(quick), mock.patch.object(rti, "linearise_coo", timed(rti.linearise_coo, "linearise")), \
             mock.patch.object(rti, "condense", timed(rti.condense, "condense")), \
             mock.patch.object(rti, "expand", timed(rti.expand, "condense")), \
