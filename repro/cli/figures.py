@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
                    help="only these figure stems (or labels) and/or run names")
     p.add_argument("--force", action="store_true", help="re-simulate runs even when finished runs exist")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="simulate up to N runs at once (default: the number of cores)")
+                   help="simulate runs and draw figures on up to N processes (default: the number of cores)")
     p.add_argument("--no-anim", action="store_true", help="skip the animations")
     p.add_argument("--anim-frames", type=int, default=150, metavar="N",
                    help="frames per animation (default 150)")

@@ -1,5 +1,5 @@
-"""The figure pipeline behind ``make figures``: run the manifest's runs that are missing (in parallel), draw every
-figure from the saved runs, and write the paper-check report.
+"""The figure pipeline behind ``make figures``: run the manifest's runs that are missing, draw every figure from
+the saved runs (both on worker processes), and write the paper-check report.
 
 - :func:`draw_manifest`: every ``[[runs]]`` entry of the manifest (reusing finished runs of an unchanged config),
   then every ``[[figures]]`` entry drawn from the runs read back (:func:`repro.io.saved_run.load_case`: figures
@@ -12,6 +12,7 @@ and one ``(stem, paths, runs_text, seconds)`` row per figure. Progress lines go 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable
@@ -53,13 +54,15 @@ def _simulate_missing(manifest, names, results_root: Path, *, force: bool, jobs:
     from repro.io import results
     from repro.io.config import load_scenario
 
-    todo = []
+    todo, uav_steps = [], {}
     for name in sorted(names):
         spec = manifest.runs[name]
         s = load_scenario(spec.config, overrides=list(spec.overrides))
         if force or not results.is_complete(_run_dir(results_root, name), s):
             todo.append((name, spec))
-    jobs = min(len(todo), max(1, int(jobs or os.cpu_count() or 1)))
+            uav_steps[name] = s.n_agents * s.sim.duration / s.nmpc.h  # the estimate of its cost
+    jobs = _jobs(jobs, len(todo))
+    todo.sort(key=lambda item: -uav_steps[item[0]])  # the longest first: none starts last on a free core
     if jobs <= 1:
         return set()  # the sequential loop simulates them, with a per-step progress bar
     bar = None
@@ -152,25 +155,66 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
         else:
             how = f"{'reused' if reused else 'simulated':<10} {run_dir}  ({wall:.1f} s)"
         say(f"  {name:<15} {how}")
-    rows, status = [], 0
-    for f in figs:
-        if f.uses == "log":
-            runs_text = os.path.normpath(f.log)
-        else:
-            runs_text = ", ".join(f.runs) + (" (config)" if f.uses == "config" else "")
-        status |= _draw(rows, f.stem, f.kind, [loaded[r] for r in f.runs], out, {**opts, "figure": f},
-                        runs_text=runs_text, say=say)
-    if report:
-        if only:
-            say(f"report not written: --only draws a subset, the report needs every run ({report})")
-        else:
-            from repro.experiments.claims_report import write_report
+    tasks = [(f.stem, f.kind, [loaded[r] for r in f.runs], out, {**opts, "figure": f},
+              os.path.normpath(f.log) if f.uses == "log"
+              else ", ".join(f.runs) + (" (config)" if f.uses == "config" else "")) for f in figs]
+    rows, status, report_row = [], 0, None
+    with contextlib.ExitStack() as stack:
+        futures = _draw_in_pool(stack, tasks, _jobs(jobs, len(tasks)))
+        if futures is None:
+            for task in tasks:
+                status |= _draw(rows, *task[:5], runs_text=task[5], say=say)
+        if report:  # meanwhile, in this process
+            if only:
+                say(f"report not written: --only draws a subset, the report needs every run ({report})")
+            else:
+                from repro.experiments.claims_report import write_report
 
-            t1 = time.perf_counter()
-            path = write_report(report, loaded, config_root=manifest.path.parent,
-                                results_root=results_root, claims_path=claims_path)
-            rows.append(("report", [path], "claims C1-C20, errata", time.perf_counter() - t1))
+                t1 = time.perf_counter()
+                path = write_report(report, loaded, config_root=manifest.path.parent,
+                                    results_root=results_root, claims_path=claims_path)
+                report_row = ("report", [path], "claims C1-C20, errata", time.perf_counter() - t1)
+        for fut in futures or []:  # the workers' figures, in the manifest's order
+            fig_rows, fig_status, said = fut.result()
+            for line in said:
+                say(line)
+            rows += fig_rows
+            status |= fig_status
+    if report_row is not None:
+        rows.append(report_row)
     return status, rows
+
+
+def _jobs(jobs: int | None, n_tasks: int) -> int:
+    """Processes for ``n_tasks`` independent jobs: ``jobs``, else every CPU, at most one per job."""
+    return min(n_tasks, max(1, int(jobs or os.cpu_count() or 1)))
+
+
+def _draw_task(stem, kind, runs, out, opts, runs_text):
+    """Worker: draw one figure entry in a separate process; ``(rows, status, lines it would have printed)``."""
+    rows: list = []
+    said: list[str] = []
+    status = _draw(rows, stem, kind, runs, out, opts, runs_text=runs_text, say=said.append)
+    return rows, status, said
+
+
+def _draw_in_pool(stack: contextlib.ExitStack, tasks: list, jobs: int):
+    """Start drawing ``tasks`` on ``jobs`` worker processes (a pool entered on ``stack``); the futures in
+    task order, or None for one process.
+
+    The figures are independent, and drawing them was most of the pipeline's time once the runs were
+    simulated (measured: 38 s of a 56 s `make figures`, the two animations 19 s of it), so two cores
+    halve it. The slowest (animations, then the replay) start first; the caller writes the report
+    meanwhile.
+    """
+    if jobs <= 1:
+        return None
+    from repro.experiments.workers import guarded_pool
+
+    pool = stack.enter_context(guarded_pool(jobs))
+    order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "animation", tasks[i][1] != "hardware_replay"))
+    submitted = {i: pool.submit(_draw_task, *tasks[i]) for i in order}
+    return [submitted[i] for i in range(len(tasks))]
 
 
 def _draw(rows: list, stem: str, kind: str, runs: list[LoadedRun], out: Path, opts: dict, runs_text: str,
