@@ -228,7 +228,8 @@ def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: fl
     elif have_active is None:
         have_active = np.ones(K, np.bool_)
     condense_kernel.screen_into(ws["keep"], ws["cols"], ws["finite"], qp.C, qp.lo, qp.hi,
-                                np.ascontiguousarray(z_guess, float), float(margin), np.ascontiguousarray(active_rows, np.int32),
+                                np.ascontiguousarray(z_guess, float), float(margin),
+                                np.ascontiguousarray(active_rows, np.int32),
                                 np.ascontiguousarray(have_active, np.bool_), cl.row_stage, cl.row_slack,
                                 NU * cl.layout.N)
     return ws["keep"], ws["cols"]

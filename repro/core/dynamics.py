@@ -343,7 +343,7 @@ def _samples(x: np.ndarray, u: np.ndarray):
 
 
 def kernel_constants(params: QuadrotorParams) -> tuple:
-    """The model constants ``(drag (3,), g, k_φ, k_θ, τ_φ, τ_θ)`` in the order of :mod:`repro.core.dynamics_kernel`'s
-    kernels."""
+    """The model constants ``(drag (3,), g, k_φ, k_θ, τ_φ, τ_θ)`` in the order of the kernels of
+    :mod:`repro.core.dynamics_kernel`."""
     return (params.drag_array, float(params.g), float(params.k_phi), float(params.k_theta), float(params.tau_phi),
             float(params.tau_theta))

@@ -71,12 +71,13 @@ def after_solve(x, lam, ci, keep, cols, C, lo, hi, finite, tol, threshold, check
 @njit(cache=True, error_model="numpy")
 def reduced_problems(members, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_bounds, warm_rows, warm,
                      inf):  # pragma: no cover (compiled)
-    """DAQP's data for the variables ``cols[k]`` and rows ``keep[k]`` of the batch rows ``members`` (J,) of K condensed QPs, in flat buffers.
+    """DAQP's data for the variables ``cols[k]`` and rows ``keep[k]`` of the batch rows ``members`` (J,) of
+    K condensed QPs, in flat buffers (simple bounds first in ``bubuf``/``blbuf``, clipped to ±``inf``).
 
-    (simple bounds first in ``bubuf``/``blbuf``, clipped to ±``inf``). Member j's problem has ``n_j`` variables and ``m_j`` rows; ``offsets`` (J + 1, 4) int64 holds, for
-    each, where its data start in ``Hbuf`` (n_j²), ``Abuf`` (m_j n_j), the vectors ``fbuf``/``cibuf``
-    (n_j) and ``bubuf``/``blbuf``/``sensebuf`` (n_j + m_j); row J the totals. ``warm`` (K,) bool says
-    whose ``warm_bounds`` (K, nz) / ``warm_rows`` (K, R) flags start DAQP.
+    Member j's problem has ``n_j`` variables and ``m_j`` rows; ``offsets`` (J + 1, 4) int64 holds where
+    its data start in ``Hbuf`` (n_j²), ``Abuf`` (m_j n_j), the vectors ``fbuf``/``cibuf`` (n_j) and
+    ``bubuf``/``blbuf``/``sensebuf`` (n_j + m_j); row J the totals. ``warm`` (K,) bool says whose
+    ``warm_bounds`` (K, nz) / ``warm_rows`` (K, R) flags start DAQP.
     """
     J = members.size
     offsets = np.zeros((J + 1, 4), dtype=np.int64)
