@@ -20,7 +20,7 @@ def add_parser(sub):
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
-    p.add_argument("--figures", default="figures", help="directory for benchmark plots")
+    p.add_argument("--figures", default=None, help="directory for benchmark plots (none are drawn without it)")
     p.add_argument("--quick", action="store_true", help="fewer steps (smoke test of the benchmark itself)")
     p.set_defaults(func=run)
 
@@ -49,7 +49,7 @@ def nmpc_benchmark(quick: bool = False) -> dict:
     single_nmpc = bench.single_nmpc()
     daqp = bench.with_backend(None, "daqp")
     sqp = dataclasses.replace(SolverConfig(), mode="sqp")
-    out = {"probe": bench.run_probe(), "single": {}, "hexagon": {}}
+    out = {"probe": bench.run_probe(), "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
     out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
     out["single"]["per_uav_daqp"] = bench.run_single(solver=daqp, nmpc=single_nmpc)
     out["single"]["full_sqp"] = bench.run_single(solver=sqp, nmpc=single_nmpc)
@@ -138,9 +138,10 @@ def run(args) -> int:
             ns = (7, 25) if args.quick else (7, 25, 50, 100)
             result["scale"] = scale.scale_benchmark(ns=ns, backend="daqp")
             result["scale_osqp"] = scale.scale_benchmark(ns=ns, backend="osqp")
-            from repro.plotting.bench import scale_figure
+            if args.figures:
+                from repro.plotting.bench import scale_figure
 
-            scale_figure(result["scale"], args.figures, target_ms=scale.TARGET_MS_PER_STEP)
+                scale_figure(result["scale"], args.figures, target_ms=scale.TARGET_MS_PER_STEP)
     if args.which in ("fly", "all"):
         from repro.benchmarks import fly_loop as bench_fly
 

@@ -24,9 +24,9 @@ import daqp
 import numpy as np
 
 from repro.core.status import QPStatus
+from repro.solvers import daqp_kernels as kernels
 
-#: DAQP's ``sense`` flags (DAQP documentation, "parameters")
-ACTIVE, LOWER = 1, 2
+ACTIVE, LOWER = kernels.ACTIVE, kernels.LOWER
 #: a bound beyond this is infinite for DAQP
 _INF = 1e30
 #: multipliers below this fraction of the largest one do not enter the next warm start
@@ -50,22 +50,6 @@ class DenseSolution:
     solve_time_s: float
 
 
-_THREADPOOLS = None
-
-
-def one_blas_thread():
-    """Context limiting BLAS to one thread: the condensed path's products are small (40 x 100 x 40
-    for N = 10), and a threaded OpenBLAS spends more time waking threads than multiplying (measured
-    on 2 cores: a 160 x 440 Gram product 3.3 ms CPU with 2 threads, 0.42 ms with 1). Entering it costs
-    ~11 µs (threadpoolctl finds the libraries once)."""
-    global _THREADPOOLS
-    if _THREADPOOLS is None:
-        from threadpoolctl import ThreadpoolController
-
-        _THREADPOOLS = ThreadpoolController()
-    return _THREADPOOLS.limit(limits=1, user_api="blas")
-
-
 class DAQPBackend:
     """One UAV's DAQP solver with its settings (stateless between calls: the controller keeps the warm start).
 
@@ -76,8 +60,6 @@ class DAQPBackend:
     """
 
     condensed = True
-    #: context the controller condenses and solves in (see :func:`one_blas_thread`)
-    dense_context = staticmethod(one_blas_thread)
 
     def __init__(self, settings=None):
         self._kw = {"iter_limit": int(getattr(settings, "daqp_iter_limit", 1000))}
@@ -87,78 +69,91 @@ class DAQPBackend:
 
     def solve_dense(self, H, f, z_lo, z_hi, C, lo, hi, warm_active=None, rows=None, cols=None,
                     finite=None) -> DenseSolution:
-        """Solve one condensed QP exactly.
+        """Solve one condensed QP exactly (:meth:`solve_dense_batch` of one QP).
 
         ``warm_active`` is a previous :attr:`DenseSolution.active` (or None). ``rows`` (R,) and
         ``cols`` (nz,) bool (from :func:`repro.core.condense.screen`) name the rows and variables to hand
         to DAQP; every other finite row is checked at the solution and added if violated (then
         solved again). That is exact: a solution of a relaxation that satisfies the rows left out
         solves the full QP. Without ``rows`` every row with a finite bound is used. ``finite``
-        (R,) bool, if given, marks the rows with a finite bound (the controller has them for the
-        whole batch at once).
+        (R,) bool, if given, marks the rows with a finite bound.
+        """
+        one = (lambda a: None if a is None else np.asarray(a)[None])  # noqa: E731
+        (sol,) = self.solve_dense_batch(one(H), one(f), one(z_lo), one(z_hi), one(C), one(lo), one(hi),
+                                        warm=[warm_active], rows=one(rows), cols=one(cols), finite=one(finite))
+        return sol
+
+    def solve_dense_batch(self, H, f, z_lo, z_hi, C, lo, hi, warm, rows=None, cols=None,
+                          finite=None) -> list[DenseSolution]:
+        """Solve K condensed QPs exactly, one DAQP call each (the arrays of :class:`repro.core.condense.CondensedQP`,
+        K leading; ``warm`` a list of K previous active sets or None; ``rows`` (K, R), ``cols`` (K, nz),
+        ``finite`` (K, R) as in :meth:`solve_dense`).
+
+        The reduced problems of all K are gathered by one compiled call, and what follows the DAQP calls
+        (solutions, warm-start flags, the check of the rows left out) by another, so that the Python
+        per QP is the DAQP call itself. QPs whose solution violates a row left out are solved again with
+        it, at most ``_MAX_SCREEN_ROUNDS`` times, then with every finite row. ``solve_time_s`` of each is
+        the batch's wall time shared equally.
         """
         t0 = time.perf_counter()
+        K, nz = f.shape
+        R = lo.shape[1]
         if finite is None:
             finite = np.isfinite(lo) | np.isfinite(hi)
-        keep = finite if rows is None else rows
-        if cols is None:
-            cols = np.ones(H.shape[0], dtype=bool)
-        iters = 0
-        for k in range(_MAX_SCREEN_ROUNDS + 1):
-            if k == _MAX_SCREEN_ROUNDS:
-                keep, cols = finite, np.ones(H.shape[0], dtype=bool)  # last resort: everything
-            z, flag, it, lam, n = self._solve_rows(H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active)
-            iters += it
-            if flag not in (1, 2) or keep is finite:
+        keep = finite.copy() if rows is None else np.array(rows, dtype=np.bool_)
+        cols = np.ones((K, nz), dtype=np.bool_) if cols is None else np.array(cols, dtype=np.bool_)
+        full = np.full(K, rows is None)
+        has = np.array([a is not None for a in warm], dtype=np.bool_)
+        wb = np.zeros((K, nz), dtype=np.int32)
+        wr = np.zeros((K, R), dtype=np.int32)
+        for k in np.flatnonzero(has):
+            wb[k], wr[k] = warm[k]
+        z = np.zeros((K, nz))
+        bounds = np.zeros((K, nz), dtype=np.int32)
+        flags = np.zeros((K, R), dtype=np.int32)
+        exit_flag = np.zeros(K, dtype=np.int64)
+        iters = np.zeros(K, dtype=np.int64)
+        todo = np.arange(K, dtype=np.int64)
+        for rnd in range(_MAX_SCREEN_ROUNDS + 1):
+            if rnd == _MAX_SCREEN_ROUNDS:  # last resort: everything
+                keep[todo], cols[todo], full[todo] = finite[todo], True, True
+            Hb, Ab, fb, _, bub, blb, senseb, off = kernels.reduced_problems(todo, H, f, z_lo, z_hi, C, lo, hi, keep,
+                                                                            cols, wb, wr, has, _INF)
+            xs, lams = [], []
+            for j, k in enumerate(todo):
+                n, m = off[j + 1, 2] - off[j, 2], off[j + 1, 3] - off[j, 3] - (off[j + 1, 2] - off[j, 2])
+                Hr = Hb[off[j, 0] : off[j + 1, 0]].reshape(n, n)
+                A = Ab[off[j, 1] : off[j + 1, 1]].reshape(m, n)
+                vec = slice(off[j, 3], off[j + 1, 3])
+                x, exit_flag[k], it, lam = self._daqp(Hr, fb[off[j, 2] : off[j + 1, 2]], A, bub[vec], blb[vec],
+                                                      senseb[vec], bool(has[k]))
+                iters[k] += it
+                xs.append(x)
+                lams.append(lam)
+            check = ((exit_flag[todo] == 1) | (exit_flag[todo] == 2)) & ~full[todo]
+            added = kernels.after_solves(todo, _flat(xs), _flat(lams), off, keep, cols, C, lo, hi, finite, check,
+                                         _PRIMAL_TOL, _LAM_THRESHOLD, z, bounds, flags)
+            todo = todo[added > 0]
+            if not todo.size:
                 break
-            r = C @ z
-            bad = finite & ~keep & ((r > hi + _PRIMAL_TOL) | (r < lo - _PRIMAL_TOL))
-            if not bad.any():
-                break
-            keep = keep | bad
-            cols = cols | np.any(C[bad] != 0.0, axis=0)
-        status = _FROM_DAQP.get(int(flag), QPStatus.FAILED)
-        return DenseSolution(z=z, active=self._flags(lam, cols, keep, n), status=status, iterations=iters,
-                             solve_time_s=time.perf_counter() - t0)
+        seconds = (time.perf_counter() - t0) / K
+        return [DenseSolution(z=z[k], active=(bounds[k], flags[k]),
+                              status=_FROM_DAQP.get(int(exit_flag[k]), QPStatus.FAILED), iterations=int(iters[k]),
+                              solve_time_s=seconds) for k in range(K)]
 
-    def _solve_rows(self, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_active):
-        """DAQP on the rows ``keep`` and the variables ``cols`` (the others are 0)."""
-        # integer takes: 4-5x faster than np.ix_ on boolean masks for these 40-100 x 80 matrices
-        ci, ki = np.flatnonzero(cols), np.flatnonzero(keep)
-        A = C.take(ki, axis=0).take(ci, axis=1)
-        Hr = H.take(ci, axis=0).take(ci, axis=1)
-        bu = np.concatenate([z_hi.take(ci), hi.take(ki)])
-        bl = np.concatenate([z_lo.take(ci), lo.take(ki)])
-        np.minimum(bu, _INF, out=bu)
-        np.maximum(bl, -_INF, out=bl)
-        fr = f.take(ci)
-        if warm_active is None:
-            sense = np.zeros(bu.size, dtype=np.int32)
-        else:
-            sense = np.concatenate([warm_active[0].take(ci), warm_active[1].take(ki)])
+    def _daqp(self, Hr, fr, A, bu, bl, sense, warm: bool):
+        """One DAQP call (again cold if the warm working set was unusable): ``(x, exit flag, iterations, λ)``."""
         x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, sense, **self._kw)
         iters = int(info["iterations"])
-        if flag in _RETRY_COLD and warm_active is not None:
+        if flag in _RETRY_COLD and warm:
             x, _, flag, info = daqp.solve(Hr, fr, A, bu, bl, np.zeros(bu.size, dtype=np.int32), **self._kw)
             iters += int(info["iterations"])
-        z = np.zeros(H.shape[0])
-        z[ci] = x
-        return z, int(flag), iters, info["lam"], ci.size
+        return x, int(flag), iters, info["lam"]
 
-    @staticmethod
-    def _flags(lam, cols, keep, n):
-        """Active-set flags (bounds (nz,), rows (R,)) from DAQP's multipliers (the first ``n`` on the
-        variables ``cols``, the rest on the rows ``keep``), thresholded."""
-        # a multiplier that is zero to rounding marks no active constraint for the next start
-        lam = np.asarray(lam)
-        mag = np.abs(lam)
-        on = mag > _LAM_THRESHOLD * max(1.0, float(mag.max(initial=0.0)))
-        flags = on.astype(np.int32) * (ACTIVE + LOWER * (lam < 0.0))
-        bounds = np.full(cols.size, ACTIVE | LOWER, dtype=np.int32)  # a slack left out sits at its bound s = 0
-        bounds[cols] = flags[:n]
-        rows = np.zeros(keep.size, dtype=np.int32)
-        rows[keep] = flags[n:]
-        return bounds, rows
+
+def _flat(parts: list) -> np.ndarray:
+    """The float arrays ``parts`` end to end (an empty list gives an empty array)."""
+    return np.concatenate(parts).astype(np.float64, copy=False) if parts else np.zeros(0)
 
 
 def make_backend(P=None, A=None, settings=None) -> DAQPBackend:

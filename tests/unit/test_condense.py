@@ -14,7 +14,7 @@ import pytest
 import scipy.sparse as sp
 
 from repro.core.condense import CondensedLayout, condense, expand, screen
-from repro.core.qp import NS, QPLayout, linearise_coo
+from repro.core.qp import NS, NU, QPLayout, linearise_coo
 from repro.core.status import QPStatus
 from repro.io.config import SolverConfig, load_scenario
 from repro.sim.simulate import simulate
@@ -56,8 +56,9 @@ def clarabel_qp(P, q, A, lo, hi, tol=1e-10):
 
 
 def test_condensing_is_a_change_of_variables(layout):
-    """At sampled z, the expanded w satisfies the sparse equality rows, the condensed rows equal the
-    sparse rows, and the two costs differ by one constant: rounding-level agreement (1e-9 relative)."""
+    """At sampled z, the expanded w satisfies the sparse equality rows, the condensed rows with a bound
+    equal the sparse rows (a row with none constrains nothing and is left 0), and the two costs differ
+    by one constant: rounding-level agreement (1e-9 relative)."""
     cl = CondensedLayout(layout)
     vals, q, lo, hi = sampled_qp(layout, 1)
     cqp = condense(cl, vals, q, lo, hi)
@@ -66,6 +67,8 @@ def test_condensing_is_a_change_of_variables(layout):
     eq_rows = np.r_[rb["init"], rb["dyn"]]
     w0 = expand(cl, cqp, np.zeros((1, cl.nz)))[0]  # the affine part a of x = a + G u
     fin = np.isfinite(lo[0, cl.rows])
+    bounded = fin | np.isfinite(hi[0, cl.rows])
+    assert not bounded.all()  # the case has unused slots
     np.testing.assert_allclose(cqp.lo[0][fin], (lo[0, cl.rows] - A[cl.rows] @ w0)[fin], atol=1e-12)
     rng = np.random.default_rng(2)
     consts = []
@@ -73,7 +76,9 @@ def test_condensing_is_a_change_of_variables(layout):
         z = rng.normal(0.0, 1.0, cl.nz)
         w = expand(cl, cqp, z[None])[0]
         np.testing.assert_allclose(A[eq_rows] @ w, lo[0, eq_rows], atol=1e-9)
-        np.testing.assert_allclose(cqp.C[0] @ z, A[cl.rows] @ w - A[cl.rows] @ w0, atol=1e-9)
+        np.testing.assert_allclose((cqp.C[0] @ z)[bounded], (A[cl.rows] @ w - A[cl.rows] @ w0)[bounded], atol=1e-9)
+        nu = NU * layout.N
+        assert not cqp.C[0][~bounded, :nu].any()
         sparse_cost = 0.5 * w @ (layout.pdiag * w) + q[0] @ w
         dense_cost = 0.5 * z @ cqp.H[0] @ z + cqp.f[0] @ z
         consts.append(sparse_cost - dense_cost)
@@ -110,6 +115,32 @@ def test_daqp_solves_the_sparse_qp(layout, seed):
                                                     cqp.lo[0], cqp.hi[0], warm_active=sol.active)
     assert again.iterations <= 1
     np.testing.assert_allclose(again.z, sol.z, atol=1e-9)
+
+
+def test_a_batch_of_qps_is_solved_as_each_alone(layout):
+    """solve_dense_batch over four QPs (screened far from their optimum, so rows are added back in
+    further rounds; two warm-started) gives each QP exactly what solving it alone gives: the same
+    DAQP calls on the same data, so identical to the bit."""
+    cl = CondensedLayout(layout)
+    parts = [sampled_qp(layout, 20 + k, scale=0.5) for k in range(4)]
+    vals, q, lo, hi = (np.concatenate([p[i] for p in parts]) for i in range(4))
+    cqp = condense(cl, vals, q, lo, hi)
+    rows, cols = (a.copy() for a in screen(cl, cqp, np.zeros((4, cl.nz)), 0.5))
+    backend = DAQPBackend(SolverConfig())
+    cold = [backend.solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k], cqp.hi[k],
+                                rows=rows[k], cols=cols[k]) for k in range(4)]
+    warm = [None, cold[1].active, None, cold[3].active]
+    batch = backend.solve_dense_batch(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, warm=warm,
+                                      rows=rows, cols=cols)
+    for k, got in enumerate(batch):
+        alone = backend.solve_dense(cqp.H[k], cqp.f[k], cqp.z_lo[k], cqp.z_hi[k], cqp.C[k], cqp.lo[k], cqp.hi[k],
+                                    warm_active=warm[k], rows=rows[k], cols=cols[k])
+        assert got.status is alone.status is QPStatus.SOLVED
+        assert got.iterations == alone.iterations
+        np.testing.assert_array_equal(got.z, alone.z)
+        for a, b in zip(got.active, alone.active, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert any(c.iterations > 0 for c in cold)
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -198,3 +229,24 @@ def test_clarabel_fallback_without_clarabel_is_a_one_line_config_error(monkeypat
     lay = QPLayout(N, M, J, WEIGHTS)
     with pytest.raises(ConfigError, match='solver.fallback = "clarabel" needs the clarabel package'):
         make_backend(lay.P, lay.pattern(), SolverConfig(fallback="clarabel"))
+
+
+def test_osqp_extension_calls_solve_what_the_wrapper_solves():
+    """The backend's direct calls into OSQP's extension give, step after step, the solutions the
+    wrapper's public update/solve give (the same data reach the same C code: identical to the bit)."""
+    from repro.solvers import osqp_backend
+
+    layout = QPLayout(N, M, J, WEIGHTS)
+    settings = SolverConfig()
+    fast = osqp_backend.OSQPBackend(layout.P, layout.pattern(), settings)
+    public = osqp_backend.OSQPBackend(layout.P, layout.pattern(), settings)
+    for seed in range(4):
+        vals, q, lo, hi = sampled_qp(layout, seed)
+        Ax = vals[:, layout.csc_perm]
+        a = fast.solve(q[0], lo[0], hi[0], Ax[0])
+        b = public.solve(q[0], lo[0], hi[0], Ax[0])
+        public._ext = None  # after the set-up, every update and solve through the wrapper's public calls
+        assert fast._ext is not None
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.y, b.y)
+        assert (a.status, a.iterations) == (b.status, b.iterations)
