@@ -81,8 +81,8 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
                                        "update_settings": "osqp_update", "solve": "osqp_solve",
                                        "setup": "osqp_setup", "_solver": ext}, sink)
         if getattr(b, "dense_fallback", None) is not None:
-            b.dense_fallback = _Timed(b.dense_fallback, {"solve_dense_batch": "backend_total"}, sink)
-        return _Timed(b, {"solve": "backend_total", "solve_dense_batch": "backend_total"}, sink)
+            b.dense_fallback = _Timed(b.dense_fallback, {"solve_dense_arrays": "backend_total"}, sink)
+        return _Timed(b, {"solve": "backend_total", "solve_dense_arrays": "backend_total"}, sink)
 
     class TimedController(rti.RTIController):
         def step(self, inp):

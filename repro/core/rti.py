@@ -142,7 +142,12 @@ class RTIController:
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
-        self._active: list[np.ndarray | None] = [None] * batch  # condensed QP's active set (shifted next step)
+        # the condensed QP's active set of each member (bound and row flags; shifted next step), if it has one
+        cl = self.condensed_layout
+        if cl is not None:
+            self._act_bounds = np.zeros((batch, cl.nz), np.int32)
+            self._act_rows = np.zeros((batch, cl.n_rows), np.int32)
+            self._act_have = np.zeros(batch, np.bool_)
         # the QP's arrays, refilled every linearisation (fresh 0.1-1 MB arrays per step cost page faults)
         lay = self.layout
         self._qp_buffers = (np.empty((batch, lay.nnz)), np.empty((batch, lay.n_var)), np.empty((batch, lay.n_con)),
@@ -194,7 +199,8 @@ class RTIController:
             flagged = np.repeat(used[:, :, None], self.N + 1, axis=2)
             flagged[:, :, :2] = False
             return flagged
-        c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
+        d = (p_bar[:, None] - others_pred) / self.theta_tilde
+        c = np.sqrt(np.add.reduce(d * d, axis=-1))  # (B, J, N+1): np.linalg.norm's sums, without its dispatch
         flagged = (c < 1.0 + self.nmpc.check_margin) & used[:, :, None]
         # p̂[0] and p̂[1] = p[k] + h v[k] are fixed by the measured state: a constraint there cannot be
         # acted on (the QP leaves those rows unbounded), so the first *flagged* stage is sought from l = 2.
@@ -251,8 +257,8 @@ class RTIController:
         plan ``(x, u)`` that failed members fall back to.
         """
         B, lay = self.B, self.layout
-        x_sol, u_sol, s_sol = (a.copy() for a in lay.split(w_sol))
-        failed = np.array([not st.usable for st in status])
+        x_sol, u_sol, s_sol = lay.split(w_sol)  # views: w_sol is this step's own array
+        failed = np.array([not st.usable for st in status], dtype=np.bool_)
         if failed.any():
             if self.solver.on_failure == "raise":
                 b = int(np.argmax(failed))
@@ -265,11 +271,12 @@ class RTIController:
         self._x_plan, self._u_plan = x_sol, u_sol
         viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
         vmax = viol.max(axis=1)
-        fam = np.where(vmax > 0, np.argmax(viol, axis=1) % NS, -1)
-        u_apply = np.clip(u_sol[:, 0], *self._u_box)  # hard box, exactly
+        fam = viol.argmax(axis=1) % NS
+        fam[~(vmax > 0)] = -1
+        u_apply = np.minimum(np.maximum(u_sol[:, 0], self._u_box[0]), self._u_box[1])  # hard box, exactly
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
                           solve_time_s=solve_time_s, max_slack=np.maximum(vmax, 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
+                          n_reciprocal=rec_active.reshape(B, -1).sum(axis=1), failed=failed, fallback=fallback)
         return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
@@ -303,9 +310,8 @@ class RTIController:
                 if not sol.status.usable:
                     active[b] = False
                     continue
-                step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
                 w_qp[b] = sol.x
-                if step_size < self.solver.sqp_tol:
+                if n_iter > 1 and np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0])) < self.solver.sqp_tol:
                     active[b] = False
             if n_iter == 1:  # RTI: the QP's solution, as it is
                 w_sol = w_qp
@@ -381,25 +387,25 @@ class RTIController:
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
         cqp = condense(cl, vals, q, lo, hi, members)
-        warm = [self._active[b] for b in members]
+        have = self._act_have[members]
+        wb, wr = self._act_bounds[members], self._act_rows[members]
         if shift:  # the plan moved one stage: so does its active set
-            warm = [None if a is None else (a[0][cl.shift_vars], a[1][cl.shift_rows]) for a in warm]
-        have = np.array([a is not None for a in warm])
-        prev_rows = np.stack([a[1] if a is not None else np.zeros(cl.n_rows, np.int32) for a in warm]) \
-            if have.any() else None
+            wb, wr = wb[:, cl.shift_vars], wr[:, cl.shift_rows]
         guess = np.zeros((members.size, cl.nz))
         guess[:, : u_guess.shape[1]] = u_guess[members]
-        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows, have)
+        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, wr, have)
         finite = finite_rows(cl, members.size)
         # one call for all members (their solvers are alike: the controller's backends, or one fallback)
-        sols = solvers[0].solve_dense_batch(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, warm=warm,
+        res = solvers[0].solve_dense_arrays(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, wb, wr, have,
                                             rows=rows, cols=cols, finite=finite)
-        for b, sol in zip(members, sols, strict=True):
-            self._active[b] = sol.active if sol.status.usable else None
-        w = expand(cl, cqp, np.stack([sol.z for sol in sols]))
-        return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
-                               solve_time_s=sol.solve_time_s))
-                for k, (b, sol) in enumerate(zip(members, sols, strict=True))]
+        usable = np.array([st.usable for st in res.status], dtype=np.bool_)
+        self._act_have[members] = usable
+        self._act_bounds[members] = np.where(usable[:, None], res.bounds, 0)
+        self._act_rows[members] = np.where(usable[:, None], res.flags, 0)
+        w = expand(cl, cqp, res.z)
+        return [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
+                for k, (b, st, it) in enumerate(zip(members.tolist(), res.status, res.iterations.tolist(),
+                                                    strict=True))]
 
 
 def _members(data: QPData, members: np.ndarray) -> QPData:

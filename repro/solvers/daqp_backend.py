@@ -50,6 +50,19 @@ class DenseSolution:
     solve_time_s: float
 
 
+@dataclass
+class DenseBatch:
+    """K condensed QPs' solutions: ``z`` (K, nz), active-set flags ``bounds`` (K, nz) and ``flags`` (K, R)
+    int32, ``status`` (K QPStatus), ``iterations`` (K,) int64, ``solve_time_s`` each (the batch's share)."""
+
+    z: np.ndarray
+    bounds: np.ndarray
+    flags: np.ndarray
+    status: list
+    iterations: np.ndarray
+    solve_time_s: float
+
+
 class DAQPBackend:
     """One UAV's DAQP solver with its settings (stateless between calls: the controller keeps the warm start).
 
@@ -87,13 +100,29 @@ class DAQPBackend:
                           finite=None) -> list[DenseSolution]:
         """Solve K condensed QPs exactly, one DAQP call each (the arrays of :class:`repro.core.condense.CondensedQP`,
         K leading; ``warm`` a list of K previous active sets or None; ``rows`` (K, R), ``cols`` (K, nz),
-        ``finite`` (K, R) as in :meth:`solve_dense`).
+        ``finite`` (K, R) as in :meth:`solve_dense`): :meth:`solve_dense_arrays` with one
+        :class:`DenseSolution` per QP.
+        """
+        K, nz = f.shape
+        has = np.array([a is not None for a in warm], dtype=np.bool_)
+        wb = np.zeros((K, nz), dtype=np.int32)
+        wr = np.zeros((K, lo.shape[1]), dtype=np.int32)
+        for k in np.flatnonzero(has):
+            wb[k], wr[k] = warm[k]
+        b = self.solve_dense_arrays(H, f, z_lo, z_hi, C, lo, hi, wb, wr, has, rows=rows, cols=cols, finite=finite)
+        return [DenseSolution(z=b.z[k], active=(b.bounds[k], b.flags[k]), status=b.status[k],
+                              iterations=int(b.iterations[k]), solve_time_s=b.solve_time_s) for k in range(K)]
 
-        The reduced problems of all K are gathered by one compiled call, and what follows the DAQP calls
-        (solutions, warm-start flags, the check of the rows left out) by another, so that the Python
-        per QP is the DAQP call itself. QPs whose solution violates a row left out are solved again with
-        it, at most ``_MAX_SCREEN_ROUNDS`` times, then with every finite row. ``solve_time_s`` of each is
-        the batch's wall time shared equally.
+    def solve_dense_arrays(self, H, f, z_lo, z_hi, C, lo, hi, warm_bounds, warm_rows, have_warm, rows=None,
+                           cols=None, finite=None) -> DenseBatch:
+        """:meth:`solve_dense_batch` with the warm starts and the results as arrays (the controller's hot path).
+
+        ``warm_bounds`` (K, nz) and ``warm_rows`` (K, R) int32 are previous active-set flags, used where
+        ``have_warm`` (K,) bool is set. The reduced problems of all K are gathered by one compiled call,
+        and what follows the DAQP calls (solutions, warm-start flags, the check of the rows left out) by
+        another, so that the Python per QP is the DAQP call itself. QPs whose solution violates a row
+        left out are solved again with it, at most ``_MAX_SCREEN_ROUNDS`` times, then with every finite
+        row. ``solve_time_s`` is the batch's wall time shared equally.
         """
         t0 = time.perf_counter()
         K, nz = f.shape
@@ -102,12 +131,7 @@ class DAQPBackend:
             finite = np.isfinite(lo) | np.isfinite(hi)
         keep = finite.copy() if rows is None else np.array(rows, dtype=np.bool_)
         cols = np.ones((K, nz), dtype=np.bool_) if cols is None else np.array(cols, dtype=np.bool_)
-        full = np.full(K, rows is None)
-        has = np.array([a is not None for a in warm], dtype=np.bool_)
-        wb = np.zeros((K, nz), dtype=np.int32)
-        wr = np.zeros((K, R), dtype=np.int32)
-        for k in np.flatnonzero(has):
-            wb[k], wr[k] = warm[k]
+        full = np.ones(K, dtype=np.bool_) if rows is None else np.zeros(K, dtype=np.bool_)
         z = np.zeros((K, nz))
         bounds = np.zeros((K, nz), dtype=np.int32)
         flags = np.zeros((K, R), dtype=np.int32)
@@ -118,15 +142,16 @@ class DAQPBackend:
             if rnd == _MAX_SCREEN_ROUNDS:  # last resort: everything
                 keep[todo], cols[todo], full[todo] = finite[todo], True, True
             Hb, Ab, fb, _, bub, blb, senseb, off = kernels.reduced_problems(todo, H, f, z_lo, z_hi, C, lo, hi, keep,
-                                                                            cols, wb, wr, has, _INF)
+                                                                            cols, warm_bounds, warm_rows, have_warm,
+                                                                            _INF)
             xs, lams = [], []
-            for j, k in enumerate(todo):
-                n, m = off[j + 1, 2] - off[j, 2], off[j + 1, 3] - off[j, 3] - (off[j + 1, 2] - off[j, 2])
-                Hr = Hb[off[j, 0] : off[j + 1, 0]].reshape(n, n)
-                A = Ab[off[j, 1] : off[j + 1, 1]].reshape(m, n)
-                vec = slice(off[j, 3], off[j + 1, 3])
-                x, exit_flag[k], it, lam = self._daqp(Hr, fb[off[j, 2] : off[j + 1, 2]], A, bub[vec], blb[vec],
-                                                      senseb[vec], bool(has[k]))
+            o = off.tolist()  # (Python ints: numpy scalar arithmetic per slice is measurable at this rate)
+            for j, k in enumerate(todo.tolist()):
+                (h0, a0, v0, b0), (h1, a1, v1, b1) = o[j], o[j + 1]
+                n = v1 - v0
+                x, flag, it, lam = self._daqp(Hb[h0:h1].reshape(n, n), fb[v0:v1], Ab[a0:a1].reshape(b1 - b0 - n, n),
+                                              bub[b0:b1], blb[b0:b1], senseb[b0:b1], bool(have_warm[k]))
+                exit_flag[k] = flag
                 iters[k] += it
                 xs.append(x)
                 lams.append(lam)
@@ -136,10 +161,9 @@ class DAQPBackend:
             todo = todo[added > 0]
             if not todo.size:
                 break
-        seconds = (time.perf_counter() - t0) / K
-        return [DenseSolution(z=z[k], active=(bounds[k], flags[k]),
-                              status=_FROM_DAQP.get(int(exit_flag[k]), QPStatus.FAILED), iterations=int(iters[k]),
-                              solve_time_s=seconds) for k in range(K)]
+        status = [_FROM_DAQP.get(e, QPStatus.FAILED) for e in exit_flag.tolist()]
+        return DenseBatch(z=z, bounds=bounds, flags=flags, status=status, iterations=iters,
+                          solve_time_s=(time.perf_counter() - t0) / K)
 
     def _daqp(self, Hr, fr, A, bu, bl, sense, warm: bool):
         """One DAQP call (again cold if the warm working set was unusable): ``(x, exit flag, iterations, λ)``."""
