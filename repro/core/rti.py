@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import dynamics, dynamics_kernel, ellipsoid, sqp
+from repro.core import dynamics, dynamics_kernel, ellipsoid, prepare_kernel, sqp
 from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
-from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, _f, linearise_coo
 from repro.core.status import QPSolution, QPStatus
 from repro.errors import ShapeError, SolverFailure
 
@@ -138,7 +138,11 @@ class RTIController:
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
         self._model = dynamics.kernel_constants(params)
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
-        self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
+        self._steps = np.arange(self.N + 1) * self.h  # (N+1,) prediction times [s]
+        if nmpc.reciprocal_mode not in prepare_kernel.MODES:
+            raise ValueError(f"nmpc.reciprocal_mode: expected one of {sorted(prepare_kernel.MODES)}, "
+                             f"got {nmpc.reciprocal_mode!r}")
+        self._mode = prepare_kernel.MODES[nmpc.reciprocal_mode]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
@@ -225,28 +229,27 @@ class RTIController:
         rec_active : (B, J, N+1) bool  the constrained (neighbour, stage) pairs
         """
         self._check(inp)
-        B, N = self.B, self.N
+        B, N, J, M = self.B, self.N, self.layout.J, self.layout.M
+        have_plan = self._x_plan is not None
+        if have_plan:
+            x_plan, u_plan = self._x_plan, self._u_plan
+            x_bar, u_bar = np.empty_like(x_plan), np.empty_like(u_plan)
+        else:  # the first step: a hover roll-out (the kernel only sets its first state)
+            x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
+            x_plan, u_plan = x_bar, u_bar
+        x_lin, x0, x_ref = np.empty_like(x_bar), np.empty((B, NX)), np.empty((B, N + 1, NX))
+        obst, p_min, p_max = np.empty((B, M, 3)), np.empty((B, 3)), np.empty((B, 3))
+        neighbours, rec_active = np.empty((B, J, N + 1, 3)), np.empty((B, J, N + 1), dtype=np.bool_)
+        prepare_kernel.prepare_into(x_bar, u_bar, x_lin, x0, x_ref, obst, p_min, p_max, neighbours, rec_active,
+                                    have_plan, x_plan, u_plan, _f(inp.x), _f(inp.x_ref), _f(inp.obstacles),
+                                    _f(inp.others_p), _f(inp.others_v), np.ascontiguousarray(inp.others_used, np.bool_),
+                                    self._steps, self.theta_tilde, self.p_min, self.p_max, self._mode,
+                                    1.0 + self.nmpc.check_margin, float(self.h), *self._model)
         origin = inp.x[:, :3].copy()
-        x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
-        x_bar[:, 0] = inp.x
-        pred = inp.others_p[:, :, None, :] + self._steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
-        rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
-
-        def local(p):  # absolute -> local frame, broadcasting over middle axes
-            return p - origin.reshape((B,) + (1,) * (p.ndim - 2) + (3,))
-
-        x0 = inp.x.copy()
-        x0[:, :3] = 0.0
-        x_ref = inp.x_ref.copy()
-        x_ref[..., :3] = local(x_ref[..., :3])
-        obst = inp.obstacles.copy()
-        obst[..., :2] = obst[..., :2] - origin[:, None, :2]
-        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin, p_max=self.p_max - origin,
-                      v_limit=self.v_limit, obstacles=obst, obstacle_used=inp.obstacle_used,
-                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde,
+        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=p_min, p_max=p_max, v_limit=self.v_limit,
+                      obstacles=obst, obstacle_used=inp.obstacle_used, neighbours=neighbours, rec_active=rec_active,
+                      theta_tilde=self.theta_tilde,
                       u_prev=inp.u_ref if self._u_plan is None else self._u_plan[:, 0])  # the input now applied
-        x_lin = x_bar.copy()
-        x_lin[..., :3] = local(x_lin[..., :3])
         return origin, data, x_lin, u_bar, rec_active
 
     def finish(self, origin, w_sol, shifted, status, rec_active, *, iterations, sqp_iterations, solve_time_s,
@@ -283,7 +286,7 @@ class RTIController:
         """Solve one control step for the whole batch (RTI: one QP; ``mode = "sqp"``: to convergence)."""
         B, lay = self.B, self.layout
         origin, data, x_lin, u_lin, rec_active = self.prepare(inp)
-        shifted = (x_lin.copy(), u_lin.copy())
+        shifted = (x_lin, u_lin)  # (read only below: x_lin and u_lin are replaced, never written)
         status: list[QPStatus] = [QPStatus.SOLVED] * B
         iters = np.zeros(B, dtype=np.int64)
         sqp_iters = np.zeros(B, dtype=np.int64)

@@ -1,0 +1,97 @@
+"""Tests of repro.core.prepare_kernel: the compiled shift, prediction, collision check and local frame.
+
+The oracle is the numpy formulation written out here from the definitions (docs/model.md#collision-check):
+the shifted plan with an Euler step of the last state (:func:`repro.core.dynamics.euler_step`), constant-
+velocity predictions, the scaled distance ``||Θ̃_l^{-1}(p̄_l - p̂_j[l])||`` against ``1 + check_margin``
+from stage 2 on, and positions relative to the measured one. The kernel evaluates the same
+expressions in the same order, so the comparison is exact (tolerance 0): any reordering would show.
+Random plans place many (neighbour, stage) pairs on both sides of the threshold.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from repro.core import dynamics
+from repro.core.dynamics import QuadrotorParams
+from repro.core.rti import ControllerInput, RTIController
+from repro.io.config import NMPCConfig, SolverConfig
+from repro.solvers import make_backend
+
+B, J, M = 3, 4, 2
+
+
+def _controller(mode: str) -> RTIController:
+    nmpc = dataclasses.replace(NMPCConfig(), reciprocal_mode=mode)
+    return RTIController(batch=B, params=QuadrotorParams(), nmpc=nmpc, solver=SolverConfig(), p_min=[-5.0, -5.0, 0.2],
+                         p_max=[5.0, 5.0, 4.0], v_max=2.0, n_obstacles=M, n_neighbours=J,
+                         backend_factory=make_backend)
+
+
+def _input(rng, N: int) -> ControllerInput:
+    x = rng.normal(0.0, 1.0, (B, 9)) * [1, 1, 1, 0.5, 0.5, 0.5, 0.1, 0.1, 0.5]
+    return ControllerInput(
+        x=x, x_ref=rng.normal(0.0, 1.0, (B, N + 1, 9)), u_ref=np.tile([9.81, 0.0, 0.0, 0.0], (B, 1)),
+        obstacles=rng.normal(0.0, 2.0, (B, M, 3)), obstacle_used=rng.random((B, M)) < 0.5,
+        # neighbours near the UAV, so that the check flags some stages and not others
+        others_p=x[:, None, :3] + rng.normal(0.0, 0.6, (B, J, 3)), others_v=rng.normal(0.0, 0.5, (B, J, 3)),
+        others_used=rng.random((B, J)) < 0.8)
+
+
+def _oracle(ctrl: RTIController, inp: ControllerInput, x_plan, u_plan):
+    """The numpy formulation of the step's preparation (independent of the kernel)."""
+    N, h = ctrl.N, ctrl.h
+    x_bar = np.concatenate([x_plan[:, 1:], dynamics.euler_step(x_plan[:, -1], u_plan[:, -1], h, ctrl.params)[:, None]],
+                           axis=1)
+    x_bar[:, 0] = inp.x
+    u_bar = np.concatenate([u_plan[:, 1:], u_plan[:, -1:]], axis=1)
+    pred = inp.others_p[:, :, None, :] + (np.arange(N + 1) * h)[None, None, :, None] * inp.others_v[:, :, None, :]
+    rec = ctrl.collision_check(x_bar[:, :, :3], pred, inp.others_used)
+    o = inp.x[:, :3]
+    x_lin = x_bar.copy()
+    x_lin[..., :3] -= o[:, None]
+    x_ref = inp.x_ref.copy()
+    x_ref[..., :3] -= o[:, None]
+    obst = inp.obstacles.copy()
+    obst[..., :2] -= o[:, None, :2]
+    return x_lin, u_bar, rec, pred - o[:, None, None], x_ref, obst
+
+
+@pytest.mark.parametrize("mode", ["first", "all", "horizon"])
+def test_prepare_equals_the_numpy_formulation(mode):
+    rng = np.random.default_rng(7)
+    ctrl = _controller(mode)
+    N = ctrl.N
+    flagged = 0
+    for _ in range(5):
+        x_plan = rng.normal(0.0, 1.0, (B, N + 1, 9)) * 0.5
+        u_plan = np.tile([9.81, 0.0, 0.0, 0.0], (B, N, 1)) + rng.normal(0.0, 0.3, (B, N, 4))
+        ctrl._x_plan, ctrl._u_plan = x_plan, u_plan
+        inp = _input(rng, N)
+        origin, data, x_lin, u_lin, rec = ctrl.prepare(inp)
+        want = _oracle(ctrl, inp, x_plan, u_plan)
+        for got, exp in zip((x_lin, u_lin, rec, data.neighbours, data.x_ref, data.obstacles), want, strict=True):
+            np.testing.assert_array_equal(got, exp)
+        np.testing.assert_array_equal(data.x0[:, 3:], inp.x[:, 3:])
+        assert not data.x0[:, :3].any()
+        np.testing.assert_array_equal(data.p_min, ctrl.p_min - origin)
+        np.testing.assert_array_equal(data.p_max, ctrl.p_max - origin)
+        flagged += int(rec.sum())
+    assert flagged > 0  # the check was exercised, not only its trivial outcome
+    if mode == "first":
+        assert (rec.sum(axis=-1) <= 1).all()
+
+
+def test_the_first_step_rolls_out_from_the_measured_state():
+    rng = np.random.default_rng(3)
+    ctrl = _controller("first")
+    inp = _input(rng, ctrl.N)
+    _, data, x_lin, u_lin, _ = ctrl.prepare(inp)
+    np.testing.assert_array_equal(u_lin, np.broadcast_to(inp.u_ref[:, None], u_lin.shape))
+    x = inp.x.copy()
+    for l in range(ctrl.N + 1):
+        np.testing.assert_array_equal(x_lin[:, l, 3:], x[:, 3:])
+        np.testing.assert_array_equal(x_lin[:, l, :3], x[:, :3] - inp.x[:, :3])
+        x = dynamics.euler_step(x, inp.u_ref, ctrl.h, ctrl.params)
+
