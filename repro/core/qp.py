@@ -355,13 +355,18 @@ def linearise_coo(layout: QPLayout, data: QPData, x_lin: np.ndarray, u_lin: np.n
     preallocated buffers); otherwise fresh arrays are returned.
     """
     B = data.x0.shape[0]
-    template, idx_a, idx_b, lo0, hi0, q_slack = _dynamics_constants(layout, params, h)
+    # the constants of the last (params, h), found by identity: hashing the params per step is measurable
+    last = layout.__dict__.get("_dyn_last")
+    if last is None or last[0] is not params or last[1] != h:
+        rate_on = layout.weights.du_diag is not None and bool(np.any(layout.weights.du_diag))
+        last = layout.__dict__["_dyn_last"] = (params, h, _dynamics_constants(layout, params, h), rate_on)
+    template, idx_a, idx_b, lo0, hi0, q_slack = last[2]
     if out is None:
         out = (np.empty((B, layout.nnz)), np.empty((B, layout.n_var)), np.empty((B, layout.n_con)),
                np.empty((B, layout.n_con)))
     vals, q, lo, hi = out
     w = layout.weights
-    if w.du_diag is not None and data.u_prev is not None and np.any(w.du_diag):
+    if last[3] and data.u_prev is not None:
         rate = input_rate_linear(np.asarray(data.u_prev, float), w.du_diag)
     else:
         rate = np.zeros((B, NU))

@@ -262,7 +262,7 @@ class RTIController:
         B, lay = self.B, self.layout
         x_sol, u_sol, s_sol = lay.split(w_sol)  # views: w_sol is this step's own array
         failed = np.array([not st.usable for st in status], dtype=np.bool_)
-        if failed.any():
+        if not all(st.usable for st in status):
             if self.solver.on_failure == "raise":
                 b = int(np.argmax(failed))
                 raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
@@ -292,11 +292,14 @@ class RTIController:
         sqp_iters = np.zeros(B, dtype=np.int64)
         times = np.zeros(B)
         fallback = np.zeros(B, dtype=bool)
-        w_sol = lay.join(x_lin, u_lin)
-        w_qp = w_sol.copy()  # each member's latest QP solution
+        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
+        if n_iter == 1 and self.condensed:  # every member's row is its condensed solution (or failed: finish)
+            w_sol = w_qp = np.zeros((B, lay.n_var))
+        else:
+            w_sol = lay.join(x_lin, u_lin)
+            w_qp = w_sol.copy()  # each member's latest QP solution
         rolled = np.zeros(B, dtype=bool)  # the iterate's states are the roll-out of its inputs (SQP)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
-        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
             vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h, out=self._qp_buffers)
             u_guess = u_lin.reshape(B, -1)
@@ -401,10 +404,13 @@ class RTIController:
         # one call for all members (their solvers are alike: the controller's backends, or one fallback)
         res = solvers[0].solve_dense_arrays(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, wb, wr, have,
                                             rows=rows, cols=cols, finite=finite)
-        usable = np.array([st.usable for st in res.status], dtype=np.bool_)
+        usable = [st.usable for st in res.status]
         self._act_have[members] = usable
-        self._act_bounds[members] = np.where(usable[:, None], res.bounds, 0)
-        self._act_rows[members] = np.where(usable[:, None], res.flags, 0)
+        if all(usable):
+            self._act_bounds[members], self._act_rows[members] = res.bounds, res.flags
+        else:
+            u = np.array(usable)[:, None]
+            self._act_bounds[members], self._act_rows[members] = np.where(u, res.bounds, 0), np.where(u, res.flags, 0)
         w = expand(cl, cqp, res.z)
         return [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
                 for k, (b, st, it) in enumerate(zip(members.tolist(), res.status, res.iterations.tolist(),

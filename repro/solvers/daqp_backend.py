@@ -155,9 +155,8 @@ class DAQPBackend:
                 iters[k] += it
                 xs.append(x)
                 lams.append(lam)
-            check = ((exit_flag[todo] == 1) | (exit_flag[todo] == 2)) & ~full[todo]
-            added = kernels.after_solves(todo, _flat(xs), _flat(lams), off, keep, cols, C, lo, hi, finite, check,
-                                         _PRIMAL_TOL, _LAM_THRESHOLD, z, bounds, flags)
+            added = kernels.after_solves(todo, _flat(xs), _flat(lams), off, keep, cols, C, lo, hi, finite, exit_flag,
+                                         full, _PRIMAL_TOL, _LAM_THRESHOLD, z, bounds, flags)
             todo = todo[added > 0]
             if not todo.size:
                 break

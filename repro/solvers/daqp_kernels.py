@@ -128,12 +128,13 @@ def reduced_problems(members, H, f, z_lo, z_hi, C, lo, hi, keep, cols, warm_boun
 
 
 @njit(cache=True, error_model="numpy")
-def after_solves(members, xbuf, lambuf, offsets, keep, cols, C, lo, hi, finite, check, tol, threshold, z, bounds,
-                 rows):  # pragma: no cover (compiled)
+def after_solves(members, xbuf, lambuf, offsets, keep, cols, C, lo, hi, finite, exit_flag, full, tol, threshold, z,
+                 bounds, rows):  # pragma: no cover (compiled)
     """:func:`after_solve` for the batch rows ``members`` (J,), whose DAQP solutions and multipliers are
     laid out in ``xbuf`` / ``lambuf`` by ``offsets`` (from :func:`reduced_problems`; the variables of
     member j at ``cibuf``, the same layout). Writes ``z`` (K, nz), ``bounds`` (K, nz), ``rows`` (K, R)
-    of each member, adds violated rows where ``check`` (J,) is set, and returns how many per member.
+    of each member, adds violated rows where its DAQP call succeeded (``exit_flag`` (K,) 1 or 2) and not
+    every finite row was used (``full`` (K,) bool false), and returns how many per member.
     """
     J = members.size
     added = np.zeros(J, dtype=np.int64)
@@ -142,7 +143,8 @@ def after_solves(members, xbuf, lambuf, offsets, keep, cols, C, lo, hi, finite, 
         ov, ob = offsets[j, 2], offsets[j, 3]
         n = offsets[j + 1, 2] - ov
         zk, a, bk, rk = after_solve(xbuf[ov : ov + n], lambuf[ob : offsets[j + 1, 3]], _cols_index(cols[k], n),
-                                    keep[k], cols[k], C[k], lo[k], hi[k], finite[k], tol, threshold, check[j])
+                                    keep[k], cols[k], C[k], lo[k], hi[k], finite[k], tol, threshold,
+                                    (exit_flag[k] == 1 or exit_flag[k] == 2) and not full[k])
         z[k] = zk
         bounds[k] = bk
         rows[k] = rk
