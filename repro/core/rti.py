@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import dynamics, dynamics_kernel, ellipsoid, prepare_kernel, sqp
+from repro.core import dynamics, dynamics_kernel, ellipsoid, step_kernel, sqp
 from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
 from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, _f, linearise_coo
@@ -139,10 +139,10 @@ class RTIController:
         self._model = dynamics.kernel_constants(params)
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
         self._steps = np.arange(self.N + 1) * self.h  # (N+1,) prediction times [s]
-        if nmpc.reciprocal_mode not in prepare_kernel.MODES:
-            raise ValueError(f"nmpc.reciprocal_mode: expected one of {sorted(prepare_kernel.MODES)}, "
+        if nmpc.reciprocal_mode not in step_kernel.MODES:
+            raise ValueError(f"nmpc.reciprocal_mode: expected one of {sorted(step_kernel.MODES)}, "
                              f"got {nmpc.reciprocal_mode!r}")
-        self._mode = prepare_kernel.MODES[nmpc.reciprocal_mode]
+        self._mode = step_kernel.MODES[nmpc.reciprocal_mode]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
@@ -240,7 +240,7 @@ class RTIController:
         x_lin, x0, x_ref = np.empty_like(x_bar), np.empty((B, NX)), np.empty((B, N + 1, NX))
         obst, p_min, p_max = np.empty((B, M, 3)), np.empty((B, 3)), np.empty((B, 3))
         neighbours, rec_active = np.empty((B, J, N + 1, 3)), np.empty((B, J, N + 1), dtype=np.bool_)
-        prepare_kernel.prepare_into(x_bar, u_bar, x_lin, x0, x_ref, obst, p_min, p_max, neighbours, rec_active,
+        step_kernel.prepare_into(x_bar, u_bar, x_lin, x0, x_ref, obst, p_min, p_max, neighbours, rec_active,
                                     have_plan, x_plan, u_plan, _f(inp.x), _f(inp.x_ref), _f(inp.obstacles),
                                     _f(inp.others_p), _f(inp.others_v), np.ascontiguousarray(inp.others_used, np.bool_),
                                     self._steps, self.theta_tilde, self.p_min, self.p_max, self._mode,
@@ -270,16 +270,13 @@ class RTIController:
                                     "the shifted previous plan instead, or raise solver.max_iter")
             x_sol[failed], u_sol[failed], s_sol[failed] = shifted[0][failed], shifted[1][failed], 0.0
             self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
-        x_sol[..., :3] += origin[:, None, :]
+        u_apply, vmax, fam, n_rec = np.empty((B, NU)), np.empty(B), np.empty(B, np.int64), np.empty(B, np.int64)
+        step_kernel.finish_into(u_apply, vmax, fam, n_rec, x_sol, u_sol, s_sol, _f(origin), rec_active,
+                                float(self.nmpc.slack_scale), NS, *self._u_box)  # (the box exactly)
         self._x_plan, self._u_plan = x_sol, u_sol
-        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
-        vmax = viol.max(axis=1)
-        fam = viol.argmax(axis=1) % NS
-        fam[~(vmax > 0)] = -1
-        u_apply = np.minimum(np.maximum(u_sol[:, 0], self._u_box[0]), self._u_box[1])  # hard box, exactly
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
-                          solve_time_s=solve_time_s, max_slack=np.maximum(vmax, 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.reshape(B, -1).sum(axis=1), failed=failed, fallback=fallback)
+                          solve_time_s=solve_time_s, max_slack=vmax, slack_family=fam, n_reciprocal=n_rec,
+                          failed=failed, fallback=fallback)
         return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
 
     def step(self, inp: ControllerInput) -> ControllerOutput:

@@ -1,4 +1,5 @@
-"""Tests of repro.core.prepare_kernel: the compiled shift, prediction, collision check and local frame.
+"""Tests of repro.core.step_kernel: the compiled shift, prediction, collision check and local frame, and the
+step's outputs after the solve.
 
 The oracle is the numpy formulation written out here from the definitions (docs/model.md#collision-check):
 the shifted plan with an Euler step of the last state (:func:`repro.core.dynamics.euler_step`), constant-
@@ -16,6 +17,7 @@ import pytest
 from repro.core import dynamics
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rti import ControllerInput, RTIController
+from repro.core.status import QPStatus
 from repro.io.config import NMPCConfig, SolverConfig
 from repro.solvers import make_backend
 
@@ -94,4 +96,38 @@ def test_the_first_step_rolls_out_from_the_measured_state():
         np.testing.assert_array_equal(x_lin[:, l, 3:], x[:, 3:])
         np.testing.assert_array_equal(x_lin[:, l, :3], x[:, :3] - inp.x[:, :3])
         x = dynamics.euler_step(x, inp.u_ref, ctrl.h, ctrl.params)
+
+
+
+def test_finish_equals_the_numpy_formulation():
+    """The step's outputs against the numpy expressions they replace (exact: the same operations), on
+    solutions with no positive slack, with ties of the largest one, and outside the input box."""
+    rng = np.random.default_rng(11)
+    ctrl = _controller("first")
+    N, lay = ctrl.N, ctrl.layout
+    for case in range(4):
+        w = rng.normal(0.0, 1.0, (B, lay.n_var))
+        w[:, lay.n_x : lay.s0] *= 20.0  # inputs beyond the box
+        s = w[:, lay.s0 :]
+        s[:] = np.abs(s)
+        if case == 1:
+            s[0] = 0.0  # member 0: no slack in use
+        if case == 2:
+            s[1, [3, 7]] = s[1].max() + 1.0  # a tie: the first one counts
+        origin = rng.normal(0.0, 3.0, (B, 3))
+        rec = rng.random((B, J, N + 1)) < 0.3
+        x_sol, u_sol, s_sol = lay.split(w.copy())
+        viol = s_sol.reshape(B, -1) / ctrl.nmpc.slack_scale
+        vmax = viol.max(axis=1)
+        out = ctrl.finish(origin, w.copy(), None, [QPStatus.SOLVED] * B, rec, iterations=np.zeros(B, np.int64),
+                          sqp_iterations=np.zeros(B, np.int64), solve_time_s=np.zeros(B), fallback=np.zeros(B, bool))
+        x_want = x_sol.copy()
+        x_want[..., :3] += origin[:, None, :]
+        np.testing.assert_array_equal(out.x_plan, x_want)
+        np.testing.assert_array_equal(out.u, np.clip(u_sol[:, 0], ctrl.params.u_min, ctrl.params.u_max))
+        np.testing.assert_array_equal(out.stats.max_slack, np.maximum(vmax, 0.0))
+        np.testing.assert_array_equal(out.stats.slack_family, np.where(vmax > 0, np.argmax(viol, axis=1) % 4, -1))
+        np.testing.assert_array_equal(out.stats.n_reciprocal, rec.sum(axis=(1, 2)))
+        if case == 1:
+            assert out.stats.slack_family[0] == -1 and out.stats.max_slack[0] == 0.0
 

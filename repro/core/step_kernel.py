@@ -1,4 +1,4 @@
-"""Compiled preparation of an RTI step (:meth:`repro.core.rti.RTIController.prepare`): one loop over UAVs.
+"""Compiled parts of an RTI step around its QP (:meth:`repro.core.rti.RTIController.prepare` and ``finish``).
 
 Before the QP is linearised, each step shifts the previous plan by one stage, predicts the sensed
 UAVs at constant velocity, runs the first-collision check (docs/model.md#collision-check) and moves
@@ -15,6 +15,9 @@ caller owns:
   test oracle);
 * the local frame: positions minus the UAV's own measured position.
 
+After the solve, :func:`finish_into` moves the plan back to the absolute frame, finds each member's
+largest slack and its family, and clips the applied input to the box.
+
 Every expression is evaluated in the order of the numpy formulation (the norm's squares summed
 first to last, as numpy's reduction does), so the results are identical to the bit. Pure: no I/O,
 no allocation of outputs; compiled on first use and cached on disk.
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from repro.core.dynamics_kernel import _f_into
@@ -109,3 +113,44 @@ def prepare_into(x_bar, u_bar, x_lin, x0, x_ref_l, obst_l, p_min_l, p_max_l, nei
                         if flag:
                             first = False
                 rec_active[b, j, l] = flag
+
+
+@njit(cache=True, error_model="numpy")
+def finish_into(u_apply, max_slack, slack_family, n_reciprocal, x_sol, u_sol, s_sol, origin, rec_active, slack_scale,
+                n_families, u_min, u_max):  # pragma: no cover (compiled)
+    """The step's outputs from its solution, in place (B leading).
+
+    ``x_sol`` (B, N+1, 9) is moved to the absolute frame (``+ origin`` (B, 3) on the positions);
+    ``max_slack`` (B,) = max(0, max_i s_i / slack_scale) over ``s_sol`` (B, N, NS) and ``slack_family``
+    (B,) the family (flat index mod ``n_families``) of the first largest one, -1 if none is positive;
+    ``n_reciprocal`` (B,) counts ``rec_active`` (B, J, N+1); ``u_apply`` (B, 4) is ``u_sol[:, 0]``
+    clipped to [u_min, u_max] (NaN stays NaN, as with numpy's minimum / maximum).
+    """
+    B = x_sol.shape[0]
+    for b in range(B):
+        for l in range(x_sol.shape[1]):
+            for a in range(3):
+                x_sol[b, l, a] += origin[b, a]
+        best = -np.inf
+        arg = 0
+        i = 0
+        for l in range(s_sol.shape[1]):
+            for f in range(s_sol.shape[2]):
+                v = s_sol[b, l, f] / slack_scale
+                if v > best or (i == 0) or (math.isnan(v) and not math.isnan(best)):
+                    best, arg = v, i
+                i += 1
+        max_slack[b] = best if best >= 0.0 or math.isnan(best) else 0.0  # np.maximum(best, 0)
+        slack_family[b] = arg % n_families if best > 0.0 else -1
+        count = 0
+        for j in range(rec_active.shape[1]):
+            for l in range(rec_active.shape[2]):
+                count += rec_active[b, j, l]
+        n_reciprocal[b] = count
+        for a in range(u_sol.shape[2]):
+            v = u_sol[b, 0, a]
+            if v < u_min[a]:
+                v = u_min[a]
+            if v > u_max[a]:
+                v = u_max[a]
+            u_apply[b, a] = v
