@@ -390,24 +390,27 @@ class RTIController:
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
         cqp = condense(cl, vals, q, lo, hi, members)
-        have = self._act_have[members]
-        wb, wr = self._act_bounds[members], self._act_rows[members]
+        # a run of consecutive members (always, on the RTI path) is a slice: views instead of gathers
+        m0, m1 = int(members[0]), int(members[-1]) + 1
+        sel = slice(m0, m1) if m1 - m0 == members.size else members
+        have = self._act_have[sel]
+        wb, wr = self._act_bounds[sel], self._act_rows[sel]
         if shift:  # the plan moved one stage: so does its active set
             wb, wr = wb[:, cl.shift_vars], wr[:, cl.shift_rows]
         guess = np.zeros((members.size, cl.nz))
-        guess[:, : u_guess.shape[1]] = u_guess[members]
+        guess[:, : u_guess.shape[1]] = u_guess[sel]
         rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, wr, have)
         finite = finite_rows(cl, members.size)
         # one call for all members (their solvers are alike: the controller's backends, or one fallback)
         res = solvers[0].solve_dense_arrays(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, wb, wr, have,
                                             rows=rows, cols=cols, finite=finite)
         usable = [st.usable for st in res.status]
-        self._act_have[members] = usable
+        self._act_have[sel] = usable
         if all(usable):
-            self._act_bounds[members], self._act_rows[members] = res.bounds, res.flags
+            self._act_bounds[sel], self._act_rows[sel] = res.bounds, res.flags
         else:
             u = np.array(usable)[:, None]
-            self._act_bounds[members], self._act_rows[members] = np.where(u, res.bounds, 0), np.where(u, res.flags, 0)
+            self._act_bounds[sel], self._act_rows[sel] = np.where(u, res.bounds, 0), np.where(u, res.flags, 0)
         w = expand(cl, cqp, res.z)
         return [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
                 for k, (b, st, it) in enumerate(zip(members.tolist(), res.status, res.iterations.tolist(),

@@ -176,6 +176,8 @@ class DAQPBackend:
 
 def _flat(parts: list) -> np.ndarray:
     """The float arrays ``parts`` end to end (an empty list gives an empty array)."""
+    if len(parts) == 1:  # (one QP: its own array, no concatenation)
+        return np.asarray(parts[0], dtype=np.float64)
     return np.concatenate(parts).astype(np.float64, copy=False) if parts else np.zeros(0)
 
 
