@@ -158,14 +158,21 @@ class RTIController:
                             np.empty((batch, lay.n_con)))
 
     # ------------------------------------------------------------------------------------------
+    #: the ControllerInput fields whose shapes are checked (the compiled kernels do not check bounds)
+    _INPUT_FIELDS = ("x", "x_ref", "u_ref", "obstacles", "obstacle_used", "others_p", "others_v", "others_used")
+
     def _check(self, inp: ControllerInput) -> None:
-        B, N = self.B, self.N
-        for name, arr, shape in (("x", inp.x, (B, NX)), ("x_ref", inp.x_ref, (B, N + 1, NX)),
-                                 ("u_ref", inp.u_ref, (B, NU)),
-                                 ("obstacles", inp.obstacles, (B, self.layout.M, 3)),
-                                 ("others_p", inp.others_p, (B, self.layout.J, 3))):
-            if arr.shape != shape:
-                raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {arr.shape}")
+        """The input's shapes, compared as one tuple (the expected one is built once, at the first step)."""
+        shapes = (inp.x.shape, inp.x_ref.shape, inp.u_ref.shape, inp.obstacles.shape, inp.obstacle_used.shape,
+                  inp.others_p.shape, inp.others_v.shape, inp.others_used.shape)
+        want = self.__dict__.get("_input_shapes")
+        if want is None:
+            B, N, M, J = self.B, self.N, self.layout.M, self.layout.J
+            want = self._input_shapes = ((B, NX), (B, N + 1, NX), (B, NU), (B, M, 3), (B, M), (B, J, 3), (B, J, 3),
+                                         (B, J))
+        if shapes != want:
+            name, got, shape = next(t for t in zip(self._INPUT_FIELDS, shapes, want, strict=True) if t[1] != t[2])
+            raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {got}")
 
     def shifted_plan(self, x_meas: np.ndarray, u_ref: np.ndarray):
         """Shifted previous plan (x̄ (B, N+1, 9), ū (B, N, 4)); at the first step a hover roll-out."""

@@ -18,6 +18,7 @@ from repro.core import dynamics
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rti import ControllerInput, RTIController
 from repro.core.status import QPStatus
+from repro.errors import ShapeError
 from repro.io.config import NMPCConfig, SolverConfig
 from repro.solvers import make_backend
 
@@ -131,3 +132,15 @@ def test_finish_equals_the_numpy_formulation():
         if case == 1:
             assert out.stats.slack_family[0] == -1 and out.stats.max_slack[0] == 0.0
 
+
+
+@pytest.mark.parametrize("field", ["x", "x_ref", "obstacle_used", "others_v", "others_used"])
+def test_an_input_of_the_wrong_shape_is_refused_before_the_kernels(field):
+    """The kernels do not check bounds: a wrong shape must stop the step with the field's name."""
+    ctrl = _controller("first")
+    inp = _input(np.random.default_rng(5), ctrl.N)
+    bad = getattr(inp, field)
+    inp = dataclasses.replace(inp, **{field: np.concatenate([bad, bad[:1]])[: B + 1] if field != "x_ref"
+                                      else bad[:, :-1]})
+    with pytest.raises(ShapeError, match=f"ControllerInput.{field}: expected shape"):
+        ctrl.step(inp)
