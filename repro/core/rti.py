@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import dynamics, dynamics_kernel, ellipsoid, sqp
+from repro.core import dynamics, dynamics_kernel, ellipsoid, step_kernel, sqp
 from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
-from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, _f, linearise_coo
 from repro.core.status import QPSolution, QPStatus
 from repro.errors import ShapeError, SolverFailure
 
@@ -138,25 +138,41 @@ class RTIController:
         self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
         self._model = dynamics.kernel_constants(params)
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
-        self._steps = np.arange(self.N + 1)[None, None, :, None] * self.h  # (1, 1, N+1, 1) prediction times [s]
+        self._steps = np.arange(self.N + 1) * self.h  # (N+1,) prediction times [s]
+        if nmpc.reciprocal_mode not in step_kernel.MODES:
+            raise ValueError(f"nmpc.reciprocal_mode: expected one of {sorted(step_kernel.MODES)}, "
+                             f"got {nmpc.reciprocal_mode!r}")
+        self._mode = step_kernel.MODES[nmpc.reciprocal_mode]
         self._x_plan: np.ndarray | None = None  # (B, N+1, 9) previous optimal plan, absolute
         self._u_plan: np.ndarray | None = None
         self._y: list[np.ndarray | None] = [None] * batch
-        self._active: list[np.ndarray | None] = [None] * batch  # condensed QP's active set (shifted next step)
+        # the condensed QP's active set of each member (bound and row flags; shifted next step), if it has one
+        cl = self.condensed_layout
+        if cl is not None:
+            self._act_bounds = np.zeros((batch, cl.nz), np.int32)
+            self._act_rows = np.zeros((batch, cl.n_rows), np.int32)
+            self._act_have = np.zeros(batch, np.bool_)
         # the QP's arrays, refilled every linearisation (fresh 0.1-1 MB arrays per step cost page faults)
         lay = self.layout
         self._qp_buffers = (np.empty((batch, lay.nnz)), np.empty((batch, lay.n_var)), np.empty((batch, lay.n_con)),
                             np.empty((batch, lay.n_con)))
 
     # ------------------------------------------------------------------------------------------
+    #: the ControllerInput fields whose shapes are checked (the compiled kernels do not check bounds)
+    _INPUT_FIELDS = ("x", "x_ref", "u_ref", "obstacles", "obstacle_used", "others_p", "others_v", "others_used")
+
     def _check(self, inp: ControllerInput) -> None:
-        B, N = self.B, self.N
-        for name, arr, shape in (("x", inp.x, (B, NX)), ("x_ref", inp.x_ref, (B, N + 1, NX)),
-                                 ("u_ref", inp.u_ref, (B, NU)),
-                                 ("obstacles", inp.obstacles, (B, self.layout.M, 3)),
-                                 ("others_p", inp.others_p, (B, self.layout.J, 3))):
-            if arr.shape != shape:
-                raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {arr.shape}")
+        """The input's shapes, compared as one tuple (the expected one is built once, at the first step)."""
+        shapes = (inp.x.shape, inp.x_ref.shape, inp.u_ref.shape, inp.obstacles.shape, inp.obstacle_used.shape,
+                  inp.others_p.shape, inp.others_v.shape, inp.others_used.shape)
+        want = self.__dict__.get("_input_shapes")
+        if want is None:
+            B, N, M, J = self.B, self.N, self.layout.M, self.layout.J
+            want = self._input_shapes = ((B, NX), (B, N + 1, NX), (B, NU), (B, M, 3), (B, M), (B, J, 3), (B, J, 3),
+                                         (B, J))
+        if shapes != want:
+            name, got, shape = next(t for t in zip(self._INPUT_FIELDS, shapes, want, strict=True) if t[1] != t[2])
+            raise ShapeError(f"ControllerInput.{name}: expected shape {shape}, got {got}")
 
     def shifted_plan(self, x_meas: np.ndarray, u_ref: np.ndarray):
         """Shifted previous plan (x̄ (B, N+1, 9), ū (B, N, 4)); at the first step a hover roll-out."""
@@ -194,7 +210,8 @@ class RTIController:
             flagged = np.repeat(used[:, :, None], self.N + 1, axis=2)
             flagged[:, :, :2] = False
             return flagged
-        c = np.linalg.norm((p_bar[:, None] - others_pred) / self.theta_tilde, axis=-1)  # (B, J, N+1)
+        d = (p_bar[:, None] - others_pred) / self.theta_tilde
+        c = np.sqrt(np.add.reduce(d * d, axis=-1))  # (B, J, N+1): np.linalg.norm's sums, without its dispatch
         flagged = (c < 1.0 + self.nmpc.check_margin) & used[:, :, None]
         # p̂[0] and p̂[1] = p[k] + h v[k] are fixed by the measured state: a constraint there cannot be
         # acted on (the QP leaves those rows unbounded), so the first *flagged* stage is sought from l = 2.
@@ -219,28 +236,27 @@ class RTIController:
         rec_active : (B, J, N+1) bool  the constrained (neighbour, stage) pairs
         """
         self._check(inp)
-        B, N = self.B, self.N
+        B, N, J, M = self.B, self.N, self.layout.J, self.layout.M
+        have_plan = self._x_plan is not None
+        if have_plan:
+            x_plan, u_plan = self._x_plan, self._u_plan
+            x_bar, u_bar = np.empty_like(x_plan), np.empty_like(u_plan)
+        else:  # the first step: a hover roll-out (the kernel only sets its first state)
+            x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
+            x_plan, u_plan = x_bar, u_bar
+        x_lin, x0, x_ref = np.empty_like(x_bar), np.empty((B, NX)), np.empty((B, N + 1, NX))
+        obst, p_min, p_max = np.empty((B, M, 3)), np.empty((B, 3)), np.empty((B, 3))
+        neighbours, rec_active = np.empty((B, J, N + 1, 3)), np.empty((B, J, N + 1), dtype=np.bool_)
+        step_kernel.prepare_into(x_bar, u_bar, x_lin, x0, x_ref, obst, p_min, p_max, neighbours, rec_active,
+                                    have_plan, x_plan, u_plan, _f(inp.x), _f(inp.x_ref), _f(inp.obstacles),
+                                    _f(inp.others_p), _f(inp.others_v), np.ascontiguousarray(inp.others_used, np.bool_),
+                                    self._steps, self.theta_tilde, self.p_min, self.p_max, self._mode,
+                                    1.0 + self.nmpc.check_margin, float(self.h), *self._model)
         origin = inp.x[:, :3].copy()
-        x_bar, u_bar = self.shifted_plan(inp.x, inp.u_ref)
-        x_bar[:, 0] = inp.x
-        pred = inp.others_p[:, :, None, :] + self._steps * inp.others_v[:, :, None, :]  # (B, J, N+1, 3)
-        rec_active = self.collision_check(x_bar[:, :, :3], pred, inp.others_used)
-
-        def local(p):  # absolute -> local frame, broadcasting over middle axes
-            return p - origin.reshape((B,) + (1,) * (p.ndim - 2) + (3,))
-
-        x0 = inp.x.copy()
-        x0[:, :3] = 0.0
-        x_ref = inp.x_ref.copy()
-        x_ref[..., :3] = local(x_ref[..., :3])
-        obst = inp.obstacles.copy()
-        obst[..., :2] = obst[..., :2] - origin[:, None, :2]
-        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=self.p_min - origin, p_max=self.p_max - origin,
-                      v_limit=self.v_limit, obstacles=obst, obstacle_used=inp.obstacle_used,
-                      neighbours=local(pred), rec_active=rec_active, theta_tilde=self.theta_tilde,
+        data = QPData(x0=x0, x_ref=x_ref, u_ref=inp.u_ref, p_min=p_min, p_max=p_max, v_limit=self.v_limit,
+                      obstacles=obst, obstacle_used=inp.obstacle_used, neighbours=neighbours, rec_active=rec_active,
+                      theta_tilde=self.theta_tilde,
                       u_prev=inp.u_ref if self._u_plan is None else self._u_plan[:, 0])  # the input now applied
-        x_lin = x_bar.copy()
-        x_lin[..., :3] = local(x_lin[..., :3])
         return origin, data, x_lin, u_bar, rec_active
 
     def finish(self, origin, w_sol, shifted, status, rec_active, *, iterations, sqp_iterations, solve_time_s,
@@ -251,9 +267,9 @@ class RTIController:
         plan ``(x, u)`` that failed members fall back to.
         """
         B, lay = self.B, self.layout
-        x_sol, u_sol, s_sol = (a.copy() for a in lay.split(w_sol))
-        failed = np.array([not st.usable for st in status])
-        if failed.any():
+        x_sol, u_sol, s_sol = lay.split(w_sol)  # views: w_sol is this step's own array
+        failed = np.array([not st.usable for st in status], dtype=np.bool_)
+        if not all(st.usable for st in status):
             if self.solver.on_failure == "raise":
                 b = int(np.argmax(failed))
                 raise SolverFailure(f"NMPC QP of batch member {b} ended with status {status[b].value} after "
@@ -261,32 +277,33 @@ class RTIController:
                                     "the shifted previous plan instead, or raise solver.max_iter")
             x_sol[failed], u_sol[failed], s_sol[failed] = shifted[0][failed], shifted[1][failed], 0.0
             self._y = [None if f else y for f, y in zip(failed, self._y, strict=True)]
-        x_sol[..., :3] += origin[:, None, :]
+        u_apply, vmax, fam, n_rec = np.empty((B, NU)), np.empty(B), np.empty(B, np.int64), np.empty(B, np.int64)
+        step_kernel.finish_into(u_apply, vmax, fam, n_rec, x_sol, u_sol, s_sol, _f(origin), rec_active,
+                                float(self.nmpc.slack_scale), NS, *self._u_box)  # (the box exactly)
         self._x_plan, self._u_plan = x_sol, u_sol
-        viol = s_sol.reshape(B, -1) / self.nmpc.slack_scale
-        vmax = viol.max(axis=1)
-        fam = np.where(vmax > 0, np.argmax(viol, axis=1) % NS, -1)
-        u_apply = np.clip(u_sol[:, 0], *self._u_box)  # hard box, exactly
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
-                          solve_time_s=solve_time_s, max_slack=np.maximum(vmax, 0.0), slack_family=fam,
-                          n_reciprocal=rec_active.sum(axis=(1, 2)), failed=failed, fallback=fallback)
+                          solve_time_s=solve_time_s, max_slack=vmax, slack_family=fam, n_reciprocal=n_rec,
+                          failed=failed, fallback=fallback)
         return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
         """Solve one control step for the whole batch (RTI: one QP; ``mode = "sqp"``: to convergence)."""
         B, lay = self.B, self.layout
         origin, data, x_lin, u_lin, rec_active = self.prepare(inp)
-        shifted = (x_lin.copy(), u_lin.copy())
+        shifted = (x_lin, u_lin)  # (read only below: x_lin and u_lin are replaced, never written)
         status: list[QPStatus] = [QPStatus.SOLVED] * B
         iters = np.zeros(B, dtype=np.int64)
         sqp_iters = np.zeros(B, dtype=np.int64)
         times = np.zeros(B)
         fallback = np.zeros(B, dtype=bool)
-        w_sol = lay.join(x_lin, u_lin)
-        w_qp = w_sol.copy()  # each member's latest QP solution
+        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
+        if n_iter == 1 and self.condensed:  # every member's row is its condensed solution (or failed: finish)
+            w_sol = w_qp = np.zeros((B, lay.n_var))
+        else:
+            w_sol = lay.join(x_lin, u_lin)
+            w_qp = w_sol.copy()  # each member's latest QP solution
         rolled = np.zeros(B, dtype=bool)  # the iterate's states are the roll-out of its inputs (SQP)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
-        n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
         for sqp_k in range(n_iter):
             vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h, out=self._qp_buffers)
             u_guess = u_lin.reshape(B, -1)
@@ -303,9 +320,8 @@ class RTIController:
                 if not sol.status.usable:
                     active[b] = False
                     continue
-                step_size = np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0]))
                 w_qp[b] = sol.x
-                if step_size < self.solver.sqp_tol:
+                if n_iter > 1 and np.max(np.abs(sol.x[: lay.s0] - w_sol[b, : lay.s0])) < self.solver.sqp_tol:
                     active[b] = False
             if n_iter == 1:  # RTI: the QP's solution, as it is
                 w_sol = w_qp
@@ -381,25 +397,31 @@ class RTIController:
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
         cqp = condense(cl, vals, q, lo, hi, members)
-        warm = [self._active[b] for b in members]
+        # a run of consecutive members (always, on the RTI path) is a slice: views instead of gathers
+        m0, m1 = int(members[0]), int(members[-1]) + 1
+        sel = slice(m0, m1) if m1 - m0 == members.size else members
+        have = self._act_have[sel]
+        wb, wr = self._act_bounds[sel], self._act_rows[sel]
         if shift:  # the plan moved one stage: so does its active set
-            warm = [None if a is None else (a[0][cl.shift_vars], a[1][cl.shift_rows]) for a in warm]
-        have = np.array([a is not None for a in warm])
-        prev_rows = np.stack([a[1] if a is not None else np.zeros(cl.n_rows, np.int32) for a in warm]) \
-            if have.any() else None
+            wb, wr = wb[:, cl.shift_vars], wr[:, cl.shift_rows]
         guess = np.zeros((members.size, cl.nz))
-        guess[:, : u_guess.shape[1]] = u_guess[members]
-        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, prev_rows, have)
+        guess[:, : u_guess.shape[1]] = u_guess[sel]
+        rows, cols = screen(cl, cqp, guess, SCREEN_MARGIN, wr, have)
         finite = finite_rows(cl, members.size)
         # one call for all members (their solvers are alike: the controller's backends, or one fallback)
-        sols = solvers[0].solve_dense_batch(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, warm=warm,
+        res = solvers[0].solve_dense_arrays(cqp.H, cqp.f, cqp.z_lo, cqp.z_hi, cqp.C, cqp.lo, cqp.hi, wb, wr, have,
                                             rows=rows, cols=cols, finite=finite)
-        for b, sol in zip(members, sols, strict=True):
-            self._active[b] = sol.active if sol.status.usable else None
-        w = expand(cl, cqp, np.stack([sol.z for sol in sols]))
-        return [(b, QPSolution(x=w[k], y=None, status=sol.status, iterations=sol.iterations,
-                               solve_time_s=sol.solve_time_s))
-                for k, (b, sol) in enumerate(zip(members, sols, strict=True))]
+        usable = [st.usable for st in res.status]
+        self._act_have[sel] = usable
+        if all(usable):
+            self._act_bounds[sel], self._act_rows[sel] = res.bounds, res.flags
+        else:
+            u = np.array(usable)[:, None]
+            self._act_bounds[sel], self._act_rows[sel] = np.where(u, res.bounds, 0), np.where(u, res.flags, 0)
+        w = expand(cl, cqp, res.z)
+        return [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
+                for k, (b, st, it) in enumerate(zip(members.tolist(), res.status, res.iterations.tolist(),
+                                                    strict=True))]
 
 
 def _members(data: QPData, members: np.ndarray) -> QPData:
