@@ -130,12 +130,34 @@ def formation_input(obs: Observation, z_v_own: np.ndarray, gamma: float, v_star:
 
 
 def tracking_reference(z: np.ndarray, z_v: np.ndarray, u_f: np.ndarray, horizon: int, h: float, params,
-                       thrust_ref: str):
+                       thrust_ref: str, lead: float = 0.0):
     """Horizon reference x_r[l|k] (B, N+1, 9) and u_r (B, 4) from the reference models (eq. 11, docs/model.md#flatness,
     docs/model.md#horizon).
 
     The flat attitude references are computed once from u_f[k] and z_v[k] and held over the horizon.
+
+    Parameters
+    ----------
+    z, z_v, u_f : (B, 3)
+        Each UAV's own reference position [m], velocity [m/s] and formation input [m/s^2] at step k
+        (eq. 3); row b uses row b only.
+    horizon : int
+        N.
+    h : float
+        Step [s].
+    params : QuadrotorParams
+        The prediction model (for the flat attitude references).
+    thrust_ref : {"g", "flat"}
+    lead : float
+        How far ahead of step k the horizon starts [s]: the vehicle dead time that the UAV predicts
+        its own state through (``nmpc.input_delay``), 0 <= lead. The reference is then sampled at
+        ``t_k + lead + l h``: one step of eq. (3) of length ``lead``, ``(z + lead z_v, z_v + lead u_f)``,
+        which is the straight line between the reference model's samples k and k+1 (the model is
+        discrete, so this is its value between samples), and the horizon from there equals that
+        interpolation at every stage l. ``lead = 0`` is the paper's horizon, untouched.
     """
+    if lead:  # plan the state at t_k + lead against the reference of the same instant, not of t_k
+        z, z_v = reference.reference_step(z, z_v, u_f, lead)
     pos, vel = reference.horizon_reference(z, z_v, u_f, horizon, h)
     att, u_ref = flatness.reference_attitude(u_f, z_v, np.zeros(z.shape[0]), params, thrust_ref=thrust_ref)
     x_ref = np.concatenate([pos, vel, np.broadcast_to(att[:, None, :], pos.shape[:-1] + (3,))], axis=-1)

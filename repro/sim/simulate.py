@@ -164,12 +164,14 @@ class Swarm:
         self._set_graphs([faults.without_uav(g, idx) for g in self.graphs])
 
     def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray,
-             views: tuple[np.ndarray, np.ndarray] | None = None):
+             views: tuple[np.ndarray, np.ndarray] | None = None, lead: float = 0.0):
         """One control step from measured states (n, 9): (u (n, 4), u_f (n, 3), stats list, wall time).
 
         ``views = (p_view, v_view)``, each (n, n, 3), gives what every UAV believes about every other
         one (row i is UAV i's knowledge, :class:`repro.core.faults.NeighbourEstimator`); None means every
-        UAV has this step's measurements of all others.
+        UAV has this step's measurements of all others. ``lead`` [s]: the dead time every UAV predicted
+        its own state through; its horizon reference starts that far ahead too
+        (:func:`repro.core.agent.tracking_reference`).
         """
         s = self.s
         offs = self.offsets[phase]
@@ -187,7 +189,7 @@ class Swarm:
         u_f = np.stack([agent.formation_input(o, z_v[i], s.law.gamma, self.v_star, s.law.law, s.law.source)
                         for i, o in enumerate(obs)])
         x_ref, u_ref = agent.tracking_reference(z, z_v, u_f, s.nmpc.horizon, s.nmpc.h, self.params,
-                                                s.nmpc.thrust_ref)
+                                                s.nmpc.thrust_ref, lead)
         t0 = time.perf_counter()
         if self.batched:
             ci = agent.controller_input(obs, x_ref, u_ref, self.M, self.J)
@@ -370,7 +372,7 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
             if stop.mode == "dropout":
                 swarm.remove_from_formation(stop.uav)
                 plant.freeze(stop.uav, hold)  # frozen where it failed: a static obstacle
-        u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k], views)
+        u[k], u_f[k], stats, wall = swarm.step(k, phase[k], xm, z[k], z_v[k], views, lag)
         stat["status"][k] = [STATUS_CODES[st] for sts in stats for st in sts.status]
         for name in ("iterations", "sqp_iterations", "solve_time_s", "max_slack", "slack_family", "n_reciprocal",
                      "failed", "fallback"):
