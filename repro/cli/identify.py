@@ -15,6 +15,9 @@ def add_parser(sub):
     p = sub.add_parser("identify", help="fit dead time, tau, K, thrust lag and drag to a step test or a run")
     p.add_argument("record", help="directory with steptest.npz (repro steptest) or run.npz (repro simulate)")
     p.add_argument("--toml", help="write the identified [model] / [nmpc] values as a TOML fragment to this file")
+    p.add_argument("--control-period", type=float, default=0.05, metavar="H",
+                   help="the NMPC's step nmpc.h [s] (default 0.05): the speed margin covers the velocity the model "
+                        "mispredicts over H plus the dead time")
     p.set_defaults(func=run)
 
 
@@ -47,8 +50,16 @@ def run(args) -> int:
     from repro.core import identification
     from repro.io.atomic import atomic_write_text
 
+    from repro.errors import ConfigError
+
+    if not 0 < args.control_period <= 10.0:
+        raise ConfigError(f"--control-period: expected a control step in (0, 10] s, got {args.control_period}")
     path, t, x, u = _load(args.record)
     fit = identification.identify(t, x, u)
+    dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
+    err = identification.velocity_prediction_error(t, x, u, identification.model_params(fit), dead,
+                                                   args.control_period + dead)
+    margin = (identification.speed_margin(*err), *err)
     print(f"identified from {path} ({fit.samples} vehicle-samples, h = {t[1] - t[0]:.4g} s)")
     for name in ("phi", "theta"):
         a = getattr(fit, name)
@@ -56,9 +67,11 @@ def run(args) -> int:
               f"fit RMS {a.rms:.2e} rad  R^2 {a.r2:.4f}")
     print(f"  thrust lag tau_T {1e3 * fit.thrust_tau:.1f} ms  drag [{', '.join(f'{d:.4f}' for d in fit.drag)}] 1/s  "
           f"velocity fit RMS {fit.velocity_rms:.2e} m/s  R^2 {fit.velocity_r2:.4f}")
+    print(f"  velocity mispredicted over h + dead time = {args.control_period + dead:.4g} s: horizontal "
+          f"{err[0]:.4f}, vertical {err[1]:.4f} m/s -> speed_margin {margin[0]:.4g} m/s")
     if args.toml:
-        atomic_write_text(args.toml, identification.toml_fragment(fit, str(path)))
+        atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin))
         print(f"wrote {args.toml}")
     else:
-        print(json.dumps(fit.as_dict(), indent=1))
+        print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err)}, indent=1))
     return 0

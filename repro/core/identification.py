@@ -24,7 +24,7 @@ Numerical core: numpy/scipy only, no files, no prints.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -33,7 +33,12 @@ from repro.core import dynamics
 from repro.errors import DataFormatError
 
 __all__ = ["StepTestPlan", "step_test_inputs", "run_step_test", "lag_response", "AxisFit", "Identification", "identify",
-           "toml_fragment"]
+           "velocity_prediction_error", "speed_margin", "toml_fragment"]
+
+APPROXIMATION_SPEED_MARGIN = 0.02
+"""m/s: the part of ``nmpc.speed_margin`` that covers the QP's own approximation of the speed ball (its
+tangent at the linearisation velocity, and the samples between stages), needed on the toolkit's own
+plant too; the default ``speed_margin`` is this value (docs/model.md#limits)."""
 
 
 @dataclass(frozen=True)
@@ -222,8 +227,75 @@ def identify(t: np.ndarray, x: np.ndarray, u: np.ndarray, g: float = 9.81) -> Id
                           velocity_rms=rms, velocity_r2=r2, samples=int(u.shape[0] * u.shape[1]))
 
 
-def toml_fragment(fit: Identification, source: str) -> str:
-    """A TOML fragment with the identified model for a vehicle config (``[model]`` and ``[nmpc] input_delay``)."""
+def velocity_prediction_error(t: np.ndarray, x: np.ndarray, u: np.ndarray, params: dynamics.QuadrotorParams,
+                              dead_time: float, window: float) -> tuple[float, float]:
+    """Worst error of the model's velocity predicted ``window`` [s] ahead over a record: (horizontal, vertical) [m/s].
+
+    From every sample ``t_j`` the prediction model ``params`` (eq. 1) is integrated from the recorded state
+    ``x[j]`` with the recorded inputs delayed by ``dead_time`` (the input ``u[k]`` acts on
+    ``[t_k + dead_time, t_(k+1) + dead_time)``, as the NMPC assumes), and compared with the recorded velocity at
+    ``t_j + window`` (linear between samples). With ``window = nmpc.h + dead_time`` this is what the NMPC cannot
+    see: it measures at ``t_k`` and bounds the predicted speed from ``t_k + dead_time + h`` on. On a plant that
+    is the model the error is the integrator's only.
+
+    Parameters
+    ----------
+    t : (K+1,) uniformly spaced sample times [s]; x : (K+1, n, 9) states; u : (K, n, 4) commanded inputs.
+    params : QuadrotorParams
+        The NMPC's (identified) prediction model.
+    dead_time, window : float
+        [s], ``0 <= dead_time``, ``0 < window``.
+
+    Returns
+    -------
+    horizontal, vertical : float
+        ``max_j ||v_xy(t_j + window) - v_hat_xy||`` and ``max_j |v_z(t_j + window) - v_hat_z|`` over every
+        vehicle of the record and every start whose window lies inside it.
+    """
+    t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
+    dt = float(t[1] - t[0])
+    K = u.shape[0]
+    starts = np.flatnonzero(t + window <= t[-1] + 1e-12)
+    # the delayed input switches at t_k + dead_time: the same offsets from every start on the grid, so the
+    # window is cut there and each piece is integrated with its one input (exact ZOH, no smearing)
+    first = dead_time % dt
+    cuts = np.unique(np.concatenate([[0.0], np.arange(first, window, dt), [window]]))
+    cuts = cuts[(cuts >= 0.0) & (cuts <= window)]
+    xs = x[starts].reshape(-1, 9)
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        if b - a <= 1e-12:
+            continue
+        k = np.clip(np.floor((t[starts] + 0.5 * (a + b) - dead_time) / dt).astype(int), 0, K - 1)
+        xs = dynamics.rk4_step(xs, u[k].reshape(-1, 4), b - a, params, substeps=2)
+    end = t[starts] + window
+    i = np.clip(np.floor((end - t[0]) / dt + 1e-9).astype(int), 0, K - 1)
+    w = ((end - t[i]) / dt)[:, None, None]
+    v_rec = ((1.0 - w) * x[i, :, 3:6] + w * x[i + 1, :, 3:6]).reshape(-1, 3)
+    err = v_rec - xs[:, 3:6]
+    return float(np.linalg.norm(err[:, :2], axis=1).max()), float(np.abs(err[:, 2]).max())
+
+
+def speed_margin(horizontal: float, vertical: float) -> float:
+    """``nmpc.speed_margin`` [m/s] for a vehicle: :data:`APPROXIMATION_SPEED_MARGIN` plus the worst velocity
+    prediction error (:func:`velocity_prediction_error`), horizontal + vertical.
+
+    The QP bounds the *predicted* speed; the vehicle's speed differs from it by at most
+    ``||v - v_hat|| <= ||v_xy - v_hat_xy|| + |v_z - v_hat_z|`` (the two can peak together in closed loop,
+    when a tilt and a thrust step coincide), so the bound tightened by that much keeps the vehicle's speed
+    under v_max as far as the record's excitation covers the closed loop's input steps.
+    """
+    return APPROXIMATION_SPEED_MARGIN + float(horizontal) + float(vertical)
+
+
+def model_params(fit: Identification, base: dynamics.QuadrotorParams | None = None) -> dynamics.QuadrotorParams:
+    """``base`` (default: Table I) with the identified tau, K and drag."""
+    return replace(base or dynamics.QuadrotorParams(), tau_phi=fit.phi.tau, tau_theta=fit.theta.tau,
+                               k_phi=fit.phi.gain, k_theta=fit.theta.gain, drag=fit.drag)
+
+
+def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, float] | None = None) -> str:
+    """A TOML fragment with the identified model for a vehicle config (``[model]`` and ``[nmpc] input_delay``;
+    ``margin = (speed_margin, horizontal, vertical)`` adds ``nmpc.speed_margin``, :func:`speed_margin`)."""
     dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
     return "\n".join([
         f"# Identified by `repro identify` from {source}",
@@ -240,5 +312,8 @@ def toml_fragment(fit: Identification, source: str) -> str:
         "[nmpc]",
         f"input_delay = {dead:.6g}  # s: dead time of the attitude response (phi {fit.phi.dead_time:.4f}, "
         f"theta {fit.theta.dead_time:.4f})",
+        *([] if margin is None else [
+            f"speed_margin = {margin[0]:.4g}  # m/s: {APPROXIMATION_SPEED_MARGIN} + velocity prediction error over "
+            f"h + dead time (horizontal {margin[1]:.4f} + vertical {margin[2]:.4f})"]),
         "",
     ])
