@@ -91,6 +91,9 @@ def test_steptest_and_identify_cli_write_a_usable_fragment(tmp_path, capsys):
     assert "tau  116.0 ms" in text and "R^2 1.0000" in text
     data = read_toml(frag)
     assert data["model"]["tau_phi"] == pytest.approx(0.116, rel=1e-5)
+    # the model is the plant: the margin is the QP's own approximation margin, plus what the fitted drag (within
+    # 1 %) mispredicts at the record's speeds (< 1 m/s) over 0.05 s: <= 1e-4 m/s per channel (measured 3e-5 in all)
+    assert data["nmpc"]["speed_margin"] == pytest.approx(idn.APPROXIMATION_SPEED_MARGIN, abs=2e-4)
     # the fragment is a valid overlay of a scenario's [model] and [nmpc]
     cfg = tmp_path / "vehicle.toml"
     cfg.write_text(f'extends = "{Path("configs/scenarios/hexagon.toml").resolve()}"\n' + frag.read_text())
@@ -109,3 +112,57 @@ def test_identify_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["steptest", "configs/scenarios/hexagon.toml", "--out", str(tmp_path / "x"),
                  "--angle-step", "0.9"]) == 2
     assert "--angle-step" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------------
+# The speed margin: velocity the model mispredicts over h + dead time
+
+
+def test_velocity_prediction_error_is_zero_when_the_plant_is_the_model():
+    params = QuadrotorParams(tau_phi=0.13, tau_theta=0.12, k_phi=0.97, k_theta=1.0, drag=(0.24, 0.24, 0.18))
+    t, x, u = _record(ModelPlant(params, H, 1))
+    horizontal, vertical = idn.velocity_prediction_error(t, x, u, params, 0.0, 0.05)
+    # both sides are RK4 of eq. (1) with the same inputs (pieces of 10 ms, 2 vs 5 sub-steps): ~1e-10 m/s
+    assert horizontal < 1e-7 and vertical < 1e-7
+    t, x, u = _record(DelayedPlant(params, lag=3))  # and through a known 30 ms dead time
+    assert max(idn.velocity_prediction_error(t, x, u, params, 0.03, 0.08)) < 1e-7
+    assert idn.speed_margin(0.0, 0.0) == idn.APPROXIMATION_SPEED_MARGIN
+
+
+class ThrustLagPlant:
+    """Eq. (1) (the independent oracle) whose thrust acts through a first-order lag ``tau_T`` (a test plant)."""
+
+    def __init__(self, params, tau_thrust: float, eq1, substeps: int = 50):
+        self.params, self.tau, self.f, self.m = params, tau_thrust, eq1, substeps
+        self.h, self.n_agents = H, 1
+
+    def reset(self, x0):
+        self.x, self.thrust = np.array(x0, dtype=float), self.params.g
+        return self.x.copy()
+
+    def step(self, u, t):
+        dt = self.h / self.m
+        for _ in range(self.m):  # forward Euler of the 10-state system, 0.2 ms steps
+            ue = np.array(u[0], dtype=float)
+            ue[0] = self.thrust
+            self.x[0] = self.x[0] + dt * self.f(self.x[0], ue, self.params)
+            self.thrust += dt * (u[0][0] - self.thrust) / self.tau
+        return self.x.copy()
+
+    def close(self):
+        pass
+
+
+def test_velocity_prediction_error_of_a_thrust_lag_matches_its_closed_form(eq1):
+    params, tau_t, amp, window = QuadrotorParams(), 0.07, 1.0, 0.05
+    u = np.tile([params.g, 0.0, 0.0, 0.0], (250, 1, 1))
+    u[50:150, 0, 0] += amp
+    u[150:250, 0, 0] -= amp
+    x0 = np.zeros((1, 9))
+    t, x = idn.run_step_test(ThrustLagPlant(params, tau_t, eq1), x0, u)
+    horizontal, vertical = idn.velocity_prediction_error(t, x, u, params, 0.0, window)
+    # worst window: the reversal (a step of 2 amp from a settled lag) at its start; the lagging thrust is short
+    # by 2 amp exp(-s / tau_T), so the vertical velocity by 2 amp tau_T (1 - exp(-window / tau_T)) = 71.4 mm/s.
+    # 1 %: the drag acts on the difference too (d_z window / 2 = 0.5 %), Euler's error is ~1e-3 of that.
+    assert vertical == pytest.approx(2 * amp * tau_t * (1 - np.exp(-window / tau_t)), rel=0.01)
+    assert horizontal < 1e-9  # a level vehicle: thrust moves it vertically only
