@@ -81,7 +81,8 @@ class NMPCConfig:
     sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="other UAVs within this range are avoided [m]")
     obstacle_sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="cylinders within this horizontal range [m]")
     obstacle_margin: float = _f(0.03, ge=0, le=100, doc="extra radius in the obstacle constraint only [m]")
-    speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]")
+    speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]; 0.02 covers the QP's own "
+                             "approximation, a vehicle adds what its model mispredicts (`repro identify` derives it)")
     slack_l1: float = _f(1e4, gt=0, le=1e10, doc="exact-penalty weight per unit of violation [1/m or s/m]")
     slack_l2: float = _f(10.0, ge=0, le=1e10, doc="quadratic weight per unit² of violation")
     slack_scale: float = _f(100.0, ge=1e-6, le=1e6, doc="slack variable = scale x violation: the solver's unit only, "
@@ -93,8 +94,9 @@ class NMPCConfig:
     du_diag: tuple[float, ...] = _f((0.0, 0.0, 0.0, 0.0), shape=(4,), ge=0, doc="input-rate weight R_d (diagonal): "
                                     "adds sum_l (u_l - u_(l-1))' R_d (u_l - u_(l-1)) to eq. (18), u_(-1) the input "
                                     "applied last; 0 = the paper's cost")
-    input_delay: float = _f(0.0, ge=0, doc="vehicle dead time between a command and its response [s]; each UAV "
-                            "predicts its own state through it with the inputs already sent (0 = none)")
+    input_delay: float = _f(0.0, ge=0, doc="vehicle dead time between a command and its response [s], at most nmpc.h; "
+                            "each UAV predicts its own state through it with the input already sent and starts its "
+                            "horizon reference as far ahead (0 = none)")
 
 
 @dataclass(frozen=True)

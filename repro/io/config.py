@@ -149,6 +149,9 @@ def validate(s: Scenario) -> None:
         raise ConfigError(f"scenario.v_max: expected > |v_star| = {np.linalg.norm(info.v_star):.3g}, got {info.v_max}")
     if s.nmpc.speed_margin >= info.v_max:
         raise ConfigError(f"nmpc.speed_margin: expected < scenario.v_max = {info.v_max}, got {s.nmpc.speed_margin}")
+    if s.nmpc.input_delay > s.nmpc.h:  # only the last input sent is pending (faults.predict_through_dead_time)
+        raise ConfigError(f"nmpc.input_delay: expected at most one control period nmpc.h = {s.nmpc.h} s (the state is "
+                          f"predicted through the one input still pending), got {s.nmpc.input_delay}")
     m = s.model
     if not m.thrust_min < m.g < m.thrust_max:
         raise schema.expected("model.g", f"a hover thrust inside (thrust_min, thrust_max) = ({m.thrust_min:g}, "

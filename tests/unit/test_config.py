@@ -162,6 +162,7 @@ BAD = {
     "v_max below v_star": (dict(scenario__v_max=0.5), ["scenario.v_max", "expected >"]),
     "hover outside thrust range": (dict(model__thrust_max=9.0), ["model", "thrust"]),
     "Euler step too long": (dict(nmpc__h=0.3), ["nmpc.h", "2 tau"]),
+    "dead time beyond one control period": (dict(nmpc__input_delay=0.06), ["nmpc.input_delay", "at most", "0.05"]),
     "non-finite number": (dict(nmpc__h=math.inf), ["nmpc.h", "expected a number > 0", "got inf"]),
     "polyline with unknown UAV": (dict(phases__0__polylines=[[1, 2, 12]]), ["phases[0].polylines", "UAV 12"]),
     "snapshot after the end": (dict(scenario__snapshot_times=[0.0, 9.0]), ["scenario.snapshot_times", "9.0"]),
