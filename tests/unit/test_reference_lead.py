@@ -12,6 +12,7 @@ Three checks:
   lag at constant velocity is v* x dead time without the advance and vanishes with it.
 """
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -108,8 +109,6 @@ def _steady_lag(s) -> float:
 
 @pytest.fixture(scope="module")
 def pair():
-    import tomllib
-
     with open(ROOT / "configs" / "base.toml", "rb") as fh:
         return scenario_from_dict(_pair_at_constant_velocity(tomllib.load(fh)))
 
