@@ -150,14 +150,17 @@ def tracking_reference(z: np.ndarray, z_v: np.ndarray, u_f: np.ndarray, horizon:
     thrust_ref : {"g", "flat"}
     lead : float
         How far ahead of step k the horizon starts [s]: the vehicle dead time that the UAV predicts
-        its own state through (``nmpc.input_delay``), 0 <= lead. The reference is then sampled at
-        ``t_k + lead + l h``: one step of eq. (3) of length ``lead``, ``(z + lead z_v, z_v + lead u_f)``,
-        which is the straight line between the reference model's samples k and k+1 (the model is
-        discrete, so this is its value between samples), and the horizon from there equals that
-        interpolation at every stage l. ``lead = 0`` is the paper's horizon, untouched.
+        its own state through (``nmpc.input_delay``), 0 <= lead <= h. The reference positions are
+        moved along the UAV's own reference velocity, ``z + lead z_v``: the reference model's
+        straight line between its samples k and k+1 (eq. 3 moves z by h z_v[k] per step), so the
+        state at ``t_k + lead`` is compared with the reference of the same instant. The velocity
+        reference is left at z_v[k] on purpose: advancing it too (by ``lead u_f``) pushed the swap
+        of the crossing scenario, where ``|u_f|`` reaches 10 m/s^2, into collisions in 3 of 4 flights
+        on RotorPy's Crazyflie (0 of 4 without, 0 of 2 with positions only; docs/vehicle.md), and in
+        steady flight, where u_f -> 0, it changes nothing. ``lead = 0`` is the paper's horizon, untouched.
     """
-    if lead:  # plan the state at t_k + lead against the reference of the same instant, not of t_k
-        z, z_v = reference.reference_step(z, z_v, u_f, lead)
+    if lead:  # plan the state at t_k + lead against the reference position of the same instant, not of t_k
+        z = z + lead * z_v
     pos, vel = reference.horizon_reference(z, z_v, u_f, horizon, h)
     att, u_ref = flatness.reference_attitude(u_f, z_v, np.zeros(z.shape[0]), params, thrust_ref=thrust_ref)
     x_ref = np.concatenate([pos, vel, np.broadcast_to(att[:, None, :], pos.shape[:-1] + (3,))], axis=-1)

@@ -4,8 +4,8 @@ A UAV with a dead time plans from its own state predicted ``input_delay`` ahead;
 reference must start at the same instant, or in steady flight p lags z by v* x input_delay.
 Three checks:
 
-- the advanced horizon is the reference model (eq. 3, stepped here by hand) sampled at
-  ``t_k + lead + l h``, the straight line between its samples k+l and k+l+1;
+- the advanced horizon is the reference model (eq. 3, stepped here by hand) with its positions
+  moved by ``lead z_v``, at the first stage the straight line between its samples k and k+1;
 - with ``input_delay = 0`` the paper runs are bit-identical to the code before the advance
   (``tests/data/reference_lead/``, written by the loop at the parent revision);
 - on the toolkit's own model with an injected dead time (a plant defined here), the steady tracking
@@ -27,21 +27,24 @@ ROOT = Path(__file__).resolve().parents[2]
 BEFORE = ROOT / "tests" / "data" / "reference_lead" / "paper_runs_before_lead.npz"
 
 
-def test_advanced_horizon_is_the_reference_model_between_its_samples(rng):
+def test_advanced_horizon_moves_the_reference_positions_along_the_reference_velocity(rng):
     n, N, h, lead = 3, 10, 0.05, 0.036
     z, z_v, u_f = rng.normal(size=(3, n, 3))
     params = load_scenario(ROOT / "configs" / "scenarios" / "hexagon.toml").model.params()
-    x_ref, _ = agent.tracking_reference(z, z_v, u_f, N, h, params, "g", lead)
-    # eq. (3) by hand, N + 1 steps with u_f held: samples k .. k+N+1
+    x_ref, u_ref = agent.tracking_reference(z, z_v, u_f, N, h, params, "g", lead)
+    # eq. (3) by hand, N steps with u_f held: samples k .. k+N
     zs, vs = [z], [z_v]
-    for _ in range(N + 1):
+    for _ in range(N):
         zs.append(zs[-1] + h * vs[-1])
         vs.append(vs[-1] + h * u_f)
-    zs, vs = np.stack(zs, axis=1), np.stack(vs, axis=1)  # (n, N+2, 3)
-    w = lead / h  # linear interpolation weight between samples l and l+1
+    zs, vs = np.stack(zs, axis=1), np.stack(vs, axis=1)  # (n, N+1, 3)
     # tolerance: a few ulp of the largest term (|z| + (N h) |z_v| ~ 5) in a sum of five
-    np.testing.assert_allclose(x_ref[..., :3], (1 - w) * zs[:, :-1] + w * zs[:, 1:], rtol=0, atol=1e-13)
-    np.testing.assert_allclose(x_ref[..., 3:6], (1 - w) * vs[:, :-1] + w * vs[:, 1:], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(x_ref[..., :3], zs + lead * z_v[:, None, :], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(x_ref[..., 3:6], vs, rtol=0, atol=1e-13)  # velocity reference as at t_k
+    # at the first stage that is the reference model's straight line between its samples k and k+1
+    np.testing.assert_allclose(x_ref[:, 0, :3], zs[:, 0] + (lead / h) * (zs[:, 1] - zs[:, 0]), rtol=0, atol=1e-13)
+    x0, u0 = agent.tracking_reference(z, z_v, u_f, N, h, params, "g")
+    assert np.array_equal(x_ref[..., 3:], x0[..., 3:]) and np.array_equal(u_ref, u0)  # attitude and inputs
     # row b uses only UAV b's own reference model (locality): change UAV 0's and only its rows move
     z2 = z.copy()
     z2[0] += 1.0
