@@ -6,8 +6,10 @@ Three checks:
 
 - the advanced horizon is the reference model (eq. 3, stepped here by hand) with its positions
   moved by ``lead z_v``, at the first stage the straight line between its samples k and k+1;
-- with ``input_delay = 0`` the paper runs are bit-identical to the code before the advance
-  (``tests/data/reference_lead/``, written by the loop at the parent revision);
+- with ``input_delay = 0`` no lead reaches the horizon, and the paper runs are bit-identical to the
+  code before the advance (``tests/data/reference_lead/paper_runs_before_lead.npz``: 40 steps of
+  ``simulate`` on configs/scenarios/{hexagon,letters}.toml at revision 751f19a, its ``revision``
+  entry; if another change alters the paper runs on purpose, write it again the same way);
 - on the toolkit's own model with an injected dead time (a plant defined here), the steady tracking
   lag at constant velocity is v* x dead time without the advance and vanishes with it.
 """
@@ -44,6 +46,7 @@ def test_advanced_horizon_moves_the_reference_positions_along_the_reference_velo
     # at the first stage that is the reference model's straight line between its samples k and k+1
     np.testing.assert_allclose(x_ref[:, 0, :3], zs[:, 0] + (lead / h) * (zs[:, 1] - zs[:, 0]), rtol=0, atol=1e-13)
     x0, u0 = agent.tracking_reference(z, z_v, u_f, N, h, params, "g")
+    np.testing.assert_allclose(x0[..., :3], zs, rtol=0, atol=1e-13)  # no lead: eq. (11) as in the paper
     assert np.array_equal(x_ref[..., 3:], x0[..., 3:]) and np.array_equal(u_ref, u0)  # attitude and inputs
     # row b uses only UAV b's own reference model (locality): change UAV 0's and only its rows move
     z2 = z.copy()
@@ -59,6 +62,19 @@ def test_without_dead_time_the_paper_runs_are_bit_identical_to_before(name):
     run = simulate(load_scenario(ROOT / "configs" / "scenarios" / f"{name}.toml"), make_backend, steps=steps)
     for key in ("x", "u", "z", "z_v", "u_f"):
         assert np.array_equal(getattr(run, key), before[f"{name}_{key}"]), key
+
+
+def test_without_dead_time_no_lead_reaches_the_horizon(monkeypatch):
+    # the property behind the bit-identity: with input_delay = 0 every step builds the paper's horizon (lead 0)
+    leads, held = [], agent.tracking_reference
+
+    def spy(*args):
+        leads.append(args[7])
+        return held(*args)
+
+    monkeypatch.setattr(agent, "tracking_reference", spy)
+    simulate(load_scenario(ROOT / "configs" / "hexagon_short.toml"), make_backend, steps=5)
+    assert leads == [0.0] * 5
 
 
 class DeadTimePlant:
