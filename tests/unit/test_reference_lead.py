@@ -8,7 +8,7 @@ Three checks:
   moved by ``lead z_v``, at the first stage the straight line between its samples k and k+1;
 - with ``input_delay = 0`` no lead reaches the horizon, and the paper runs are bit-identical to the
   code before the advance (``tests/data/reference_lead/paper_runs_before_lead.npz``: 40 steps of
-  ``simulate`` on configs/scenarios/{hexagon,letters}.toml at revision 751f19a, its ``revision``
+  ``simulate`` on configs/scenarios/{hexagon,letters}.toml at revision 3539a1b, its ``revision``
   entry; if another change alters the paper runs on purpose, write it again the same way);
 - on the toolkit's own model with an injected dead time (a plant defined here), the steady tracking
   lag at constant velocity is v* x dead time without the advance and vanishes with it.
