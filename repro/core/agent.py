@@ -130,12 +130,37 @@ def formation_input(obs: Observation, z_v_own: np.ndarray, gamma: float, v_star:
 
 
 def tracking_reference(z: np.ndarray, z_v: np.ndarray, u_f: np.ndarray, horizon: int, h: float, params,
-                       thrust_ref: str):
+                       thrust_ref: str, lead: float = 0.0):
     """Horizon reference x_r[l|k] (B, N+1, 9) and u_r (B, 4) from the reference models (eq. 11, docs/model.md#flatness,
     docs/model.md#horizon).
 
     The flat attitude references are computed once from u_f[k] and z_v[k] and held over the horizon.
+
+    Parameters
+    ----------
+    z, z_v, u_f : (B, 3)
+        Each UAV's own reference position [m], velocity [m/s] and formation input [m/s^2] at step k
+        (eq. 3); row b uses row b only.
+    horizon : int
+        N.
+    h : float
+        Step [s].
+    params : QuadrotorParams
+        The prediction model (for the flat attitude references).
+    thrust_ref : {"g", "flat"}
+    lead : float
+        How far ahead of step k the horizon starts [s]: the vehicle dead time that the UAV predicts
+        its own state through (``nmpc.input_delay``), 0 <= lead <= h. The reference positions are
+        moved along the UAV's own reference velocity, ``z + lead z_v``: the reference model's
+        straight line between its samples k and k+1 (eq. 3 moves z by h z_v[k] per step), so the
+        state at ``t_k + lead`` is compared with the reference of the same instant. The velocity
+        reference is left at z_v[k] on purpose: advancing it too (by ``lead u_f``) pushed the swap
+        of the crossing scenario, where ``|u_f|`` reaches 10 m/s^2, into collisions in 3 of 4 flights
+        on RotorPy's Crazyflie (0 of 4 without, 0 of 2 with positions only; docs/vehicle.md), and in
+        steady flight, where u_f -> 0, it changes nothing. ``lead = 0`` is the paper's horizon, untouched.
     """
+    if lead:  # plan the state at t_k + lead against the reference position of the same instant, not of t_k
+        z = z + lead * z_v
     pos, vel = reference.horizon_reference(z, z_v, u_f, horizon, h)
     att, u_ref = flatness.reference_attitude(u_f, z_v, np.zeros(z.shape[0]), params, thrust_ref=thrust_ref)
     x_ref = np.concatenate([pos, vel, np.broadcast_to(att[:, None, :], pos.shape[:-1] + (3,))], axis=-1)
