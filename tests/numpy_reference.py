@@ -12,8 +12,20 @@ import numpy as np
 
 from repro.core.condense import CondensedLayout, CondensedQP
 from repro.core.dynamics import QuadrotorParams
-from repro.core.qp import _AD_COLS, _AD_ROWS, _BD_COLS, _BD_ROWS, INF, NS, NU, NX, QPData, QPLayout, _dynamics_constants
-from repro.core.qp import input_rate_linear
+from repro.core.qp import (
+    _AD_COLS,
+    _AD_ROWS,
+    _BD_COLS,
+    _BD_ROWS,
+    INF,
+    NS,
+    NU,
+    NX,
+    QPData,
+    QPLayout,
+    _dynamics_constants,
+    input_rate_linear,
+)
 
 _EX = np.array([1.0, 0.0, 0.0])
 _EZ = np.array([0.0, 0.0, 1.0])

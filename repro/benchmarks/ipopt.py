@@ -406,7 +406,7 @@ def run_single(nmpc=None, warm_duals: bool = True, ipopt_options: dict | None = 
     time the whole controller step; ``*_iterations`` are IPOPT iterations) plus IPOPT's own numbers.
     """
     from repro.benchmarks import nmpc as bench
-    from repro.io.config import SolverConfig
+    from repro.core.scenario import SolverConfig
 
     nmpc = nmpc or bench.single_nmpc()
     created: list[IpoptController] = []

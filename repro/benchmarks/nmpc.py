@@ -5,8 +5,8 @@ past two cylinders (radius used directly as r_o) and two UAVs that really fly at
 r̂ = 0 and a reciprocal constraint at every horizon step; 30 warm-up steps, then 200 measured.
 *hexagon*: the 7-UAV hexagon scenario, 200 steps, batched and per-UAV paths.
 Every path runs with each QP backend (``solver.backend``: OSQP on the sparse QP, DAQP on the
-input-condensed one). :func:`run_probe` runs the external yardstick (``../shared/bench``) in the
-same benchmark run, so times can be reported as ratios to it.
+input-condensed one). :func:`run_probe` runs an external yardstick script, not part of this
+repository, in the same benchmark run when it is present, so times can be reported as ratios to it.
 
 The functions return plain dicts of numbers; the CLI writes JSON and BENCHMARKS.md.
 """
@@ -23,7 +23,8 @@ import numpy as np
 
 from repro.core import dynamics, metrics
 from repro.core.rti import ControllerInput, RTIController
-from repro.io.config import NMPCConfig, SolverConfig, load_scenario
+from repro.core.scenario import NMPCConfig, SolverConfig
+from repro.io.config import load_scenario
 from repro.sim.simulate import simulate
 
 SINGLE = {
@@ -152,8 +153,10 @@ def _timing_summary(times, iters) -> dict:
     }
 
 
-#: where the yardstick probe lives, relative to the repository root (not part of the repository)
-PROBE = Path("..") / "shared" / "bench" / "osqp_rti_probe.py"
+#: the yardstick probe (not part of the repository): ``$REPRO_PROBE`` if set, else this path relative to the
+#: repository root, where the project's shared benchmark checkout sits beside it; absent means "skip with a note"
+PROBE = Path("..", "shared", "bench", "osqp_rti_probe.py")
+PROBE_ENV = "REPRO_PROBE"
 
 
 def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
@@ -164,11 +167,12 @@ def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
     process of this benchmark run, on the same interpreter, and its JSON read back (data only).
     """
     import json
+    import os
     import subprocess
     import sys
     import tempfile
 
-    script = (Path(root) / PROBE).resolve()
+    script = Path(os.environ[PROBE_ENV]).resolve() if os.environ.get(PROBE_ENV) else (Path(root) / PROBE).resolve()
     if not script.is_file():
         return {"note": f"yardstick probe not found at {script}: ratios to it skipped"}
     with tempfile.TemporaryDirectory() as tmp:
@@ -179,7 +183,7 @@ def run_probe(root: str | Path = ".", timeout_s: float = 600.0) -> dict:
             res = json.loads(out.read_text())["results"][0]["per_step_total"]
         except (OSError, ValueError, KeyError, IndexError, subprocess.SubprocessError) as exc:
             return {"note": f"yardstick probe {script} failed ({type(exc).__name__}): ratios to it skipped"}
-    return {"median_ms": float(res["median_ms"]), "p95_ms": float(res["p95_ms"]), "script": str(PROBE)}
+    return {"median_ms": float(res["median_ms"]), "p95_ms": float(res["p95_ms"]), "script": script.name}
 
 
 #: a fresh interpreter's first use of the compiled kernels: one single-case step per backend and one plant step

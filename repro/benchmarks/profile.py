@@ -10,7 +10,7 @@ from unittest import mock
 import numpy as np
 
 from repro.benchmarks import nmpc as bench
-from repro.io.config import NMPCConfig, SolverConfig
+from repro.core.scenario import NMPCConfig, SolverConfig
 
 __all__ = ["PROFILE_CATEGORIES", "profile_single", "ipopt_profile"]
 

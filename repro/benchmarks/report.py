@@ -69,7 +69,7 @@ def _nmpc_section(nm: dict) -> list[str]:
              "solve, fallback), medians and p95 over the measured steps of one run. Paths ending in `_daqp` "
              "use `solver.backend = \"daqp\"` (the input-condensed QP by DAQP), the others OSQP.", ""]
     if probe.get("median_ms"):
-        lines += [f"Yardstick probe (`{probe['script']}`, run in this benchmark run): median "
+        lines += [f"Yardstick probe (`{probe['script']}`, an external script run in this benchmark run): median "
                   f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms. `× probe` is the "
                   "path's median over the probe's.", ""]
     elif probe.get("note"):

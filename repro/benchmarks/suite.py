@@ -24,7 +24,8 @@ from repro.benchmarks.profile import ipopt_profile, profile_single
 from repro.benchmarks.recorded import pipeline_wall_time, vehicle_runs
 from repro.benchmarks.targets import evaluate_targets
 from repro.core import metrics
-from repro.io.config import SolverConfig, load_scenario
+from repro.core.scenario import SolverConfig
+from repro.io.config import load_scenario
 
 __all__ = [
     "HORIZONS",

@@ -44,7 +44,7 @@ def nmpc_benchmark(quick: bool = False) -> dict:
     (``per_uav_daqp``, ``batched_daqp``) beside OSQP's. ``probe`` holds the yardstick's median.
     """
     from repro.benchmarks import nmpc as bench
-    from repro.io.config import SolverConfig
+    from repro.core.scenario import SolverConfig
 
     single_nmpc = bench.single_nmpc()
     daqp = bench.with_backend(None, "daqp")

@@ -149,7 +149,7 @@ def _check_edges(text: str, n: int | None, gamma: float | None, h: float | None)
 
 
 def _check_scenarios(files, root: str, gamma: float | None, h: float | None) -> list[dict]:
-    from repro.io.config import load_scenario, scenario_paths  # edge module: TOML reading
+    from repro.io.config import load_scenario, scenario_paths
 
     paths = [Path(f) for f in files] if files else scenario_paths(root)
     if not paths:

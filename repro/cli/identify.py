@@ -48,9 +48,8 @@ def _load(record):
 
 def run(args) -> int:
     from repro.core import identification
-    from repro.io.atomic import atomic_write_text
-
     from repro.errors import ConfigError
+    from repro.io.atomic import atomic_write_text
 
     if not 0 < args.control_period <= 10.0:
         raise ConfigError(f"--control-period: expected a control step in (0, 10] s, got {args.control_period}")

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from repro.core import dynamics, dynamics_kernel, ellipsoid, step_kernel, sqp
+from repro.core import dynamics, dynamics_kernel, ellipsoid, sqp, step_kernel
 from repro.core.condense import CondensedLayout, condense, expand, finite_rows, screen
 from repro.core.dynamics import QuadrotorParams
 from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, _f, linearise_coo
@@ -97,9 +97,9 @@ class RTIController:
         its own row of :class:`ControllerInput`.
     params : QuadrotorParams
         Prediction model.
-    nmpc : repro.io.config.NMPCConfig
+    nmpc : repro.core.scenario.NMPCConfig
         Horizon, weights, safety ellipsoid and slack penalties.
-    solver : repro.io.config.SolverConfig
+    solver : repro.core.scenario.SolverConfig
         Backend settings and the RTI / SQP policy.
     p_min, p_max : (3,) array_like
         Position box [m].

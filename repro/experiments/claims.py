@@ -152,7 +152,7 @@ class ClaimContext:
 
 
 def _case_from_configs(root: Path, name: str) -> FormationCase:
-    from repro.io.config import load_scenario, scenario_paths  # edge module: reads TOML
+    from repro.io.config import load_scenario, scenario_paths
 
     if name not in CASE_SOURCES:
         raise ConfigError(f"claims: unknown formation {name!r}; known: {sorted(CASE_SOURCES)}")

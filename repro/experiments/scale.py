@@ -44,7 +44,7 @@ OBSTACLE_DENSITY = 0.03
 
 
 def scale_scenario(n: int, seed: int = 0, steps: int = 40, base=None):
-    """The benchmark scenario of ``n`` UAVs (validated :class:`~repro.io.config.Scenario`)."""
+    """The benchmark scenario of ``n`` UAVs (validated :class:`~repro.core.scenario.Scenario`)."""
     base = base or load_scenario(BASE_SCENARIO, {"sim.duration": max(steps, 1) * 0.05,
                                                  "scenario.snapshot_times": []})
     rng = np.random.default_rng([seed, n])

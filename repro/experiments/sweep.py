@@ -24,7 +24,7 @@ A sweep file (TOML) names a base scenario and what to vary::
 Axis names are dotted config keys, plus ``seed`` (the run seed: simulation noise and drops, and the
 generators' stream :data:`GENERATOR_STREAM`), ``n`` (swarm size, through the generators) and
 ``generate.<...>`` (a generator setting). Every run is resolved to a validated
-:class:`~repro.io.config.Scenario` *before* anything runs; its key is :meth:`Scenario.digest`.
+:class:`~repro.core.scenario.Scenario` *before* anything runs; its key is :meth:`Scenario.digest`.
 
 Runs go to ``OUT/runs/<key>/`` (:func:`repro.io.runner.run_scenario`, atomic writes, ``meta.json``
 last), so an interrupted sweep, rerun, finishes the missing runs only and never duplicates one.

@@ -1,7 +1,7 @@
 """A sweep's plan: its parameter sets resolved to validated scenarios, one :class:`RunSpec` per distinct run, and
 the layout of the sweep directory the runs go to.
 
-Every run is resolved to a validated :class:`~repro.io.config.Scenario` *before* anything runs; its key is
+Every run is resolved to a validated :class:`~repro.core.scenario.Scenario` *before* anything runs; its key is
 :meth:`Scenario.digest`, so parameter sets that give the same scenario are one run.
 """
 
@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro.core import preflight
+from repro.core.scenario import Scenario
 from repro.errors import ConfigError, ReproError
 from repro.experiments import generators
-from repro.io.config import Scenario, apply_overrides, load_scenario, scenario_from_dict
+from repro.io.config import apply_overrides, load_scenario, scenario_from_dict
 from repro.io.sweep_config import SweepSpec
 
 __all__ = ["GENERATOR_STREAM", "RUNS_DIR", "RUNNING_DIR", "MANIFEST", "SUMMARY", "FIGURES_DIR", "RunSpec",

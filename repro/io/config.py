@@ -18,19 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from repro.core.scenario import (  # noqa: F401  (the scenario types are part of the loader's interface)
-    MAX_COORD_M,
-    FaultConfig,
-    LawConfig,
-    ModelConfig,
-    NMPCConfig,
-    Phase,
-    PlantConfig,
-    Scenario,
-    ScenarioInfo,
-    SimConfig,
-    SolverConfig,
-)
+from repro.core.scenario import Scenario
 from repro.errors import ConfigError
 from repro.io import schema
 from repro.io.paths import input_file

@@ -20,7 +20,7 @@ class LoadedRun:
     """A saved run read back: scenario, arrays, metrics and provenance."""
 
     name: str
-    scenario: object  # repro.io.config.Scenario
+    scenario: object  # repro.core.scenario.Scenario
     result: object | None  # repro.sim.simulate.SimResult (None: config only)
     metrics: object | None  # repro.core.analysis.RunMetrics
     meta: dict

@@ -3,7 +3,7 @@ never simulates or measures).
 
 - :mod:`repro.plotting.style`: the Agg backend, one rcParams dict, paper sizes, UAV colours, ``save``;
 - :mod:`repro.plotting.figures`: the index of the paper's simulation figures, one function per figure, taking
-  (:class:`~repro.io.config.Scenario`, :class:`~repro.sim.simulate.SimResult`,
+  (:class:`~repro.core.scenario.Scenario`, :class:`~repro.sim.simulate.SimResult`,
   :class:`~repro.core.analysis.RunMetrics`) and returning a :class:`~repro.plotting.plot.Plot`; they live in
   one module per family (``plot``, ``events``, ``topology``, ``trajectories``, ``timeseries``, ``crossing``,
   ``animation``);

@@ -8,8 +8,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
+from repro.core.scenario import Scenario
 from repro.io.atomic import atomic_path
-from repro.io.config import Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.plotting.plot import Plot
 from repro.plotting.trajectories import draw_obstacles, view_limits

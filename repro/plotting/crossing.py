@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.plotting.plot import Plot, legend_right
 from repro.sim.simulate import SimResult

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting.plot import SWITCH_COLOR, WINDOW_COLOR
 
 __all__ = ["CONTACT_DISTANCE_M", "phase_switches", "contact_distance", "contact_windows", "mark_events"]

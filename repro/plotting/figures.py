@@ -1,6 +1,6 @@
 """One function per simulation figure of the paper, drawn from a run's arrays (never simulating).
 
-Every function takes a :class:`~repro.io.config.Scenario`, a :class:`~repro.sim.simulate.SimResult` and
+Every function takes a :class:`~repro.core.scenario.Scenario`, a :class:`~repro.sim.simulate.SimResult` and
 its :class:`~repro.core.analysis.RunMetrics` (or, for `fig:Topology`, scenarios and phases only),
 draws into the axes it is given (or a new styled figure) and returns a :class:`Plot`: the figure,
 its axes and the artists grouped by name, so tests can check structure rather than pixels.

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting import style
 
 __all__ = ["Plot", "THRESHOLD_COLOR", "WINDOW_COLOR", "SWITCH_COLOR", "DASHED", "LABEL_BOX", "new_axes",

@@ -31,7 +31,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Patch
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting import (
     figures,
     style,  # noqa: I001  (forces the Agg backend before pyplot)

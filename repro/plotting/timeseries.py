@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.plotting.events import mark_events
 from repro.plotting.plot import (

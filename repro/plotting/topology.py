@@ -9,8 +9,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import FancyArrowPatch
 
+from repro.core.scenario import Phase, Scenario
 from repro.core.topology import Digraph
-from repro.io.config import Phase, Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.plotting.plot import Plot
 

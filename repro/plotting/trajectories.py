@@ -13,7 +13,7 @@ from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Patch
 from matplotlib.transforms import ScaledTranslation
 
 from repro.core.analysis import RunMetrics
-from repro.io.config import Scenario
+from repro.core.scenario import Scenario
 from repro.plotting import style  # noqa: I001  (forces the Agg backend before pyplot)
 from repro.plotting.events import phase_switches
 from repro.plotting.plot import DASHED, LABEL_BOX, SWITCH_COLOR, Plot, case_title, index_at, legend_above, new_axes

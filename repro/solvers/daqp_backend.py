@@ -68,7 +68,7 @@ class DAQPBackend:
 
     Parameters
     ----------
-    settings : repro.io.config.SolverConfig
+    settings : repro.core.scenario.SolverConfig
         ``daqp_iter_limit`` if present; DAQP's own tolerances otherwise.
     """
 

@@ -47,7 +47,7 @@ class OSQPBackend:
         Constant Hessian (upper triangle is used).
     A : scipy.sparse.csc_matrix
         Constraint matrix whose pattern stays fixed.
-    settings : object with the attributes named in ``_SETTINGS`` (a :class:`repro.io.config.SolverConfig`).
+    settings : object with the attributes named in ``_SETTINGS`` (a :class:`repro.core.scenario.SolverConfig`).
     """
 
     def __init__(self, P: sp.csc_matrix, A: sp.csc_matrix, settings):

@@ -19,7 +19,7 @@ from repro.benchmarks import ipopt as bench_ipopt
 from repro.core import dynamics
 from repro.core.qp import NS, NX, QPData, QPLayout, QPWeights, linearise
 from repro.core.rti import ControllerInput, RTIController
-from repro.io.config import NMPCConfig, SolverConfig
+from repro.core.scenario import NMPCConfig, SolverConfig
 
 PARAMS = dynamics.QuadrotorParams()
 H = 0.05

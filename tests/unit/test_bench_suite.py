@@ -9,7 +9,7 @@ import pytest
 
 from repro.benchmarks import profile, recorded, report, targets
 from repro.benchmarks import suite as bench_suite
-from repro.io.config import SolverConfig
+from repro.core.scenario import SolverConfig
 
 
 def _row(median, p95, cost, **extra):
@@ -218,3 +218,11 @@ def test_the_scale_benchmark_finds_its_base_scenario():
     from repro.experiments import scale
 
     assert scale.BASE_SCENARIO.is_file() and scale.scale_scenario(7, steps=3).n_agents == 7
+
+
+def test_probe_path_from_the_environment_wins(tmp_path, monkeypatch):
+    from repro.benchmarks import nmpc as bench
+
+    monkeypatch.setenv(bench.PROBE_ENV, str(tmp_path / "elsewhere.py"))
+    r = bench.run_probe(tmp_path)
+    assert "median_ms" not in r and str(tmp_path / "elsewhere.py") in r["note"]

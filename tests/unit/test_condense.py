@@ -15,8 +15,9 @@ import scipy.sparse as sp
 
 from repro.core.condense import CondensedLayout, condense, expand, screen
 from repro.core.qp import NS, NU, QPLayout, linearise_coo
+from repro.core.scenario import SolverConfig
 from repro.core.status import QPStatus
-from repro.io.config import SolverConfig, load_scenario
+from repro.io.config import load_scenario
 from repro.sim.simulate import simulate
 from repro.solvers import make_backend
 from repro.solvers.daqp_backend import DAQPBackend

@@ -17,7 +17,7 @@ from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
 from repro.fly.plant import TakeoffRefused  # noqa: E402
 from repro.fly.poses import PoseFaults, ReplaySource  # noqa: E402
 from repro.fly.supervisor import SafetyLimits  # noqa: E402
-from repro.io.config import load_scenario  # noqa: E402
+from repro.io.config import load_scenario
 from repro.io.vicon import read_vicon  # noqa: E402
 from repro.io.vicon_write import write_vicon  # noqa: E402
 from repro.replays.pipeline import replay as replay_log  # noqa: E402

@@ -13,7 +13,7 @@ pytest.importorskip("cflib")
 from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
 from repro.fly.flightlog import hover_trim  # noqa: E402
 from repro.fly.setpoint import ThrustMap  # noqa: E402
-from repro.io.config import load_scenario  # noqa: E402
+from repro.io.config import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 

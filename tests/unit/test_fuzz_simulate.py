@@ -25,6 +25,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from repro.cli import main
+from repro.core import scenario as scenario_types
 from repro.core.verdict import BOX_TOL_M, verdict
 from repro.io import config
 
@@ -32,9 +33,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "configs" / "hexagon_short.toml"
 STEPS = ["--set", "sim.duration=0.15", "--set", "scenario.snapshot_times=[]", "--no-progress", "--strict"]
 
-SECTIONS = {"model": config.ModelConfig, "law": config.LawConfig, "nmpc": config.NMPCConfig,
-            "solver": config.SolverConfig, "sim": config.SimConfig, "faults": config.FaultConfig,
-            "scenario": config.ScenarioInfo}
+SECTIONS = {"model": scenario_types.ModelConfig, "law": scenario_types.LawConfig, "nmpc": scenario_types.NMPCConfig,
+            "solver": scenario_types.SolverConfig, "sim": scenario_types.SimConfig, "faults": scenario_types.FaultConfig,
+            "scenario": scenario_types.ScenarioInfo}
 KEYS = sorted(f"{name}.{f.name}" for name, cls in SECTIONS.items() for f in dataclasses.fields(cls)
               if f.name not in ("name", "description")) + ["nmpc.no_such_key", "phases", "extends"]
 

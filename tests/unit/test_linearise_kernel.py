@@ -17,7 +17,7 @@ from numpy_reference import linearise_coo_numpy
 from repro.core import qp
 from repro.core.qp import NU, NX, QPData, QPLayout
 
-from .test_qp import PARAMS, WEIGHTS, H, J, M, N, THETA
+from .test_qp import PARAMS, THETA, WEIGHTS, H, J, M, N
 
 RTOL = ATOL = 1e-14
 

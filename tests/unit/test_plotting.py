@@ -23,7 +23,7 @@ from repro.cli import main  # noqa: E402
 from repro.core.analysis import RunMetrics, run_metrics  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
 from repro.experiments.claims_report import write_report  # noqa: E402
-from repro.io.config import load_scenario  # noqa: E402
+from repro.io.config import load_scenario
 from repro.io.manifest import load_manifest, select  # noqa: E402
 from repro.io.results import save_run  # noqa: E402
 from repro.plotting import figures as F  # noqa: E402

@@ -12,8 +12,8 @@ import pytest
 from repro.core import dynamics, ellipsoid
 from repro.core.dynamics import QuadrotorParams
 from repro.core.qp import NS, NU, NX, QPData, QPLayout, QPWeights, linearise
+from repro.core.scenario import NMPCConfig, SolverConfig
 from repro.core.status import QPStatus
-from repro.io.config import NMPCConfig, SolverConfig
 from repro.solvers.osqp_backend import make_backend
 
 PARAMS = QuadrotorParams()

@@ -13,7 +13,7 @@ from repro.core.faults import Gust  # noqa: E402
 from repro.core.plant import Plant  # noqa: E402
 from repro.core.wind import Wind  # noqa: E402
 from repro.errors import ConfigError  # noqa: E402
-from repro.io.config import load_scenario  # noqa: E402
+from repro.io.config import load_scenario
 from repro.sim.rotorpy_plant import RotorPyPlant  # noqa: E402
 from repro.sim.simulate import make_plant, simulate  # noqa: E402
 from repro.solvers.osqp_backend import make_backend  # noqa: E402

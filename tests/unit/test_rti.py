@@ -19,9 +19,10 @@ from scipy.optimize import minimize
 from repro.core import agent, metrics
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rti import ControllerInput, RTIController
+from repro.core.scenario import NMPCConfig, SolverConfig
 from repro.core.status import STATUS_CODES, QPStatus
 from repro.errors import SolverFailure
-from repro.io.config import NMPCConfig, SolverConfig, load_scenario, scenario_from_dict
+from repro.io.config import load_scenario, scenario_from_dict
 from repro.sim.simulate import Swarm, simulate
 from repro.solvers.osqp_backend import QPSolution, make_backend
 

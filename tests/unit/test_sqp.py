@@ -15,6 +15,7 @@ import pytest
 
 from repro.core import dynamics, sqp
 from repro.core.qp import NX, QPData, QPLayout, QPWeights, linearise_coo
+from repro.core.scenario import SolverConfig
 from repro.solvers.osqp_backend import make_backend
 
 PARAMS = dynamics.QuadrotorParams()
@@ -76,7 +77,7 @@ def test_violations_match_hand_computation():
 def test_qp_step_is_a_descent_direction_of_the_merit():
     lay, data, x, u = _case(0.05)
     vals, q, lo, hi = linearise_coo(lay, data, x, u, PARAMS, H)
-    settings = dataclasses.replace(__import__("repro.io.config", fromlist=["SolverConfig"]).SolverConfig(),
+    settings = dataclasses.replace(SolverConfig(),
                                    eps_abs=1e-9, eps_rel=1e-9, max_iter=100000)
     be = make_backend(lay.P, lay.pattern(), settings)
     sol = be.solve(q[0], lo[0], hi[0], vals[0, lay.csc_perm])

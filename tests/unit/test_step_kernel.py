@@ -17,9 +17,9 @@ import pytest
 from repro.core import dynamics
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rti import ControllerInput, RTIController
+from repro.core.scenario import NMPCConfig, SolverConfig
 from repro.core.status import QPStatus
 from repro.errors import ShapeError
-from repro.io.config import NMPCConfig, SolverConfig
 from repro.solvers import make_backend
 
 B, J, M = 3, 4, 2
