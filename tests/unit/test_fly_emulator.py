@@ -51,7 +51,7 @@ def test_log_block_delivers_battery_voltage(vehicle):
     for k in range(1, 5):
         fw.advance_to(k * H)
     assert _wait(lambda: link.value(0, "pm.vbat") is not None)
-    assert link.value(0, "pm.vbat") == pytest.approx(3.6, rel=1e-7)
+    assert link.value(0, "pm.vbat") == pytest.approx(3.6, abs=1e-4)  # idle draw: 0.2 s of 0.1 A
 
 
 def test_setpoint_decoded_and_thrust_lock(vehicle):
@@ -70,17 +70,238 @@ def test_setpoint_decoded_and_thrust_lock(vehicle):
     assert abs(fw.x[2] - 1.0) < 1e-3  # hover trim of the default map holds altitude (integer rounding only)
 
 
-def test_watchdog_relocks_after_half_a_second(vehicle):
+def test_watchdog_levels_out_with_thrust_held_then_stops_and_relocks(vehicle):
+    """supervisor.c: no setpoint for COMMANDER_WDT_TIMEOUT_STABILIZE (0.5 s): level out, keep Z as it is (the
+    thrust is held); for COMMANDER_WDT_TIMEOUT_SHUTDOWN (2 s): null setpoint, motors off. The 0.5 s drop
+    of the priority to DISABLE makes crtp_commander_rpyt.c lock thrust at the next packet until one with
+    zero thrust. (main cut the thrust at 0.5 s, where the firmware holds it until 2 s.)"""
     fw, link = vehicle
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
     link.unlock(0)
-    link.send(0, Setpoint(0.0, 0.0, 0.0, 44000))
+    link.send(0, Setpoint(5.0, 0.0, 0.0, hover))
     fw.advance_to(0.45)
-    assert not fw.thrust_locked
+    assert fw._target.source == "crtp" and fw._target.roll_deg == 5.0 and fw._motor == hover
     fw.advance_to(0.6)
-    assert fw.thrust_locked  # 500 ms without a setpoint
-    link.send(0, Setpoint(0.0, 0.0, 0.0, 44000))
-    fw.advance_to(0.7)
-    assert fw.thrust_locked  # a non-zero setpoint does not unlock; only a zero-thrust one does
+    assert fw._target.source == "level" and fw._target.roll_deg == 0.0 and fw._motor == hover  # thrust held
+    fw.advance_to(1.9)
+    assert fw._motor == hover and fw.x[2] > 0.9  # still flying, levelled
+    fw.advance_to(2.1)
+    assert fw._motor == 0.0  # motors off after 2 s
+    link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+    fw.advance_to(2.2)
+    assert fw._motor == 0.0 and fw.commander.thrust_locked  # locked: a non-zero setpoint does not unlock
+    link.unlock(0)
+    link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+    fw.advance_to(2.3)
+    assert fw._motor == hover  # the zero-thrust setpoint unlocked it
+
+
+def test_a_gap_under_half_a_second_changes_nothing(vehicle):
+    fw, link = vehicle
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
+    link.unlock(0)
+    link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+    fw.advance_to(0.45)
+    link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+    fw.advance_to(0.6)
+    assert fw._motor == hover and not fw.thrust_locked
+
+
+def test_setpoints_are_stamped_on_arrival_on_the_flight_clock():
+    """commander.c stamps each setpoint with xTaskGetTickCount() when it arrives. An emulator that lags
+    behind the flight clock (nobody stepped it while cflib connected) must still see a fresh setpoint;
+    main stamped it with its own lagging time and re-locked thrust at the next step."""
+    from repro.fly.clock import VirtualClock
+
+    clock = VirtualClock()
+    fw = emulator.EmulatedCrazyflie("emu://stamp", PARAMS, H, np.zeros(9), clock=clock)  # on the floor
+    emulator.register(fw)
+    link = SwarmLink([fw.uri])
+    try:
+        climb = int(round(ThrustMap().command(1.2 * PARAMS.g, PARAMS.g)))
+        clock.sleep_until(5.0)  # 5 s of connection and pre-flight; the firmware was never stepped
+        link.unlock(0)
+        for k in range(1, 11):
+            link.send(0, Setpoint(0.0, 0.0, 0.0, climb))
+            clock.sleep_until(5.0 + k * H)
+            fw.advance_to(clock.now())
+        assert fw.commander.stamp == pytest.approx(5.0 + 9 * H)
+        assert fw._motor == climb and fw.x[2] > 0.1  # it took off
+    finally:
+        link.close()
+        emulator.unregister(fw)
+
+
+def _log_after(fw, link, names, sp, seconds):
+    link.unlock(0)
+    t0 = fw.t
+    k = 0
+    while fw.t < t0 + seconds:
+        k += 1
+        link.send(0, sp)
+        fw.advance_to(t0 + k * 0.02)
+    return {n: fw._log_value(n) for n in names}
+
+
+@pytest.mark.parametrize("sp, name, want", [
+    (Setpoint(10.0, 0.0, 0.0, 0), "ctrltarget.roll", +10.0),      # stabilizer.c: setpoint.attitude.roll
+    (Setpoint(0.0, 10.0, 0.0, 0), "ctrltarget.pitch", -10.0),     # attitude.pitch = wire pitch = -cflib pitch
+    (Setpoint(0.0, 0.0, 30.0, 0), "ctrltarget.yaw", -30.0),       # attitudeRate.yaw = -values->yaw
+])
+def test_ctrltarget_logs_what_the_firmware_decoded(vehicle, sp, name, want):
+    """The signs of stabilizer.c's ctrltarget group (crtp_commander_rpyt.c decode); main logged
+    ctrltarget.pitch = +cflib pitch and ctrltarget.yaw = +wire yaw rate."""
+    fw, link = vehicle
+    assert _log_after(fw, link, [name], sp, 0.1)[name] == pytest.approx(want)
+
+
+def test_stabilizer_pitch_reads_negative_nose_down(vehicle):
+    """kalman_core.c stores the legacy pitch (``.pitch = -pitch``): a nose-down vehicle logs a negative
+    stabilizer.pitch. cflib pitch +5 is nose down (the vehicle accelerates toward +x)."""
+    fw, link = vehicle
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
+    got = _log_after(fw, link, ["stabilizer.pitch", "stabilizer.roll"], Setpoint(0.0, 5.0, 0.0, hover), 0.4)
+    assert fw.x[7] > math.radians(4.0) and fw.x[3] > 0.0  # nose down, moving forward
+    assert got["stabilizer.pitch"] < -4.0 and abs(got["stabilizer.roll"]) < 0.1
+
+
+def test_battery_sags_with_thrust_and_drains_with_time(vehicle):
+    fw, link = vehicle
+    idle = fw.battery.vbat
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
+    loaded = _log_after(fw, link, ["pm.vbat"], Setpoint(0.0, 0.0, 0.0, hover), 0.2)["pm.vbat"]
+    assert idle - loaded > 0.2  # sag under hover current (~2.3 A through 0.13 ohm)
+    later = _log_after(fw, link, ["pm.vbat"], Setpoint(0.0, 0.0, 0.0, hover), 60.0)["pm.vbat"]
+    assert loaded - later > 0.1  # a minute of hover drains ~15 % of 250 mAh
+    assert fw.battery.soc < 0.9
+
+
+def _stream_extpose(fw, link, t_end, dt=0.02, each=None):
+    while fw.t < t_end - 1e-9:
+        p, q = fw.pose()
+        link.send_extpose(0, p, q)
+        if each is not None:
+            each()
+        fw.advance_to(fw.t + dt)
+
+
+@pytest.fixture
+def grounded(request):
+    fw = emulator.EmulatedCrazyflie(f"emu://g{request.node.name}", PARAMS, H, np.r_[0.5, -0.3, 0.0, np.zeros(6)],
+                                    thrust=ThrustMap(coeffs=(0.0, 0.0, 0.743 * 1.1)))  # motors 10 % stronger
+    emulator.register(fw)
+    link = SwarmLink([fw.uri], log_blocks=(("stateEstimate.x", "stateEstimate.y", "stateEstimate.z"),),
+                     log_period_ms=20)
+    yield fw, link
+    link.close()
+    emulator.unregister(fw)
+
+
+def test_high_level_commander_flies_closed_loop_on_the_estimator(grounded):
+    """cflib's HighLevelCommander takeoff / go_to / land (crtp_commander_high_level.c packets) fly the
+    vehicle on the onboard estimate fed by extpose, with the Kalman estimator selected and reset."""
+    fw, link = grounded
+    cf = link.cfs[0]
+    cf.param.set_value("stabilizer.estimator", "2")
+    cf.param.set_value("kalman.resetEstimation", "1")
+    assert _wait(lambda: fw.params_values["stabilizer.estimator"] == 2)
+    _stream_extpose(fw, link, 0.5)
+    assert np.allclose(fw.estimator.p, [0.5, -0.3, 0.0], atol=1e-6)
+    cf.high_level_commander.takeoff(1.0, 2.0)
+    _stream_extpose(fw, link, 4.0)
+    assert np.allclose(fw.x[:3], [0.5, -0.3, 1.0], atol=0.05)
+    cf.high_level_commander.go_to(-0.5, 0.4, 0.8, 0.0, 2.5)
+    _stream_extpose(fw, link, 7.5)
+    assert np.allclose(fw.x[:3], [-0.5, 0.4, 0.8], atol=0.05)
+    cf.high_level_commander.land(0.0, 2.0)
+    _stream_extpose(fw, link, 10.5)
+    assert fw.x[2] < 0.02 and fw._motor == 0.0 and fw.planner.state == "idle"
+    assert fw.hl_commands == ["takeoff", "go_to", "land"]
+
+
+def test_without_extpose_the_estimator_thinks_it_is_at_the_origin(grounded):
+    """The Kalman filter's only position measurement is the external pose; with the default estimator
+    (0: auto, complementary without a positioning deck) extposes are ignored altogether."""
+    fw, link = grounded
+    _stream_extpose(fw, link, 0.3)  # estimator 0: ignored
+    assert np.allclose(fw.estimator.p, 0.0) and fw.extposes > 0
+    assert _wait(lambda: link.value(0, "stateEstimate.x") is not None)
+    assert link.value(0, "stateEstimate.x") == 0.0 and fw.x[0] == 0.5
+
+
+def test_high_level_land_waits_for_notify_setpoint_stop(vehicle):
+    """commander.c: low-level setpoints outrank the high-level commander until
+    send_notify_setpoint_stop relaxes the priority; without it the land starts only once the watchdog
+    has dropped the priority (0.5 s, levelled, thrust held)."""
+    fw, link = vehicle
+    cf = link.cfs[0]
+    cf.param.set_value("stabilizer.estimator", "2")
+    assert _wait(lambda: fw.params_values["stabilizer.estimator"] == 2)
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
+    link.unlock(0)
+    for _ in range(10):
+        link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+        _stream_extpose(fw, link, fw.t + 0.02)
+    cf.high_level_commander.land(0.0, 2.0)
+    _stream_extpose(fw, link, fw.t + 0.3)
+    assert fw._target.source == "crtp"  # ignored so far
+    _stream_extpose(fw, link, fw.t + 0.4)
+    assert fw._target.source == "hl"  # the watchdog dropped the priority at 0.5 s
+    fw.reset(np.r_[0, 0, 1.0, np.zeros(6)])
+    cf.param.set_value("stabilizer.estimator", "2")
+    assert _wait(lambda: fw.params_values["stabilizer.estimator"] == 2)
+    link.unlock(0)
+    for _ in range(10):
+        link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+        _stream_extpose(fw, link, fw.t + 0.02)
+    link.notify_stop(0)
+    cf.high_level_commander.land(0.0, 2.0)
+    _stream_extpose(fw, link, fw.t + 0.05)
+    assert fw._target.source == "hl"
+    _stream_extpose(fw, link, fw.t + 2.5)
+    assert fw.x[2] < 0.02
+
+
+def test_emergency_stop_watchdog_expires_after_a_second(vehicle):
+    """supervisor.c: once notified, the emergency-stop watchdog must be renewed within
+    DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT (1 s), or the motors stop until reboot."""
+    fw, link = vehicle
+    cf = link.cfs[0]
+    for k in range(6):  # renewed every 0.5 s: fine
+        cf.supervisor.send_emergency_stop_watchdog()
+        fw.advance_to(fw.t + 0.5)
+    assert not fw.locked_until_reboot
+    fw.advance_to(fw.t + 0.6)
+    assert fw.locked_until_reboot and "watchdog" in fw.commander.lock_reason
+
+
+def test_link_quality_and_supervisor_bits_reach_cflib(vehicle):
+    fw, link = vehicle
+    cf = link.cfs[0]
+    got = []
+    cf.link_statistics.link_quality_updated.add_callback(got.append)
+    fw.link_quality = 42.0
+    assert _wait(lambda: got and got[-1] == 42.0)
+    assert cf.supervisor.can_fly if hasattr(cf.supervisor, "can_fly") else True
+    link.emergency_stop(0)
+    assert fw.supervisor_info() & (1 << 6)  # locked
+
+
+@pytest.mark.parametrize("vehicle_kind", ["model", "rotorpy"])
+def test_hover_trim_holds_on_either_vehicle(vehicle_kind):
+    """The attitude-mode hover of the default map holds altitude on the toolkit's model and on RotorPy's
+    Crazyflie (a vehicle this toolkit did not write)."""
+    if vehicle_kind == "rotorpy":
+        pytest.importorskip("rotorpy")
+    x0 = np.r_[0, 0, 1.0, np.zeros(6)]
+    fw = emulator.EmulatedCrazyflie(f"emu://v{vehicle_kind}", PARAMS, H, x0, vehicle=vehicle_kind)
+    fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 0)
+    g = PARAMS.g
+    for k in range(100):  # 1 s with a PD on z through the thrust command
+        u = float(fw.thrust_map.command(g - 4.0 * (fw.x[2] - 1.0) - 3.0 * fw.x[5], g))
+        fw.commander.rpyt(fw.t, 0.0, 0.0, 0.0, int(round(u)))
+        fw.advance_to(fw.t + 0.01)
+    assert abs(fw.x[2] - 1.0) < 0.05 and np.linalg.norm(fw.x[:2]) < 0.05
 
 
 def test_stop_setpoint_and_emergency_stop_lock_until_reboot(vehicle):
