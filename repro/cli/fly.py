@@ -3,7 +3,7 @@
 Real vehicles (``--link radio|udp`` with ``--robots ROBOTS.toml`` and a motion-capture system) or
 emulated ones (``--link sim``: a fake firmware per UAV behind cflib's own packet code). The log is
 written as the flight goes (docs/hardware.md lists the files and the hardware checklist).
-``--check-signs`` is the props-off sign check instead of a flight.
+``--check-signs`` is the sign check instead of a flight (``--props-on``: with the measured response).
 """
 
 from __future__ import annotations
@@ -20,7 +20,10 @@ def add_parser(sub):
     p.add_argument("--link", required=True, choices=["radio", "udp", "sim"], help="how to reach the vehicles")
     p.add_argument("--dry-run", action="store_true", help="zero thrust on every setpoint, everything else live")
     p.add_argument("--check-signs", action="store_true",
-                   help="props off: command each axis in turn and print stabilizer.* and ctrltarget.* read back")
+                   help="props off: command each axis in turn and compare the firmware's decoded setpoint (ctrltarget.*) with its convention; exit 1 unless every axis agrees")
+    p.add_argument("--props-on", action="store_true",
+                   help="with --check-signs: also fly each vehicle (props on) and measure each axis' response by "
+                   "motion capture (docs/hardware.md, step 5)")
     p.add_argument("--fast", action="store_true", help="emulated vehicles on a virtual clock (no waiting)")
     p.add_argument("--takeoff-s", type=float, default=3.0, help="take-off duration [s]")
     p.add_argument("--out", help="flight directory (created; must not hold a flight log); required unless "
@@ -40,9 +43,13 @@ def run(args) -> int:
     if args.check_signs:
         from repro.fly.signs import check_signs
 
-        for line in check_signs(s, opts):
-            print(line)
-        return 0
+        lines = check_signs(s, opts, props_on=args.props_on)
+        for line in lines:
+            print(line.text)
+        bad = [ln for ln in lines if ln.verdict != "agrees"]
+        print(f"sign check: {len(lines) - len(bad)} of {len(lines)} lines agree"
+              + ("" if not bad else "; do not fly: " + ", ".join(f"{ln.robot} {ln.stage} {ln.axis}" for ln in bad)))
+        return 1 if bad else 0
     if not args.out:
         from repro.errors import ConfigError
 

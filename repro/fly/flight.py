@@ -48,6 +48,8 @@ class Emulation:
     yaw_sign: float = -1.0
     on_ground: bool = True
     transport: str = "driver"
+    #: the emulator's own options (repro.fly.emulator.EmulatedCrazyflie): signs, response, vehicle, ...
+    firmware: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -104,7 +106,7 @@ def robots_for(s: Scenario, opts: FlightOptions) -> list[Robot]:
     return emulated_robots(s.n_agents)
 
 
-def make_emulators(s: Scenario, robots: list[Robot], em: Emulation) -> list:
+def make_emulators(s: Scenario, robots: list[Robot], em: Emulation, clock=None) -> list:
     """One registered :class:`~repro.fly.emulator.EmulatedCrazyflie` per robot, at (or below) its UAV's
     initial position; the caller unregisters them."""
     from repro.fly import emulator
@@ -116,7 +118,7 @@ def make_emulators(s: Scenario, robots: list[Robot], em: Emulation) -> list:
         if em.on_ground:
             x0[2] = 0.0
         fw = emulator.EmulatedCrazyflie(r.uri, s.model.params(), s.nmpc.h, x0, thrust=em.thrust or r.thrust,
-                                        yaw_sign=em.yaw_sign, battery_v=em.battery_v)
+                                        yaw_sign=em.yaw_sign, battery_v=em.battery_v, clock=clock, **em.firmware)
         emulator.register(fw)
         fws.append(fw)
     return fws
@@ -190,7 +192,7 @@ def fly(s: Scenario, out_dir, opts: FlightOptions, *, backend_factory=None, prog
     clock = VirtualClock() if opts.fast else WallClock()
     if opts.emulation.transport not in ("driver", "udp"):
         raise ConfigError(f"emulation.transport: expected 'driver' or 'udp', got {opts.emulation.transport!r}")
-    fws = make_emulators(s, robots, opts.emulation) if opts.link == "sim" else []
+    fws = make_emulators(s, robots, opts.emulation, clock) if opts.link == "sim" else []
     servers = []
     if fws and opts.emulation.transport == "udp":
         from repro.fly.emulator import UdpFirmwareServer

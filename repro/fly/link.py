@@ -110,6 +110,18 @@ class SwarmLink:
         with self._lock:
             return self.values[i].get(name)
 
+    def forget(self, i: int, name: str) -> None:
+        """Drop the stored value of ``name`` from vehicle i (the next reading is a fresh one)."""
+        with self._lock:
+            self.values[i].pop(name, None)
+
+    def wait_value(self, i: int, name: str, timeout_s: float) -> float | None:
+        """The value of ``name`` from vehicle i, waiting up to ``timeout_s`` [wall s] for one to arrive."""
+        end = time.monotonic() + timeout_s
+        while (v := self.value(i, name)) is None and time.monotonic() < end:
+            time.sleep(0.002)
+        return v
+
     def link_ok(self) -> list[bool]:
         with self._lock:
             return [not x for x in self.lost]

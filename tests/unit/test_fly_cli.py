@@ -37,12 +37,20 @@ def test_emulated_flight_from_the_cli(tmp_path, capsys):
 
 
 def test_check_signs_reads_back_every_axis(capsys):
-    from repro.fly.flight import FlightOptions
-    from repro.fly.signs import check_signs
-    from repro.io.config import load_scenario
+    """On the firmware's conventions every axis of every vehicle agrees (main: OPPOSITE SIGN on pitch and yaw)."""
+    assert main(["fly", TRIANGLE, "--mocap", "sim", "--link", "sim", "--check-signs"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 10 and all("(agrees)" in ln for ln in out[:9]), out
+    assert out[-1] == "sign check: 9 of 9 lines agree"
 
-    lines = check_signs(load_scenario(TRIANGLE), FlightOptions(), hold_s=0.15)
-    assert len(lines) == 9 and all("(agrees)" in ln for ln in lines), lines
+
+def test_check_signs_exits_1_on_a_wrong_axis(tmp_path, capsys):
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[[robot]]\nname = "cf1"\nuav = 1\nuri = "emu://1"\nyaw_rate_sign = 1.0\n')
+    assert main(["fly", str(ROOT / "configs/fly/hover.toml"), "--robots", str(robots), "--mocap", "sim",
+                 "--link", "sim", "--check-signs", "--fast"]) == 1
+    out = capsys.readouterr().out
+    assert "(WRONG SIGN)" in out and out.strip().endswith("do not fly: cf1 props off yaw")
 
 
 def test_bad_robots_file(tmp_path, capsys):
