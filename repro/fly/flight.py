@@ -100,7 +100,7 @@ def robots_for(s: Scenario, opts: FlightOptions) -> list[Robot]:
     if opts.link not in LINKS:
         raise ConfigError(f"--link: expected one of {list(LINKS)}, got {opts.link!r}")
     if opts.robots is not None:
-        return load_robots(opts.robots, s.n_agents, opts.link)
+        return load_robots(opts.robots, s.n_agents, opts.link, s.scenario.initial_positions)
     if opts.link != "sim":
         raise ConfigError(f"--robots: --link {opts.link} needs a robots file (ROBOTS.toml: one [[robot]] per UAV)")
     return emulated_robots(s.n_agents)

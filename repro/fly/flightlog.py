@@ -135,3 +135,12 @@ def hover_trim(commands_path, uav: int, *, t_from: float, t_to: float | None = N
 
         raise DataFormatError(f"{commands_path}: no FLY command of UAV {uav} in [{t_from}, {t_to}] s")
     return int(round(float(np.median(c["thrust"][sel])))), int(sel.sum())
+
+
+def max_altitudes(out_dir) -> dict[str, float]:
+    """Highest accepted z [m] of each subject in a flight directory's ``poses.csv`` (NaN: never seen)."""
+    from repro.io.vicon import read_vicon
+
+    frames = read_vicon(Path(out_dir) / "poses.csv").frames
+    return {str(name): float(g["z_m"].max()) if g["z_m"].notna().any() else math.nan
+            for name, g in frames.groupby("subject")}

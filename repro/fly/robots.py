@@ -12,6 +12,13 @@ Format (every key but ``name``, ``uav`` and ``uri`` has a default; unknown keys 
     yaw_rate_sign = -1.0                   # cflib yawrate = sign * deg(psi_dot); check with --check-signs
     min_battery_v = 3.8                    # take-off is refused below this (pm.vbat)
 
+A Crazyswarm2 ``crazyflies.yaml`` is accepted as well (:func:`load_crazyflies_yaml`, chosen by the
+``.yaml``/``.yml`` suffix): every ``enabled`` robot of its ``robots`` mapping is a vehicle named by its key,
+with its ``uri``; its UAV is the scenario UAV whose initial position is above the robot's
+``initial_position`` (within :data:`MATCH_RADIUS_M` in x-y), and its battery floor is its type's
+``battery.voltage_warning``. The toolkit's own keys (``uav`` and those above but ``name`` and ``uri``) may be
+given under a ``repro`` mapping of the robot; Crazyswarm2 ignores keys it does not know.
+
 With ``--link sim`` and no robots file, :func:`emulated_robots` makes one emulated vehicle per UAV.
 """
 
@@ -20,12 +27,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+import numpy as np
+
 from repro.core.fields import setting
 from repro.fly.setpoint import ThrustMap
 from repro.io import schema
 
 #: URI schemes each --link accepts
 LINK_SCHEMES = {"radio": ("radio",), "udp": ("udp",), "sim": ("emu",)}
+#: a crazyflies.yaml robot belongs to the scenario UAV whose initial x-y is within this of its initial_position [m]
+MATCH_RADIUS_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -79,21 +90,96 @@ def _robot(e: RobotEntry, where: str, n_agents: int) -> Robot:
                  min_battery_v=e.min_battery_v)
 
 
-def load_robots(path: str | Path, n_agents: int, link: str) -> list[Robot]:
-    """Robots of ``path``, one per UAV 1..n_agents, sorted by UAV id; URIs must suit ``link``."""
-    entries = schema.load(RobotsFile, path, "robots file").robot
+def load_robots(path: str | Path, n_agents: int, link: str, initial_positions=None) -> list[Robot]:
+    """Robots of ``path`` (ROBOTS.toml, or a Crazyswarm2 crazyflies.yaml), one per UAV 1..n_agents, sorted by
+    UAV id; URIs must suit ``link``. ``initial_positions`` (n_agents, 3) [m] match crazyflies.yaml robots to UAVs."""
+    if Path(path).suffix.lower() in (".yaml", ".yml"):
+        entries, wheres = load_crazyflies_yaml(path, initial_positions)
+    else:
+        entries = schema.load(RobotsFile, path, "robots file").robot
+        wheres = [f"robot[{k}]" for k in range(len(entries))]
     with schema.naming(path):
-        robots = [_robot(e, f"robot[{k}]", n_agents) for k, e in enumerate(entries)]
+        robots = [_robot(e, where, n_agents) for e, where in zip(entries, wheres, strict=True)]
         for key in ("uav", "name", "uri"):
             schema.require_unique([getattr(r, key) for r in robots], lambda k, key=key: f"robot[{k}].{key}",
                                   f"robot {key}")
         if missing := sorted(set(range(1, n_agents + 1)) - {r.uav for r in robots}):
             raise schema.expected("robot", f"a robot for every UAV 1..{n_agents}", found=f"none for {missing}")
         schemes = LINK_SCHEMES[link]
-        for k, r in enumerate(robots):
+        for where, r in zip(wheres, robots, strict=True):
             if r.uri.split("://", 1)[0] not in schemes:
-                raise schema.expected(f"robot[{k}].uri", f"a {'/'.join(schemes)}:// URI for --link {link}", r.uri)
+                raise schema.expected(f"{where}.uri", f"a {'/'.join(schemes)}:// URI for --link {link}", r.uri)
     return sorted(robots, key=lambda r: r.uav)
+
+
+def load_crazyflies_yaml(path: str | Path, initial_positions=None) -> tuple[list[RobotEntry], list[str]]:
+    """The enabled robots of a Crazyswarm2 ``crazyflies.yaml`` as entries (see the module docstring), with the
+    key path of each (``robots.<name>``) for the messages."""
+    from repro.io.tomlfile import read_yaml
+
+    data = read_yaml(path, "robots file (crazyflies.yaml)")
+    with schema.naming(path):
+        robots = data.get("robots")
+        if not isinstance(robots, dict) or not robots:
+            raise schema.expected("robots", "a mapping of robot name -> {enabled, uri, initial_position, type}",
+                                  robots)
+        types = data.get("robot_types", {}) or {}
+        if not isinstance(types, dict):
+            raise schema.expected("robot_types", "a mapping of type name -> settings", types)
+        entries, wheres, claimed = [], [], {}
+        for name, r in robots.items():
+            where = f"robots.{name}"
+            if not isinstance(r, dict):
+                raise schema.expected(where, "a mapping {enabled, uri, initial_position, type}", r)
+            enabled = r.get("enabled", True)
+            if not isinstance(enabled, bool):
+                raise schema.expected(f"{where}.enabled", "true or false", enabled)
+            if not enabled:
+                continue
+            if "uri" not in r:
+                raise schema.missing(where, "uri", "a cflib URI such as 'radio://0/80/2M/E7E7E7E701'")
+            own = r.get("repro") or {}
+            if not isinstance(own, dict):
+                raise schema.expected(f"{where}.repro", "a mapping of the toolkit's robot keys", own)
+            allowed = [k for k in schema.file_keys(RobotEntry) if k not in ("name", "uri")]
+            if extra := set(own) - set(allowed):
+                raise schema.unknown(f"{where}.repro", extra, allowed)
+            table = dict(own)
+            table.update(name=str(name), uri=r["uri"])
+            kind = r.get("type")
+            battery = (types.get(kind) or {}).get("battery") if isinstance(types.get(kind), dict) else None
+            if isinstance(battery, dict) and "voltage_warning" in battery and "min_battery_v" not in table:
+                table["min_battery_v"] = battery["voltage_warning"]
+            if "uav" not in table:
+                table["uav"] = _match_uav(r.get("initial_position"), initial_positions, f"{where}.initial_position")
+            entry = schema.build(RobotEntry, table, where)
+            if entry.uav in claimed:
+                raise schema.expected(f"{where}.initial_position", f"a start of its own (UAV {entry.uav} is "
+                                      f"{claimed[entry.uav]}'s)", r.get("initial_position"))
+            claimed[entry.uav] = name
+            entries.append(entry)
+            wheres.append(where)
+        if not entries:
+            raise schema.expected("robots", "at least one robot with enabled: true", found="none enabled")
+    return entries, wheres
+
+
+def _match_uav(position, initial_positions, where: str) -> int:
+    """The 1-based UAV whose initial x-y is within MATCH_RADIUS_M of ``position`` (x, y, z) [m]."""
+    if initial_positions is None:
+        raise schema.expected(where, "a scenario to match it against, or repro.uav", position)
+    try:
+        xy = np.asarray(position, float).reshape(3)[:2]
+    except (TypeError, ValueError):
+        raise schema.expected(where, "[x, y, z] in metres", position) from None
+    if not np.all(np.isfinite(xy)):
+        raise schema.expected(where, "finite [x, y, z] in metres", position)
+    d = np.linalg.norm(np.asarray(initial_positions, float)[:, :2] - xy, axis=1)
+    k = int(np.argmin(d))
+    if d[k] > MATCH_RADIUS_M:
+        raise schema.expected(where, f"within {MATCH_RADIUS_M:g} m (x-y) of a UAV's initial position (nearest: "
+                              f"UAV {k + 1} at {d[k]:.2f} m)", list(position))
+    return k + 1
 
 
 def emulated_robots(n_agents: int) -> list[Robot]:

@@ -1,7 +1,8 @@
-"""Reading a TOML file as data: file checks, size and nesting limits, one-line errors naming the file.
+"""Reading a TOML (or YAML) file as data: file checks, size and nesting limits, one-line errors naming the file.
 
 Every TOML file of the toolkit goes through :func:`read_toml` before :mod:`repro.io.schema` checks its keys. The
-file is parsed, never executed.
+file is parsed, never executed. :func:`read_yaml` does the same for the one YAML file the toolkit reads, a
+Crazyswarm2 ``crazyflies.yaml`` (``yaml.safe_load`` only: plain data, no tags that build objects).
 """
 
 from __future__ import annotations
@@ -60,3 +61,33 @@ def read_toml(path: str | Path, what: str = "config file") -> dict:
     return data
 
 
+
+
+def read_yaml(path: str | Path, what: str = "YAML file") -> dict:
+    """Parse a YAML file with ``yaml.safe_load`` (data only); ConfigError naming the file (and line) if wrong."""
+    try:
+        import yaml
+    except ImportError:
+        raise ConfigError(f"{path}: reading a {what} needs PyYAML: pip install 'mracon-repro[fly]'") from None
+    path = input_file(path, what, max_bytes=MAX_CONFIG_BYTES)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: expected UTF-8 text, got the byte {exc.object[exc.start]:#04x}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise ConfigError(f"{where}: not valid YAML ({problem})") from None
+    except RecursionError:
+        data = None
+    if data is None or not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a YAML mapping at the top, got {type(data).__name__}")
+    if _depth_exceeds(data, MAX_CONFIG_DEPTH):
+        raise ConfigError(f"{path}: expected mappings and lists nested at most {MAX_CONFIG_DEPTH} levels deep, "
+                          "got deeper nesting")
+    return data
