@@ -58,9 +58,37 @@ def run(args) -> int:
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:
         return 1
+    if not args.dry_run and (grounded := nothing_flew(s, res.out_dir)):
+        print(f"repro fly: FAILED: {grounded}; the scenario ran on vehicles that did not fly (events.csv)")
+        return 1
     from repro.core import analysis
 
     summary = analysis.summarize(s, res.result)
     print(json.dumps({k: summary.get(k) for k in ("min_dij", "min_dim", "final_eps_f_per_edge", "final_max_eps_v",
                                                   "failed_solves")}, indent=1))
     return 0
+
+
+#: a vehicle "flew" when it reached this fraction of its initial height above the floor
+FLEW_FRACTION = 0.5
+
+
+def nothing_flew(s, out_dir) -> str | None:
+    """Which vehicles never reached ``FLEW_FRACTION`` of their initial height in the log, as one clause (None:
+    all flew). A formation "flown" on vehicles still on the floor is a failure, not a flight."""
+    import numpy as np
+
+    from repro.fly.flightlog import max_altitudes
+
+    import json
+    from pathlib import Path
+
+    heights = max_altitudes(out_dir)
+    z0 = np.asarray(s.scenario.initial_positions, float)[:, 2]
+    robots = json.loads((Path(out_dir) / "meta.json").read_text())["robots"]
+    low = []
+    for r in robots:
+        z, got = z0[r["uav"] - 1], heights.get(r["name"], float("nan"))
+        if not got >= FLEW_FRACTION * z:
+            low.append(f"{r['name']} reached {got:.2f} m of its {z:.2f} m")
+    return "; ".join(low) or None

@@ -169,7 +169,8 @@ def replay_config_text(s: Scenario, robots: list[Robot], start_s: float) -> str:
     lines = ["# Written by repro fly: replay this flight with", "#   repro replay poses.csv --config replay.toml",
              f"scenario = {json.dumps(str(Path(s.source).resolve()))}", "", "[subjects]"]
     lines += [f"{r.name} = {r.uav}" for r in robots]
-    lines += ["", "[replay]", f"start = {start_s!r}", "max_interpolate_gap_s = 0.2", ""]
+    lines += ["", "[replay]", f"start = {start_s!r}", "max_interpolate_gap_s = 0.2",
+              f"c19_time_s = {float(s.sim.duration) - s.nmpc.h!r}  # the formation's last tick (C19 at its end)", ""]
     return "\n".join(lines)
 
 

@@ -26,7 +26,8 @@ class ReplayOptions:
     ``rotation``: how ``RX, RY, RZ`` are read (:func:`repro.io.vicon.read_vicon`);
     ``snapshot_times`` [s after the start]: `fig:formation_scenario` (default: the scenario's);
     ``reference_init`` ("fit", "rest", "logged"), ``reference_fit_s`` [s],
-    ``reference_resync_s`` [s, 0 = never]: the controller replay, step 8.
+    ``reference_resync_s`` [s, 0 = never]: the controller replay, step 8;
+    ``c19_time_s`` [s after the start]: when claim C19's convergence is read (None: the paper's 28 s).
     """
 
     start: Literal["auto"] | float = setting("auto", ge=0, doc="start of the flight: detected, or [s] after frame 0")
@@ -42,6 +43,8 @@ class ReplayOptions:
     reference_init: Literal["fit", "rest", "logged"] = setting("fit")
     reference_fit_s: float = setting(5.0, gt=0)
     reference_resync_s: float = setting(0.0, ge=0)
+    c19_time_s: float | None = setting(None, ge=0, doc="when C19's convergence is read [s after the start]; "
+                                       "None: 28 s, the paper's (a flight log writes its formation's end)")
 
 
 @dataclass(frozen=True)

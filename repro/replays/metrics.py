@@ -58,9 +58,13 @@ def c19_numbers(cfg: ReplayConfig, states: ReplayStates, m: RunMetrics, at: floa
         "tolerances": {"eps_f_per_edge_m": C19_EPS_F_PER_EDGE_M, "eps_v_mps": C19_EPS_V_MPS},
     }
     if near.size == 0:
+        ends = float(states.t[-1]) if states.t.size else 0.0
+        short = ends < at - C19_SEARCH_S
+        # a log that ends before the check time cannot decide C19 (None), one with a gap there fails it
         out.update(evaluated_at_s=None, eps_f_per_edge_m=None, max_eps_v_mps=None, eps_v_mps=None,
-                   holds=False,
-                   note=f"no complete sample within {C19_SEARCH_S:g} s of {at:g} s")
+                   holds=None if short else False,
+                   note=(f"not evaluated: the log ends {ends:.1f} s after the start, before {at:g} s" if short
+                         else f"no complete sample within {C19_SEARCH_S:g} s of {at:g} s"))
         return out
     k = int(near[np.argmin(np.abs(states.t[near] - at))])
     eps_v = m.eps_v[k]

@@ -31,7 +31,7 @@ from repro.core.analysis import RunMetrics
 from repro.io import results, vicon
 from repro.io.replay_config import ReplayConfig, load_replay_config
 from repro.replays.controller import ControllerReplay, controller_replay, controller_summary, reference_init_mode
-from repro.replays.metrics import c19_numbers, replay_metrics
+from repro.replays.metrics import C19_TIME_S, c19_numbers, replay_metrics
 from repro.replays.nanstats import last_finite, nan_max, nan_min
 from repro.replays.outputs import marker_summary
 from repro.replays.states import ReplayStates, replay_states
@@ -105,7 +105,7 @@ def replay(log_path: str | Path, config: str | Path | ReplayConfig | None = None
                     "final_eps_f_per_edge_m": last_finite(m.eps_f_per_edge),
                     "final_max_eps_v_mps": last_finite(np.max(m.eps_v, axis=1)),
                     "max_speed_mps": nan_max(m.speed)},
-        "c19": c19_numbers(cfg, st, m),
+        "c19": c19_numbers(cfg, st, m, at=C19_TIME_S if cfg.options.c19_time_s is None else cfg.options.c19_time_s),
     })
     if controller:
         if backend_factory is None:

@@ -80,3 +80,39 @@ def test_simulated_faults_are_refused(tmp_path, capsys):
     cfg.write_text(f'extends = "{TRIANGLE}"\n[faults]\nposition_noise_std = 0.01\n')
     err = one_line_error(capsys, ["fly", str(cfg), "--mocap", "sim", "--link", "sim", "--out", str(tmp_path / "o")])
     assert "faults.position_noise_std: a flight takes no simulated faults" in err
+
+
+def short_triangle(tmp_path, duration=2.0):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(f'extends = "{TRIANGLE}"\n[scenario]\nsnapshot_times = [0.0]\n[sim]\nduration = {duration}\n')
+    return str(cfg)
+
+
+def test_a_flight_in_which_nothing_flew_fails(tmp_path, capsys, monkeypatch):
+    """Motors too weak to lift (a third of the assumed map): the scenario runs to its end on the floor. main
+    printed "flew 40 ticks" and exited 0; it is a failure."""
+    from repro.fly import emulator
+    from repro.fly.setpoint import ThrustMap
+
+    real = emulator.EmulatedCrazyflie.__init__
+
+    def weak(self, *a, **kw):
+        kw["thrust"] = ThrustMap(coeffs=(0.0, 0.0, 0.743 / 3))
+        real(self, *a, **kw)
+
+    monkeypatch.setattr(emulator.EmulatedCrazyflie, "__init__", weak)
+    assert main(["fly", short_triangle(tmp_path), "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", "1",
+                 "--out", str(tmp_path / "f")]) == 1
+    out = capsys.readouterr().out
+    assert "FAILED: cf1 reached 0.0" in out and "did not fly" in out
+
+
+def test_the_wall_clock_rehearsal_flies(tmp_path, capsys):
+    """No --fast: the emulated firmwares stamp setpoints on arrival on the wall clock; on main they stamped
+    them with their own lagging time, re-locked thrust and never left the floor (while exiting 0)."""
+    from repro.fly.flightlog import max_altitudes
+
+    out = tmp_path / "wall"
+    assert main(["fly", short_triangle(tmp_path, 1.0), "--mocap", "sim", "--link", "sim", "--takeoff-s", "1",
+                 "--out", str(out)]) == 0
+    assert min(max_altitudes(out).values()) > 0.9
