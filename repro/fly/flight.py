@@ -145,7 +145,7 @@ def _pose_source(opts: FlightOptions, robots, fws, clock):
     else:
         raise ConfigError(f"--mocap: expected one of {list(MOCAP_KINDS) + ['replay:LOG', 'sim']}, got {kind!r}")
     faults = opts.pose_faults
-    return FaultyPoses(src, faults, clock) if (faults.dropouts or faults.nans or faults.jumps) else src
+    return FaultyPoses(src, faults, clock) if faults.any() else src
 
 
 class _Stepping:

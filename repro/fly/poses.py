@@ -101,8 +101,8 @@ class MocapSource:
         where = f"{kind} at {hostname!r}"
         if not self._first.wait(connect_timeout_s):
             self.close()
-            raise MocapError(f"{where}: no frame within {connect_timeout_s:g} s; expected a running, reachable "
-                             "motion-capture server")
+            raise MocapError(f"{where}: no frame with a rigid body within {connect_timeout_s:g} s; expected a "
+                             "running, reachable motion-capture server tracking the vehicles")
         if self._error is not None:
             self.close()
             raise MocapError(f"{where}: {self._error}")
@@ -119,7 +119,8 @@ class MocapSource:
             poses = {name: Pose(t, np.array(v[:3], float), np.array(v[3:], float)) for name, v in msg.items()}
             with self._lock:
                 self._latest.update(poses)
-            self._first.set()
+            if any(np.all(np.isfinite(pz.p)) for pz in poses.values()):
+                self._first.set()  # connected = a rigid body seen (VRPN with no server sends empty frames)
         if self._error is None:
             self._error = "the motion-capture reader stopped"
         self._first.set()
@@ -205,12 +206,21 @@ class PoseFaults:
 
     ``dropouts``: (subject, t_start, t_end) -- the body is missing over [t_start, t_end);
     ``nans``: (subject, t_start, t_end) -- its pose is NaN over the interval;
-    ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m].
+    ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m];
+    ``yaw_flips``: (subject, t_start, t_end) -- its orientation turned 180 deg about world z;
+    ``frozen``: (subject, t_start, t_end) -- the last pose before t_start re-sent with the current time stamp.
     """
 
     dropouts: list = field(default_factory=list)
     nans: list = field(default_factory=list)
     jumps: list = field(default_factory=list)
+    #: (subject, t_start, t_end): its yaw is off by 180 deg (a symmetric marker set fitted the wrong way round)
+    yaw_flips: list = field(default_factory=list)
+    #: (subject, t_start, t_end): the stream re-sends its last pose from before t_start, freshly stamped
+    frozen: list = field(default_factory=list)
+
+    def any(self) -> bool:
+        return bool(self.dropouts or self.nans or self.jumps or self.yaw_flips or self.frozen)
 
 
 class FaultyPoses:
@@ -218,10 +228,21 @@ class FaultyPoses:
 
     def __init__(self, source, faults: PoseFaults, clock):
         self.source, self.faults, self.clock = source, faults, clock
+        self._held: dict[str, Pose] = {}
 
     def read(self) -> dict[str, Pose]:
         now = self.clock.now()
         out = self.source.read()
+        for name, t0, t1 in self.faults.frozen:
+            if now < t0 and name in out:
+                self._held[name] = out[name]
+            elif t0 <= now < t1 and name in self._held:
+                old = self._held[name]
+                out[name] = Pose(out[name].t if name in out else now, old.p.copy(), old.q.copy())
+        for name, t0, t1 in self.faults.yaw_flips:
+            if t0 <= now < t1 and name in out:
+                w, x, y, z = out[name].q  # Rz(pi) * q: (0, 0, 0, 1) * (w, x, y, z)
+                out[name] = Pose(out[name].t, out[name].p, np.array([-z, -y, x, w]))
         for name, t0, t1 in self.faults.dropouts:
             if t0 <= now < t1:
                 out.pop(name, None)
