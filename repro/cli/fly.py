@@ -24,6 +24,9 @@ def add_parser(sub):
     p.add_argument("--props-on", action="store_true",
                    help="with --check-signs: also fly each vehicle (props on) and measure each axis' response by "
                    "motion capture (docs/hardware.md, step 5)")
+    p.add_argument("--sim-vehicle", choices=["model", "rotorpy"], default="model",
+                   help="with --link sim: the emulated vehicles' dynamics, the toolkit's model or RotorPy's Crazyflie "
+                   "(a vehicle this toolkit did not write; needs the [vehicle] extra)")
     p.add_argument("--fast", action="store_true", help="emulated vehicles on a virtual clock (no waiting)")
     p.add_argument("--takeoff-s", type=float, default=3.0, help="take-off duration [s]")
     p.add_argument("--out", help="flight directory (created; must not hold a flight log); required unless "
@@ -38,8 +41,15 @@ def run(args) -> int:
     from repro.io.config import load_scenario
 
     s = load_scenario(args.scenario)
+    from repro.fly.flight import Emulation
+
+    if args.sim_vehicle != "model" and args.link != "sim":
+        from repro.errors import ConfigError
+
+        raise ConfigError(f"--sim-vehicle {args.sim_vehicle}: emulated dynamics need --link sim, got --link {args.link}")
     opts = FlightOptions(mocap=args.mocap, link=args.link, robots=args.robots, dry_run=args.dry_run,
-                         fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s)
+                         fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s,
+                         emulation=Emulation(firmware={"vehicle": args.sim_vehicle}))
     if args.check_signs:
         from repro.fly.signs import check_signs
 

@@ -116,3 +116,19 @@ def test_the_wall_clock_rehearsal_flies(tmp_path, capsys):
     assert main(["fly", short_triangle(tmp_path, 1.0), "--mocap", "sim", "--link", "sim", "--takeoff-s", "1",
                  "--out", str(out)]) == 0
     assert min(max_altitudes(out).values()) > 0.9
+
+
+@pytest.mark.slow  # ~30 s: RotorPy steps each vehicle at 100 Hz through take-off, formation and landing
+def test_a_whole_flight_rehearsed_on_rotorpy(tmp_path, capsys):
+    """The emulated firmwares fly RotorPy's Crazyflie (motors, aerodynamics, its own attitude loop): the flight
+    is rehearsed on a vehicle the toolkit did not write."""
+    pytest.importorskip("rotorpy")
+    from repro.fly.flightlog import max_altitudes
+
+    out = tmp_path / "rotorpy"
+    assert main(["fly", short_triangle(tmp_path, 1.0), "--mocap", "sim", "--link", "sim", "--sim-vehicle", "rotorpy",
+                 "--fast", "--takeoff-s", "1", "--out", str(out)]) == 0
+    assert "flew 20 ticks" in capsys.readouterr().out and min(max_altitudes(out).values()) > 0.9
+    assert "--sim-vehicle rotorpy: emulated dynamics need --link sim" in one_line_error(
+        capsys, ["fly", TRIANGLE, "--mocap", "vicon", "--link", "radio", "--robots", "x.toml", "--sim-vehicle",
+                 "rotorpy", "--out", str(tmp_path / "o")])
