@@ -124,11 +124,15 @@ class EmulatedCrazyflie:
     vehicle : {"model", "rotorpy"}
     dt : float
         Physics step [s].
+    generation : {"supervisor", "commander"}
+        Where the setpoint watchdog lives (:class:`repro.fly.firmware.Commander`): the current
+        supervisor state machine (default) or the earlier commander.c.
     """
 
     def __init__(self, uri: str, params: QuadrotorParams, h: float, x0, *, thrust: ThrustMap | None = None,
                  yaw_sign: float = -1.0, battery_v: float = 4.1, signs: fwm.FirmwareSigns | None = None,
-                 response=(1.0, 1.0, 1.0), clock=None, vehicle: str = "model", dt: float = PHYSICS_DT):
+                 response=(1.0, 1.0, 1.0), clock=None, vehicle: str = "model", dt: float = PHYSICS_DT,
+                 generation: str = "supervisor"):
         self.uri = uri
         self.params = params
         self.h = float(h)
@@ -140,6 +144,7 @@ class EmulatedCrazyflie:
         self.response = tuple(float(r) for r in response)
         self.clock = clock
         self.vehicle = vehicle
+        self.generation = generation
         self.battery = fwm.Battery.at_rest_voltage(battery_v)
         self.link_quality = 100.0
         self.firmware_version = FIRMWARE_VERSION
@@ -166,7 +171,7 @@ class EmulatedCrazyflie:
         with self._lock:
             self.x = self._plant.reset(np.asarray(x0, float).reshape(1, 9))[0]
             self.t = float(t) if t is not None else (float(self.clock.now()) if self.clock is not None else 0.0)
-            self.commander = fwm.Commander(self.signs)
+            self.commander = fwm.Commander(self.signs, self.generation)
             self.planner = fwm.Planner()
             self.controller = fwm.PositionController()
             self.estimator = fwm.Estimator()
@@ -209,9 +214,14 @@ class EmulatedCrazyflie:
 
     def _input(self) -> tuple[np.ndarray, float]:
         """Model input held over the next physics step, and the motor command in force."""
+        was_landing = self.planner.state == "landing"
         hl_ref = self.planner.reference(self.t)
+        if hl_ref is None and was_landing:  # the land is over: the vehicle is landed, motors off, not flying
+            self.commander.stamp = None
+            self._last_thrust_t = -math.inf
         hl = None if hl_ref is None else fwm.Target(source="hl", hl=hl_ref)
-        target = self.commander.target(self.t, hl)
+        flying = self.t - self._last_thrust_t < 2.0  # supervisor.c: IS_FLYING_HYSTERESIS_THRESHOLD
+        target = self.commander.target(self.t, hl, flying)
         self._target = target
         g = self.params.g
         if target.source == "none":
@@ -472,6 +482,8 @@ class EmulatedCrazyflie:
             self.planner.go_to(t, est, [x, y, z], yaw, duration, bool(relative))
             self.hl_commands.append("go_to")
         elif cmd == 3:  # STOP: the trajectory ends, motors off
+            if self.commander.priority <= fwm.PRIORITY_HIGHLEVEL:
+                self.commander.stamp = None  # the high-level setpoint was the one in force: nothing left
             self.planner.stop()
             self.hl_commands.append("stop")
         return None

@@ -7,8 +7,8 @@ emulator in :mod:`repro.fly.emulator` wires these pieces to CRTP packets and a v
   ``MIN_THRUST`` 1000, ``MAX_THRUST`` 60000, ``attitudeRate.yaw = -values->yaw`` "legacy rate input is
   inverted"), ``commander.c`` (``setpoint->timestamp = xTaskGetTickCount()`` on arrival, the priority
   queue, ``commanderNotifySetpointsStop``) and ``supervisor.c`` (``COMMANDER_WDT_TIMEOUT_STABILIZE``
-  500 ms: level out, thrust held; ``COMMANDER_WDT_TIMEOUT_SHUTDOWN`` 2000 ms: null setpoint, motors
-  off; ``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`` 1000 ms);
+  500 ms: level out, thrust held; ``COMMANDER_WDT_TIMEOUT_SHUTDOWN`` 2000 ms: motors off, and in the
+  current state machine locked until reboot; ``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`` 1000 ms);
 - :class:`Planner` -- ``crtp_commander_high_level.c`` / ``planner.c``: takeoff, land, go_to and stop,
   each a 7th-order polynomial from the current estimate to rest at the goal;
 - :class:`PositionController` -- the onboard position loop (``position_controller_pid.c``'s role):
@@ -81,15 +81,33 @@ class Target:
     hl: tuple | None = None     #: (p (3,), v (3,), a (3,), yaw rad) when source == "hl"
 
 
+#: the two generations of the setpoint watchdog (see :class:`Commander`)
+GENERATIONS = ("supervisor", "commander")
+
+
 class Commander:
     """The low-level commander, the thrust lock and the two watchdogs of one firmware.
 
     :meth:`rpyt` is one attitude packet arriving at time t; :meth:`target` is the setpoint the
-    controller runs at time t (after the watchdog), given what the planner offers.
+    controller runs at time t (after the watchdog), given what the planner offers and whether the
+    vehicle is flying (motors above idle within the last 2 s, supervisor.c ``isFlyingCheck``).
+
+    ``generation`` picks where the watchdog lives:
+
+    - ``"supervisor"`` (current firmware, ``supervisor.c`` + ``supervisor_state_machine.c``): setpoint
+      older than 0.5 s: state WarningLevelOut, level out with the thrust held, back to Flying when a
+      setpoint arrives; older than 2 s while flying: ExceptFreeFall, motors off, then **Locked until
+      reboot**; not flying: motors off;
+    - ``"commander"`` (the earlier ``commander.c``): older than 0.5 s: level out with the thrust held and
+      the priority dropped to DISABLE, so ``crtp_commander_rpyt.c`` locks thrust at the next packet until
+      one with zero thrust; older than 2 s: null setpoint, motors off (the thrust lock stays).
     """
 
-    def __init__(self, signs: FirmwareSigns = STOCK):
+    def __init__(self, signs: FirmwareSigns = STOCK, generation: str = "supervisor"):
+        if generation not in GENERATIONS:
+            raise ValueError(f"generation: expected one of {GENERATIONS}, got {generation!r}")
         self.signs = signs
+        self.generation = generation
         self.reboot()
 
     def reboot(self) -> None:
@@ -135,7 +153,7 @@ class Commander:
         self.estop_watchdog_t = float(t)
 
     # ---------------------------------------------------------------- each control step
-    def target(self, t: float, hl: Target | None) -> Target:
+    def target(self, t: float, hl: Target | None, flying: bool = True) -> Target:
         """The setpoint in force at time t; ``hl`` is the planner's setpoint (None when it is idle)."""
         if self.estop_watchdog_t is not None and t > self.estop_watchdog_t + ESTOP_WATCHDOG_S:
             self.stop("emergency-stop watchdog expired")
@@ -151,9 +169,14 @@ class Commander:
             if not self._stop_logged:
                 self.watchdog_events.append((t, "motors off: no setpoint for 2 s"))
                 self._stop_logged = True
+            if self.generation == "supervisor" and flying:
+                self.stop("no setpoint for 2 s in flight (ExceptFreeFall -> Locked)")
             return Target(source="none")
         if age > WDT_STABILIZE_S:
-            self.priority = PRIORITY_DISABLE  # the next packet locks the thrust again
+            if self.generation == "supervisor" and not flying:
+                return Target(source="none")  # not flying: motors disabled
+            if self.generation == "commander":
+                self.priority = PRIORITY_DISABLE  # the next packet locks the thrust again
             if not self._level_logged:
                 self.watchdog_events.append((t, "level out: no setpoint for 0.5 s, thrust held"))
                 self._level_logged = True

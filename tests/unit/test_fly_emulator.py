@@ -70,12 +70,19 @@ def test_setpoint_decoded_and_thrust_lock(vehicle):
     assert abs(fw.x[2] - 1.0) < 1e-3  # hover trim of the default map holds altitude (integer rounding only)
 
 
-def test_watchdog_levels_out_with_thrust_held_then_stops_and_relocks(vehicle):
-    """supervisor.c: no setpoint for COMMANDER_WDT_TIMEOUT_STABILIZE (0.5 s): level out, keep Z as it is (the
-    thrust is held); for COMMANDER_WDT_TIMEOUT_SHUTDOWN (2 s): null setpoint, motors off. The 0.5 s drop
-    of the priority to DISABLE makes crtp_commander_rpyt.c lock thrust at the next packet until one with
-    zero thrust. (main cut the thrust at 0.5 s, where the firmware holds it until 2 s.)"""
-    fw, link = vehicle
+@pytest.fixture
+def legacy(request):
+    """A vehicle with the earlier commander.c watchdog (generation "commander")."""
+    x0 = np.r_[0, 0, 1.0, np.zeros(6)]
+    fw = emulator.EmulatedCrazyflie(f"emu://l{request.node.name}", PARAMS, H, x0, generation="commander")
+    emulator.register(fw)
+    link = SwarmLink([fw.uri], log_blocks=(("pm.vbat",),), log_period_ms=50)
+    yield fw, link
+    link.close()
+    emulator.unregister(fw)
+
+
+def _levels_out_with_thrust_held(fw, link):
     hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
     link.unlock(0)
     link.send(0, Setpoint(5.0, 0.0, 0.0, hover))
@@ -87,13 +94,47 @@ def test_watchdog_levels_out_with_thrust_held_then_stops_and_relocks(vehicle):
     assert fw._motor == hover and fw.x[2] > 0.9  # still flying, levelled
     fw.advance_to(2.1)
     assert fw._motor == 0.0  # motors off after 2 s
+    return hover
+
+
+def test_watchdog_levels_out_with_thrust_held_then_stops_and_locks(vehicle):
+    """supervisor.c / supervisor_state_machine.c (current firmware): a setpoint older than
+    COMMANDER_WDT_TIMEOUT_STABILIZE (0.5 s) puts the vehicle in WarningLevelOut: level, Z as it is (the
+    thrust held); older than COMMANDER_WDT_TIMEOUT_SHUTDOWN (2 s) in flight: ExceptFreeFall, motors off,
+    then Locked (reboot required). main cut the thrust at 0.5 s, where the firmware holds it until 2 s."""
+    fw, link = vehicle
+    hover = _levels_out_with_thrust_held(fw, link)
+    link.unlock(0)
+    link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+    fw.advance_to(2.3)
+    assert fw._motor == 0.0 and fw.locked_until_reboot and "2 s in flight" in fw.commander.lock_reason
+
+
+def test_legacy_watchdog_relocks_thrust_until_a_zero_setpoint(legacy):
+    """The earlier commander.c: at 0.5 s the priority drops to DISABLE, so crtp_commander_rpyt.c locks thrust
+    at the next packet until one with zero thrust; at 2 s the null setpoint stops the motors."""
+    fw, link = legacy
+    hover = _levels_out_with_thrust_held(fw, link)
     link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
     fw.advance_to(2.2)
-    assert fw._motor == 0.0 and fw.commander.thrust_locked  # locked: a non-zero setpoint does not unlock
+    assert fw._motor == 0.0 and fw.commander.thrust_locked and not fw.locked_until_reboot
     link.unlock(0)
     link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
     fw.advance_to(2.3)
     assert fw._motor == hover  # the zero-thrust setpoint unlocked it
+
+
+def test_setpoints_resumed_within_two_seconds_fly_on(vehicle, legacy):
+    """After a 1 s gap the current firmware flies the resumed stream; the earlier one drops the vehicle
+    (thrust locked by the first resumed packet)."""
+    hover = int(round(ThrustMap().command(PARAMS.g, PARAMS.g)))
+    for (fw, link), motor in ((vehicle, hover), (legacy, 0.0)):
+        link.unlock(0)
+        link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+        fw.advance_to(1.0)
+        link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
+        fw.advance_to(1.1)
+        assert fw._motor == motor, fw.generation
 
 
 def test_a_gap_under_half_a_second_changes_nothing(vehicle):
@@ -229,11 +270,7 @@ def test_without_extpose_the_estimator_thinks_it_is_at_the_origin(grounded):
     assert link.value(0, "stateEstimate.x") == 0.0 and fw.x[0] == 0.5
 
 
-def test_high_level_land_waits_for_notify_setpoint_stop(vehicle):
-    """commander.c: low-level setpoints outrank the high-level commander until
-    send_notify_setpoint_stop relaxes the priority; without it the land starts only once the watchdog
-    has dropped the priority (0.5 s, levelled, thrust held)."""
-    fw, link = vehicle
+def _hover_low_level(fw, link):
     cf = link.cfs[0]
     cf.param.set_value("stabilizer.estimator", "2")
     assert _wait(lambda: fw.params_values["stabilizer.estimator"] == 2)
@@ -242,24 +279,32 @@ def test_high_level_land_waits_for_notify_setpoint_stop(vehicle):
     for _ in range(10):
         link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
         _stream_extpose(fw, link, fw.t + 0.02)
-    cf.high_level_commander.land(0.0, 2.0)
-    _stream_extpose(fw, link, fw.t + 0.3)
-    assert fw._target.source == "crtp"  # ignored so far
-    _stream_extpose(fw, link, fw.t + 0.4)
-    assert fw._target.source == "hl"  # the watchdog dropped the priority at 0.5 s
-    fw.reset(np.r_[0, 0, 1.0, np.zeros(6)])
-    cf.param.set_value("stabilizer.estimator", "2")
-    assert _wait(lambda: fw.params_values["stabilizer.estimator"] == 2)
-    link.unlock(0)
-    for _ in range(10):
-        link.send(0, Setpoint(0.0, 0.0, 0.0, hover))
-        _stream_extpose(fw, link, fw.t + 0.02)
+    return cf
+
+
+def test_high_level_land_needs_notify_setpoint_stop(vehicle, legacy):
+    """commander.c: low-level setpoints (COMMANDER_PRIORITY_CRTP) outrank the high-level commander until
+    send_notify_setpoint_stop relaxes the priority. Without it, the current firmware never hands over: the
+    vehicle levels out, falls at 2 s and locks; the earlier one hands over once its watchdog dropped the
+    priority (0.5 s). With it, the land starts at once."""
+    for (fw, link), takes_over in ((vehicle, False), (legacy, True)):
+        cf = _hover_low_level(fw, link)
+        cf.high_level_commander.land(0.0, 2.0)
+        _stream_extpose(fw, link, fw.t + 0.3)
+        assert fw._target.source == "crtp"  # ignored so far
+        _stream_extpose(fw, link, fw.t + 0.4)
+        assert (fw._target.source == "hl") == takes_over, fw.generation
+        _stream_extpose(fw, link, fw.t + 2.0)
+        assert fw.locked_until_reboot != takes_over, fw.generation
+    fw, link = vehicle
+    fw.reset(np.r_[0, 0, 1.0, np.zeros(6)], t=fw.t)
+    cf = _hover_low_level(fw, link)
     link.notify_stop(0)
     cf.high_level_commander.land(0.0, 2.0)
     _stream_extpose(fw, link, fw.t + 0.05)
     assert fw._target.source == "hl"
     _stream_extpose(fw, link, fw.t + 2.5)
-    assert fw.x[2] < 0.02
+    assert fw.x[2] < 0.02 and not fw.locked_until_reboot
 
 
 def test_emergency_stop_watchdog_expires_after_a_second(vehicle):
@@ -322,7 +367,7 @@ def test_notify_stop_hands_over_to_the_watchdog(vehicle):
     link.send(0, Setpoint(0.0, 0.0, 0.0, 44000))
     link.notify_stop(0)
     fw.advance_to(H)
-    assert fw.thrust_locked
+    assert fw._motor == 0.0  # commanderNotifySetpointsStop ages the setpoint to 2 s: no high-level plan, motors off
 
 
 @pytest.mark.parametrize("axis, expected", [(1, ("y", -1)), (2, ("x", +1)), (3, ("psi", +1))])
