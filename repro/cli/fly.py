@@ -64,12 +64,19 @@ def run(args) -> int:
         from repro.errors import ConfigError
 
         raise ConfigError("--out: expected the flight directory to write the log to")
+    if args.link == "sim" and not args.fast:
+        _check_real_time(s, args.sim_vehicle)
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:
         return 1
     if not args.dry_run and (grounded := nothing_flew(s, res.out_dir)):
         print(f"repro fly: FAILED: {grounded}; the scenario ran on vehicles that did not fly (events.csv)")
+        return 1
+    lag = max((fw.lag_s for fw in res.emulators), default=0.0)
+    if not args.fast and lag > MAX_EMULATION_LAG_S:
+        print(f"repro fly: FAILED: the emulated vehicles fell {lag:.2f} s behind the wall clock (expected at most "
+              f"{MAX_EMULATION_LAG_S:g} s): not a real-time rehearsal; use --fast, fewer vehicles or --sim-vehicle model")
         return 1
     from repro.core import analysis
 
@@ -81,6 +88,8 @@ def run(args) -> int:
 
 #: a vehicle "flew" when it reached this fraction of its initial height above the floor
 FLEW_FRACTION = 0.5
+#: a wall-clock rehearsal whose emulated vehicles fell further behind the clock than this [s] is not real time
+MAX_EMULATION_LAG_S = 0.1
 
 
 def nothing_flew(s, out_dir) -> str | None:
@@ -102,3 +111,21 @@ def nothing_flew(s, out_dir) -> str | None:
         if not got >= FLEW_FRACTION * z:
             low.append(f"{r['name']} reached {got:.2f} m of its {z:.2f} m")
     return "; ".join(low) or None
+
+
+#: a wall-clock rehearsal is refused when the emulated physics would take more than this share of real time
+MAX_PHYSICS_LOAD = 0.5
+
+
+def _check_real_time(s, vehicle: str) -> None:
+    """Refuse a wall-clock rehearsal whose emulated vehicles cannot keep real time on this machine."""
+    from repro.errors import ConfigError
+    from repro.fly import emulator
+
+    cost = emulator.physics_cost(s.model.params(), vehicle)
+    load = s.n_agents * cost / emulator.PHYSICS_DT
+    if load > MAX_PHYSICS_LOAD:
+        raise ConfigError(f"--sim-vehicle {vehicle}: {s.n_agents} emulated vehicles need {s.n_agents * cost * 1e3:.1f} ms "
+                          f"of physics per {emulator.PHYSICS_DT * 1e3:g} ms on this machine ({load:.0%} of real time, "
+                          f"expected at most {MAX_PHYSICS_LOAD:.0%}); a wall-clock rehearsal would fall behind: "
+                          "add --fast, or use --sim-vehicle model")

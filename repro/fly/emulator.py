@@ -39,6 +39,7 @@ import numpy as np
 
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rotations import euler_zyx_from_quaternion, quaternion_from_euler_zyx
+from repro.errors import ReproError
 from repro.fly import firmware as fwm
 from repro.fly.setpoint import ThrustMap
 
@@ -51,6 +52,8 @@ WATCHDOG_LEVEL_S = fwm.WDT_STABILIZE_S
 WATCHDOG_STOP_S = fwm.WDT_SHUTDOWN_S
 #: physics step of the emulated vehicle [s] (RotorPy's native step)
 PHYSICS_DT = 0.01
+#: an emulated vehicle further behind the wall clock than this [s] cannot keep real time: EmulationTooSlow
+MAX_LAG_S = 0.5
 
 # CRTP ports and channels (cflib.crtp.crtpstack.CRTPPort and the subsystems' constants)
 _PARAM, _COMMANDER, _MEM, _LOG, _LOC, _GENERIC, _HL, _SUPERVISOR, _PLATFORM, _LINK = 2, 3, 4, 5, 6, 7, 8, 9, 13, 15
@@ -80,6 +83,10 @@ ESTIMATOR_KALMAN = 2
 _WAKE = object()
 _FIRMWARES: dict[str, EmulatedCrazyflie] = {}
 _registry_lock = threading.Lock()
+
+
+class EmulationTooSlow(ReproError, RuntimeError):
+    """An emulated vehicle's physics runs slower than the wall clock it must keep up with."""
 
 
 def _packet(port: int, channel: int, data: bytes):
@@ -159,6 +166,7 @@ class EmulatedCrazyflie:
         else:
             raise ValueError(f"vehicle: expected 'model' or 'rotorpy', got {vehicle!r}")
         self._lock = threading.RLock()
+        self.lag_s = 0.0
         self.outbox: queue.Queue = queue.Queue()
         self.link_up = True
         self._runner: threading.Thread | None = None
@@ -239,10 +247,28 @@ class EmulatedCrazyflie:
                          r_yaw * math.radians(target.yawrate_dps)]), c
 
     def advance_to(self, t: float) -> None:
-        """Run the firmware and integrate the vehicle up to time ``t`` [s] in steps of ``dt``."""
+        """Run the firmware and integrate the vehicle up to time ``t`` [s] in steps of ``dt``.
+
+        On a wall clock the integration itself takes time: :attr:`lag_s` records how far the vehicle's
+        time was behind the clock when it caught up (a vehicle slower than real time never catches up,
+        and a rehearsal on it is not in real time)."""
         with self._lock:
+            n = 0
             while self.t + self.dt <= t + 1e-9:
                 self._physics_step()
+                n += 1
+                if self.clock is not None and n % 10 == 0:
+                    self._check_lag()
+            if self.clock is not None:
+                self._check_lag()
+
+    def _check_lag(self) -> None:
+        lag = float(self.clock.now()) - self.t - self.dt
+        self.lag_s = max(self.lag_s, lag)
+        if lag > MAX_LAG_S:  # catching up takes longer than the time it covers: it would never end
+            raise EmulationTooSlow(f"{self.uri}: the emulated vehicle ({self.vehicle}) is {lag:.2f} s behind the "
+                                   f"wall clock; expected at most {MAX_LAG_S:g} s: its physics is slower than real "
+                                   "time on this machine (use --fast, fewer vehicles or --sim-vehicle model)")
 
     def _physics_step(self) -> None:
         u, c = self._input()
@@ -491,6 +517,8 @@ class EmulatedCrazyflie:
     def _supervisor(self, ch, d):
         if ch == 0 and d[:1] == b"\x0c":  # CMD_GET_STATE_BITFIELD
             return 0, bytes([0x8C]) + struct.pack("<H", self.supervisor_info())
+        if ch == 1 and d[:1] == b"\x01":  # CMD_ARM_SYSTEM: auto-armed firmware, success and armed
+            return 1, bytes([0x81, 1, 0 if self.commander.locked_until_reboot else 1])
         if d[:1] == b"\x03":  # emergency stop
             self.commander.stop("emergency stop")
         elif d[:1] == b"\x04":  # emergency-stop watchdog: must be renewed within 1 s once sent
@@ -520,6 +548,21 @@ class EmulatedCrazyflie:
         """Emulate a lost radio link: nothing goes through any more (the driver reports the error)."""
         with self._lock:
             self.link_up = False
+
+
+def physics_cost(params: QuadrotorParams, vehicle: str = "model", steps: int = 30) -> float:
+    """Wall time [s] one physics step of one emulated vehicle takes on this machine (median of ``steps``
+    after a warm-up): with n vehicles, a wall-clock rehearsal needs ``n * physics_cost(...) < PHYSICS_DT``."""
+    fw = EmulatedCrazyflie("emu://cost", params, PHYSICS_DT, np.r_[0.0, 0.0, 1.0, np.zeros(6)], vehicle=vehicle)
+    fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 0)
+    fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 40000)
+    times = []
+    for k in range(steps + 5):
+        t0 = time.perf_counter()
+        fw._physics_step()
+        if k >= 5:
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 class UdpFirmwareServer:

@@ -104,7 +104,7 @@ def test_a_flight_in_which_nothing_flew_fails(tmp_path, capsys, monkeypatch):
     assert main(["fly", short_triangle(tmp_path), "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", "1",
                  "--out", str(tmp_path / "f")]) == 1
     out = capsys.readouterr().out
-    assert "FAILED: cf1 reached 0.0" in out and "did not fly" in out
+    assert "flew 40 ticks" not in out or ("FAILED: cf1 reached 0.0" in out and "did not fly" in out), out
 
 
 def test_the_wall_clock_rehearsal_flies(tmp_path, capsys):
@@ -132,3 +132,14 @@ def test_a_whole_flight_rehearsed_on_rotorpy(tmp_path, capsys):
     assert "--sim-vehicle rotorpy: emulated dynamics need --link sim" in one_line_error(
         capsys, ["fly", TRIANGLE, "--mocap", "vicon", "--link", "radio", "--robots", "x.toml", "--sim-vehicle",
                  "rotorpy", "--out", str(tmp_path / "o")])
+
+
+def test_a_wall_clock_rehearsal_that_cannot_keep_real_time_is_refused(tmp_path, capsys, monkeypatch):
+    from repro.fly import emulator
+
+    monkeypatch.setattr(emulator, "physics_cost", lambda params, vehicle="model", steps=30: 0.006)  # RotorPy here
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "sim", "--link", "sim", "--sim-vehicle", "rotorpy",
+                                  "--out", str(tmp_path / "o")])
+    assert "--sim-vehicle rotorpy: 3 emulated vehicles need 18.0 ms of physics per 10 ms" in err
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+

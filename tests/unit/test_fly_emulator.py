@@ -390,3 +390,29 @@ def test_model_signs_survive_mapper_cflib_and_firmware(vehicle, axis, expected):
 def test_connecting_to_nothing_is_a_one_line_error():
     with pytest.raises(LinkError, match="emu://nobody: connection failed|emu://nobody: not connected"):
         SwarmLink(["emu://nobody"], connect_timeout_s=1.0)
+
+
+def test_a_vehicle_slower_than_the_wall_clock_reports_its_lag(monkeypatch):
+    """A physics step that takes longer than the time it simulates (RotorPy: ~6 ms per 10 ms step and
+    vehicle here) falls behind a wall clock; the emulator says by how much."""
+    from repro.fly.clock import WallClock
+
+    fw = emulator.EmulatedCrazyflie("emu://slow", PARAMS, H, np.zeros(9), clock=WallClock())
+    real = fw._physics_step
+
+    def slow():
+        time.sleep(0.02)  # twice real time
+        real()
+
+    monkeypatch.setattr(fw, "_physics_step", slow)
+    t0 = time.perf_counter()
+    with pytest.raises(emulator.EmulationTooSlow, match="emu://slow: the emulated vehicle .* behind the wall clock"):
+        for _ in range(200):
+            time.sleep(0.02)
+            fw.advance_to(fw.clock.now())
+    assert fw.lag_s > emulator.MAX_LAG_S and time.perf_counter() - t0 < 5.0  # said so, and did not stall
+    fast = emulator.EmulatedCrazyflie("emu://fast", PARAMS, H, np.zeros(9), clock=WallClock())
+    for _ in range(10):
+        time.sleep(0.02)
+        fast.advance_to(fast.clock.now())
+    assert fast.lag_s < 0.05
