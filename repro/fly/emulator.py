@@ -167,6 +167,8 @@ class EmulatedCrazyflie:
             raise ValueError(f"vehicle: expected 'model' or 'rotorpy', got {vehicle!r}")
         self._lock = threading.RLock()
         self.lag_s = 0.0
+        self.too_slow: str | None = None
+        self.errors: list[str] = []  # packets the emulated firmware could not process (a malformed packet)
         self.outbox: queue.Queue = queue.Queue()
         self.link_up = True
         self._runner: threading.Thread | None = None
@@ -246,29 +248,37 @@ class EmulatedCrazyflie:
         return np.array([T, r_roll * math.radians(target.roll_deg), -r_pitch * math.radians(target.pitch_deg),
                          r_yaw * math.radians(target.yawrate_dps)]), c
 
-    def advance_to(self, t: float) -> None:
+    def advance_to(self, t: float, raise_lag: bool = True) -> None:
         """Run the firmware and integrate the vehicle up to time ``t`` [s] in steps of ``dt``.
 
         On a wall clock the integration itself takes time: :attr:`lag_s` records how far the vehicle's
         time was behind the clock when it caught up (a vehicle slower than real time never catches up,
-        and a rehearsal on it is not in real time)."""
+        and a rehearsal on it is not in real time). Past :data:`MAX_LAG_S` it raises
+        :class:`EmulationTooSlow` (``raise_lag``; never on the packet path, where cflib holds its send lock)."""
         with self._lock:
+            t_call = float(self.clock.now()) if self.clock is not None else None
             n = 0
             while self.t + self.dt <= t + 1e-9:
                 self._physics_step()
                 n += 1
-                if self.clock is not None and n % 10 == 0:
-                    self._check_lag()
-            if self.clock is not None:
-                self._check_lag()
+                # the flight clock moving on while we integrate (a wall clock; a virtual one stands still)
+                if t_call is not None and n % 10 == 0 and float(self.clock.now()) - t_call > MAX_LAG_S:
+                    self._too_slow(float(self.clock.now()) - t_call, raise_lag)
+                    return
+            if t_call is not None:
+                lag = float(self.clock.now()) - self.t
+                self.lag_s = max(self.lag_s, lag)
+                if lag > MAX_LAG_S:
+                    self._too_slow(lag, raise_lag)
 
-    def _check_lag(self) -> None:
-        lag = float(self.clock.now()) - self.t - self.dt
+    def _too_slow(self, lag: float, raise_lag: bool) -> None:
+        """Catching up takes longer than the time it covers (it would never end): say so, once the caller can hear."""
         self.lag_s = max(self.lag_s, lag)
-        if lag > MAX_LAG_S:  # catching up takes longer than the time it covers: it would never end
-            raise EmulationTooSlow(f"{self.uri}: the emulated vehicle ({self.vehicle}) is {lag:.2f} s behind the "
-                                   f"wall clock; expected at most {MAX_LAG_S:g} s: its physics is slower than real "
-                                   "time on this machine (use --fast, fewer vehicles or --sim-vehicle model)")
+        self.too_slow = (f"{self.uri}: the emulated vehicle ({self.vehicle}) fell {lag:.2f} s behind the wall clock; "
+                         f"expected at most {MAX_LAG_S:g} s: its physics is slower than real time on this machine "
+                         "(use --fast, fewer vehicles or --sim-vehicle model)")
+        if raise_lag:
+            raise EmulationTooSlow(self.too_slow)
 
     def _physics_step(self) -> None:
         u, c = self._input()
@@ -373,14 +383,20 @@ class EmulatedCrazyflie:
                 return
             now = self._now()
             if now > self.t:
-                self.advance_to(now)  # the firmware has run until the packet arrived
+                self.advance_to(now, raise_lag=False)  # the firmware has run until the packet arrived
             self._arrival = max(now, self.t)
             port, ch, d = pk.port, pk.channel, bytes(pk.data)
-            reply = {_LINK: self._linkctrl, _PLATFORM: self._platform, _LOG: self._logging, _PARAM: self._param,
-                     _MEM: self._mem, _COMMANDER: self._commander, _GENERIC: self._generic, _HL: self._highlevel,
-                     _SUPERVISOR: self._supervisor, _LOC: self._localization}.get(port, lambda ch, d: None)(ch, d)
-            if reply is not None:
-                self.outbox.put(_packet(port, reply[0], reply[1]))
+            try:
+                self._dispatch(port, ch, d)
+            except Exception as exc:  # cflib holds its send lock around us: an exception here would deadlock it
+                self.errors.append(f"port {port} channel {ch}: {type(exc).__name__}: {exc}")
+
+    def _dispatch(self, port: int, ch: int, d: bytes) -> None:
+        reply = {_LINK: self._linkctrl, _PLATFORM: self._platform, _LOG: self._logging, _PARAM: self._param,
+                 _MEM: self._mem, _COMMANDER: self._commander, _GENERIC: self._generic, _HL: self._highlevel,
+                 _SUPERVISOR: self._supervisor, _LOC: self._localization}.get(port, lambda ch, d: None)(ch, d)
+        if reply is not None:
+            self.outbox.put(_packet(port, reply[0], reply[1]))
 
     def _linkctrl(self, ch, d):
         if ch == 0:

@@ -406,7 +406,7 @@ def test_a_vehicle_slower_than_the_wall_clock_reports_its_lag(monkeypatch):
 
     monkeypatch.setattr(fw, "_physics_step", slow)
     t0 = time.perf_counter()
-    with pytest.raises(emulator.EmulationTooSlow, match="emu://slow: the emulated vehicle .* behind the wall clock"):
+    with pytest.raises(emulator.EmulationTooSlow, match="emu://slow: the emulated vehicle .* fell .* behind the wall"):
         for _ in range(200):
             time.sleep(0.02)
             fw.advance_to(fw.clock.now())
@@ -416,3 +416,18 @@ def test_a_vehicle_slower_than_the_wall_clock_reports_its_lag(monkeypatch):
         time.sleep(0.02)
         fast.advance_to(fast.clock.now())
     assert fast.lag_s < 0.05
+
+
+def test_a_malformed_packet_neither_raises_into_cflib_nor_deadlocks_it(vehicle):
+    """cflib calls the driver holding its send lock without try/finally: an exception there would block every
+    later send. The emulated firmware records the bad packet and goes on, as a real one ignores it."""
+    from cflib.crtp.crtpstack import CRTPPacket
+
+    fw, link = vehicle
+    pk = CRTPPacket()
+    pk.set_header(8, 0)
+    pk.data = bytes([7, 0, 1])  # a truncated TAKEOFF_2
+    link.cfs[0].send_packet(pk)
+    assert fw.errors and "port 8" in fw.errors[0]
+    link.unlock(0)  # the link still works
+    assert fw.setpoints == 1
