@@ -7,12 +7,17 @@ Files in the flight directory (all CSV, one header row unless stated):
   ``TX,TY,TZ`` [mm]; frame k + 1 is tick k), readable by :func:`repro.io.vicon.read_vicon` and so by
   ``repro replay``. A tick without an accepted pose is an empty (occluded) cell group.
 - ``commands.csv`` -- ``t_s, uav, mode, T_mps2, phi_ref_rad, theta_ref_rad, psi_dot_ref_rad_s, roll_deg,
-  pitch_deg, yawrate_dps, thrust``: the model input each vehicle was given (after the supervisor) and
-  the setpoint sent for it (thrust 0 under ``--dry-run``). This is the input log for identification.
-- ``ticks.csv`` -- ``k, t_s, period_s, compute_s, compute_cpu_s, late``: the loop's timing: tick start
-  on the flight clock, time since the previous tick start, controller time (pose read to command) in
-  wall time and in the loop thread's CPU time (their gap is time lost to other threads and processes),
-  and whether the commands left after the next tick's start (a missed deadline).
+  pitch_deg, yawrate_dps, thrust, command, detail``: every command the setpoint streamer sent, at the
+  time it sent it. ``command = attitude``: the NMPC input the vehicle was given and the attitude
+  setpoint sent for it (thrust 0 under ``--dry-run``; the input log for identification); any other
+  ``command`` (``hl_takeoff``, ``hl_go_to``, ``hl_land``, ``hl_stop``, ``notify_setpoint_stop``,
+  ``emergency_stop``) is a call to the on-board commander, its target in ``detail``.
+- ``ticks.csv`` -- ``k, t_s, period_s, compute_s, compute_cpu_s, late``: the control loop's timing:
+  tick start on the flight clock, time since the previous tick start, controller time (state read to
+  command posted) in wall time and in the loop thread's CPU time (their gap is time lost to other
+  threads and processes), and whether the command was posted after the next tick's start.
+- ``health.csv`` -- ``t_s, uav, mode, vbat_v, link_quality_pct, latency_ms``: each vehicle at every
+  control tick: its mode, battery, radio link quality and round-trip latency (empty: no reading).
 - ``events.csv`` -- ``t_s, uav, kind, detail``: every supervisor decision (uav 0: all vehicles).
 
 Lines are flushed to the OS at every write (a crash of the process loses nothing; a power cut may
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import math
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +36,8 @@ import numpy as np
 from repro.fly.supervisor import Event
 
 COMMAND_COLUMNS = ("t_s", "uav", "mode", "T_mps2", "phi_ref_rad", "theta_ref_rad", "psi_dot_ref_rad_s",
-                   "roll_deg", "pitch_deg", "yawrate_dps", "thrust")
+                   "roll_deg", "pitch_deg", "yawrate_dps", "thrust", "command", "detail")
+HEALTH_COLUMNS = ("t_s", "uav", "mode", "vbat_v", "link_quality_pct", "latency_ms")
 TICK_COLUMNS = ("k", "t_s", "period_s", "compute_s", "compute_cpu_s", "late")
 EVENT_COLUMNS = ("t_s", "uav", "kind", "detail")
 
@@ -45,13 +52,17 @@ class _Csv:
         self._w = csv.writer(self._fh, lineterminator="\n")
         self._w.writerow(columns)
         self._fh.flush()
+        self._lock = threading.Lock()  # the streamer's thread and the control loop both write
 
     def row(self, values) -> None:
-        self._w.writerow(values)
-        self._fh.flush()
+        with self._lock:
+            if not self._fh.closed:
+                self._w.writerow(values)
+                self._fh.flush()
 
     def close(self) -> None:
-        self._fh.close()
+        with self._lock:
+            self._fh.close()
 
 
 class FlightLog:
@@ -82,6 +93,7 @@ class FlightLog:
         self._commands = _Csv(out / "commands.csv", COMMAND_COLUMNS)
         self._ticks = _Csv(out / "ticks.csv", TICK_COLUMNS)
         self._events = _Csv(out / "events.csv", EVENT_COLUMNS)
+        self._health = _Csv(out / "health.csv", HEALTH_COLUMNS)
         self.n_events = 0
 
     def pose_row(self, k: int, poses: list) -> None:
@@ -97,8 +109,16 @@ class FlightLog:
         self._poses.flush()
 
     def command_row(self, t: float, uav: int, mode: str, u, sp) -> None:
+        """An attitude setpoint ``sp`` sent for model input ``u`` (4,)."""
         self._commands.row([_g(t), uav, mode] + [_g(float(v)) for v in u]
-                           + [_g(sp.roll_deg), _g(sp.pitch_deg), _g(sp.yawrate_dps), sp.thrust])
+                           + [_g(sp.roll_deg), _g(sp.pitch_deg), _g(sp.yawrate_dps), sp.thrust, "attitude", ""])
+
+    def hl_row(self, t: float, uav: int, mode: str, command: str, detail: str) -> None:
+        """A call to the on-board commander (or the supervisor port): ``command`` and its target."""
+        self._commands.row([_g(t), uav, mode] + [""] * 8 + [command, detail])
+
+    def health_row(self, t: float, uav: int, mode: str, vbat, quality, latency) -> None:
+        self._health.row([_g(t), uav, mode] + ["" if v is None else _g(float(v)) for v in (vbat, quality, latency)])
 
     def tick_row(self, k: int, t: float, period: float, compute: float, compute_cpu: float, late: bool) -> None:
         self._ticks.row([k, _g(t), _g(period), _g(compute), _g(compute_cpu), int(late)])
@@ -109,7 +129,7 @@ class FlightLog:
         self.n_events += len(events)
 
     def close(self) -> None:
-        for f in (self._commands, self._ticks, self._events):
+        for f in (self._commands, self._ticks, self._events, self._health):
             f.close()
         self._poses.close()
 
@@ -127,7 +147,7 @@ def hover_trim(commands_path, uav: int, *, t_from: float, t_to: float | None = N
     was sent in mode FLY over [t_from, t_to] [s] (a steady hover needs F(c) = m g whatever the assumed
     thrust map, so the command itself is the trim). Returns (trim, number of samples)."""
     c = read_commands(commands_path)
-    sel = (c["uav"] == uav) & (c["mode"] == "FLY") & (c["t_s"] >= t_from)
+    sel = (c["uav"] == uav) & (c["mode"] == "FLY") & (c["command"] == "attitude") & (c["t_s"] >= t_from)
     if t_to is not None:
         sel &= c["t_s"] <= t_to
     if not sel.any():

@@ -7,8 +7,14 @@ holds one ``cflib.crazyflie.Crazyflie`` per robot and:
 - logs ``pm.vbat`` (battery) and, for the sign check, ``stabilizer.*`` and ``ctrltarget.*``;
 - watches ``connection_lost`` (after a link loss cflib's ``send_setpoint`` silently does nothing);
 - sends the attitude setpoint, the zero-thrust unlock, ``send_notify_setpoint_stop`` (the correct
-  end of a flight: ``send_stop_setpoint`` alone locks the vehicle until reboot), the supervisor's
-  emergency stop and external poses (``send_extpose(x, y, z, qx, qy, qz, qw)``, w last).
+  end of a stream of low-level setpoints: ``send_stop_setpoint`` alone locks the vehicle until reboot,
+  and the high-level commander only takes over after it), the supervisor's emergency stop and its
+  watchdog, the arming request and external poses (``send_extpose(x, y, z, qx, qy, qz, qw)``, w last);
+- drives the on-board high-level commander (``takeoff``, ``go_to``, ``land``, ``stop``) and sets
+  parameters (``param.set_value``: estimator, Kalman reset);
+- reports each link's quality [%] (``link_statistics.link_quality_updated``) and round-trip latency
+  [ms] (``link_statistics.latency.latency_updated``, a p95 of cflib's echo pings), and the firmware's
+  CRTP protocol version (``platform.get_protocol_version``).
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ class SwarmLink:
         self.lost = [False] * len(uris)
         self.lost_reason = [""] * len(uris)
         self.values: list[dict[str, float]] = [{} for _ in uris]
+        self.link_quality: list[float | None] = [None] * len(uris)
+        self.latency_ms: list[float | None] = [None] * len(uris)
         self._lock = threading.Lock()
         done = [threading.Event() for _ in uris]
         failed: list[str | None] = [None] * len(uris)
@@ -63,6 +71,10 @@ class SwarmLink:
                 cf.fully_connected.add_callback(lambda _uri, e=done[i]: e.set())
                 cf.connection_failed.add_callback(lambda _uri, msg, i=i: (failed.__setitem__(i, msg), done[i].set()))
                 cf.connection_lost.add_callback(lambda _uri, msg, i=i: self._on_lost(i, msg))
+                cf.link_statistics.link_quality_updated.add_callback(
+                    lambda q, i=i: self.link_quality.__setitem__(i, float(q)))
+                cf.link_statistics.latency.latency_updated.add_callback(
+                    lambda ms, i=i: self.latency_ms.__setitem__(i, float(ms)))
                 self.cfs.append(cf)
                 cf.open_link(uri)
             for i, uri in enumerate(self.uris):
@@ -129,6 +141,47 @@ class SwarmLink:
     def emergency_stop(self, i: int) -> None:
         if not self.lost[i]:
             self.cfs[i].supervisor.send_emergency_stop()
+
+    def emergency_stop_watchdog(self, i: int) -> None:
+        """Feed the firmware's emergency-stop watchdog: once fed, the motors stop unless it is fed again
+        within its timeout (the last resort when this process dies without landing)."""
+        if not self.lost[i]:
+            self.cfs[i].supervisor.send_emergency_stop_watchdog()
+
+    def arm(self, i: int) -> None:
+        if not self.lost[i]:
+            self.cfs[i].supervisor.send_arming_request(True)
+
+    def protocol_version(self, i: int) -> int:
+        return int(self.cfs[i].platform.get_protocol_version())
+
+    def has_param(self, i: int, name: str) -> bool:
+        group, _, var = name.partition(".")
+        return self.cfs[i].param.toc.get_element(group, var) is not None
+
+    def set_param(self, i: int, name: str, value) -> None:
+        if not self.lost[i]:
+            self.cfs[i].param.set_value(name, value)
+
+    def get_param(self, i: int, name: str):
+        """The parameter's value as cflib last read it (a string, as cflib keeps it; None if unknown)."""
+        return self.cfs[i].param.values.get(name.partition(".")[0], {}).get(name.partition(".")[2])
+
+    def hl_takeoff(self, i: int, z: float, duration_s: float, yaw: float | None = 0.0) -> None:
+        if not self.lost[i]:
+            self.cfs[i].high_level_commander.takeoff(z, duration_s, yaw=yaw)
+
+    def hl_go_to(self, i: int, p, yaw: float, duration_s: float) -> None:
+        if not self.lost[i]:
+            self.cfs[i].high_level_commander.go_to(float(p[0]), float(p[1]), float(p[2]), yaw, duration_s)
+
+    def hl_land(self, i: int, z: float, duration_s: float) -> None:
+        if not self.lost[i]:
+            self.cfs[i].high_level_commander.land(z, duration_s, yaw=None)
+
+    def hl_stop(self, i: int) -> None:
+        if not self.lost[i]:
+            self.cfs[i].high_level_commander.stop()
 
     def send_extpose(self, i: int, p, q_wxyz) -> None:
         """Forward a motion-capture pose to the on-board estimator (cflib takes w last)."""

@@ -1,15 +1,24 @@
 """The swarm of Crazyflies as a :class:`repro.core.plant.Plant`: the closed loop flies it like any plant.
 
-``reset(x0)`` runs the pre-flight (unlock, battery check, poses of all vehicles) and a take-off to
-the scenario's initial positions; ``step(u, t)`` hands each vehicle's NMPC input to the supervisor,
-sends the setpoints, waits for the next tick of the fixed-rate schedule ``t_k = t_start + k h`` and
-returns the state measured by motion capture; ``close()`` lands what still flies (a short descent),
-notifies every firmware of the setpoint stop and closes the links. Being a plant is the point:
-:func:`repro.sim.simulate.simulate` drives it, so the flight's controller is the toolkit's
-:class:`~repro.sim.simulate.Swarm` unchanged, and its rate is the scenario's h.
+The control loop (:func:`repro.sim.simulate.simulate`) is the solver's side only. Everything the
+vehicles need in real time -- poses to their estimators, setpoints at >= 50 Hz, the supervisor, the
+on-board take-off, hold and landing -- is the :class:`~repro.fly.streamer.Streamer`'s, which runs
+whatever the solver does. The plant:
 
-The state returned is measured, not true: position and ZYX Euler angles from the latest accepted pose,
-velocity by backward difference of the last two accepted poses (over their time stamps).
+- ``reset(x0)``: starts the streamer, runs the pre-flight checks (:mod:`repro.fly.checks`: poses at
+  the starts, firmware and yaw sign, batteries, the on-board Kalman estimator reset at the
+  motion-capture pose and checked against it) and refuses with one line per failed check, then takes
+  the vehicles off on board (one after the other: the identity check) and moves them to the
+  scenario's initial positions;
+- ``step(u, t)``: posts the NMPC's command to the streamer (after charging the controller's compute
+  time to a virtual clock, so ``--fast`` sees a slow solve as the vehicles would), waits for the next
+  tick of the fixed-rate schedule ``t_k = t_start + k h`` and returns the measured state;
+- ``departed()``: the vehicles that left the formation since the last call (their neighbours drop them);
+- ``close()``: lands every vehicle still in the air, closed loop on board, and waits until each is
+  down (Ctrl-C, SIGTERM, an exception, the end of the scenario alike), then closes links and log.
+
+The state returned is measured, not true: position and ZYX Euler angles from the latest accepted
+pose, velocity by backward difference of the last two accepted poses (over their time stamps).
 """
 
 from __future__ import annotations
@@ -19,33 +28,40 @@ import time
 
 import numpy as np
 
-from repro.core import faults
 from repro.core.dynamics import QuadrotorParams
-from repro.core.rotations import euler_zyx_from_quaternion
 from repro.errors import ReproError
+from repro.fly import checks
 from repro.fly.flightlog import FlightLog
-from repro.fly.setpoint import Limits, Setpoint, to_setpoint
-from repro.fly.supervisor import Mode, Supervisor, battery_check
+from repro.fly.setpoint import Limits
+from repro.fly.streamer import STREAM_HZ, Streamer
+from repro.fly.supervisor import Event, Mode, Supervisor, battery_check
 
-#: after the take-off ramp, hold the initial positions until within this distance [m] (at most TAKEOFF_SETTLE_S)
+#: after the take-off, the formation starts once every vehicle is within this distance [m] of its start
+#: (at most TAKEOFF_SETTLE_S after its move ended)
 TAKEOFF_TOLERANCE_M = 0.05
-TAKEOFF_SETTLE_S = 5.0
-#: wall-time poll period while the pre-flight waits for battery readings and poses [s]
+TAKEOFF_SETTLE_S = 3.0
+#: wall-time poll period while the pre-flight waits for cflib's threads [s]
 PREFLIGHT_POLL_S = 0.02
+#: extpose time the on-board estimator gets after its reset before it is checked [s]
+ESTIMATOR_SETTLE_S = 1.0
+#: the control loop lands everything itself when the streamer has not run for this long [s]
+STREAMER_WATCHDOG_S = 0.3
 
 
 class TakeoffRefused(ReproError, RuntimeError):
-    """A pre-flight check failed (battery, missing poses); nothing took off."""
+    """A pre-flight check failed; nothing took off."""
 
 
 class FlightEnded(ReproError, RuntimeError):
-    """The supervisor stopped every vehicle before the scenario's end (the log says why)."""
+    """The supervisor ended the flight before the scenario's end (the log says why)."""
 
 
-def smoothstep(s: float) -> float:
-    """3 s^2 - 2 s^3 on [0, 1]: zero slope at both ends (take-off profile)."""
-    s = min(max(s, 0.0), 1.0)
-    return s * s * (3.0 - 2.0 * s)
+class FlightAborted(ReproError, RuntimeError):
+    """Ctrl-C, SIGTERM or a key ended the flight; every vehicle was landed (or stopped)."""
+
+
+def _event(t: float, kind: str, detail: str) -> Event:
+    return Event(t, 0, kind, detail)
 
 
 class CrazyfliePlant:
@@ -56,113 +72,75 @@ class CrazyfliePlant:
     robots : list of Robot
         Index i is UAV i + 1.
     link : SwarmLink-like
-        ``send``, ``unlock``, ``notify_stop``, ``emergency_stop``, ``send_extpose``, ``value``,
-        ``link_ok``, ``close``.
     poses : pose source (:mod:`repro.fly.poses`)
     clock : WallClock or VirtualClock
     h : float
         Control period [s].
     params : QuadrotorParams
-        The model (gravity, input box) for take-off, landing and descent inputs.
     log : FlightLog
     supervisor : Supervisor
     limits : Limits
         Setpoint clamps.
     dry_run : bool
-        Motor command 0 on every setpoint; everything else live.
+        Motor command 0 on every setpoint, no take-off; everything else live.
     takeoff_s : float
-        Take-off duration [s] (0: the vehicles are already at their initial positions).
+        Duration of the on-board take-off [s] (> 0).
     battery_wait_s : float
-        Wall-time deadline for the first battery reading [s].
+        Wall-time deadline for the first battery reading and poses [s].
+    rate_hz : float
+        Setpoint stream rate [Hz].
+    charge_compute : bool
+        On a virtual clock, advance the clock by the controller's measured compute time before its
+        command is posted (the vehicles fly on meanwhile, as on the wall clock).
     """
 
     def __init__(self, robots, link, poses, clock, h: float, params: QuadrotorParams, log: FlightLog,
                  supervisor: Supervisor, limits: Limits, *, dry_run: bool = False, takeoff_s: float = 3.0,
-                 battery_wait_s: float = 3.0, extpose: bool = True):
+                 battery_wait_s: float = 3.0, rate_hz: float = STREAM_HZ, charge_compute: bool = True):
+        if not (takeoff_s > 0.0 and np.isfinite(takeoff_s)):
+            raise ValueError(f"takeoff_s: expected > 0 s, got {takeoff_s}")
         self.robots, self.link, self.poses, self.clock = list(robots), link, poses, clock
         self.n_agents = len(self.robots)
         self.h = float(h)
         self.params, self.log, self.sup, self.limits = params, log, supervisor, limits
-        self.dry_run, self.takeoff_s, self.battery_wait_s, self.extpose = dry_run, takeoff_s, battery_wait_s, extpose
+        self.dry_run, self.takeoff_s, self.battery_wait_s = dry_run, float(takeoff_s), battery_wait_s
+        self.charge_compute = charge_compute
+        self.streamer = Streamer(self.robots, link, poses, clock, supervisor, log, params.g, limits, rate_hz=rate_hz,
+                                 dry_run=dry_run)
         self.k = 0
-        self._x = np.zeros((self.n_agents, 9))
-        self._prev = [None] * self.n_agents
+        self.formation_start_k = 0
+        self.abort_reason: str | None = None
+        self.landing = False
         self._closed = False
         self._tick_start = 0.0
         self._actual_start = 0.0
         self._read_wall = time.perf_counter()
         self._read_cpu = time.thread_time()
-        self._estopped: set[int] = set()
-        self._mocap_lost = False
-        self._aborting = False
+        self._logged_t = [-np.inf] * self.n_agents
+        self._reported: set[int] = set()
+        self._x = np.zeros((self.n_agents, 9))
+        self.max_z = [-np.inf] * self.n_agents  # the highest accepted pose of each vehicle [m]
 
-    # ---------------------------------------------------------------- measurement
-    def _read(self) -> np.ndarray:
-        """Poses -> supervisor -> measured state (n, 9); logs the tick's poses and events."""
-        t = self.clock.now()
-        try:
-            got = self.poses.read()
-        except ReproError as exc:  # the motion-capture system died: no poses, so every vehicle goes stale
-            if not self._mocap_lost:
-                self._mocap_lost = True
-                self.log.events([_event(t, "mocap_lost", str(exc))])
-            got = {}
-        events = self.sup.update(t, [got.get(r.name) for r in self.robots], self.link.link_ok())
-        self.log.events(events)
-        for e in events:
-            if e.kind == "stop" and ("geofence" in e.detail or "tilt" in e.detail):
-                self.link.emergency_stop(e.uav - 1)
-                self._estopped.add(e.uav - 1)
-        fresh = []
-        for i, pose in enumerate(self.sup.accepted):
-            fresh.append(pose if pose is not None and got.get(self.robots[i].name) is not None
-                         and pose.t == got[self.robots[i].name].t else None)
-            if pose is None:
-                continue
-            prev = self._prev[i]
-            if prev is not None and pose.t > prev.t:
-                self._x[i, 3:6] = (pose.p - prev.p) / (pose.t - prev.t)
-                self._prev[i] = pose
-            elif prev is None:
-                self._prev[i] = pose
-            self._x[i, :3] = pose.p
-            self._x[i, 6:9] = euler_zyx_from_quaternion(pose.q)
-            if self.extpose and fresh[i] is not None:
-                self.link.send_extpose(i, pose.p, pose.q)
-        self.log.pose_row(self.k, fresh)
-        self._read_wall = time.perf_counter()
-        self._read_cpu = time.thread_time()
-        return self._x.copy()
+    # ---------------------------------------------------------------- requests (signal handlers, keys)
+    def request_land(self, reason: str) -> None:
+        """Land every vehicle (the streamer does it at its next call) and end the flight."""
+        if self.abort_reason is None:
+            self.abort_reason = reason
+        self.streamer.request("land_all", reason)
 
-    # ---------------------------------------------------------------- commands
-    def _command(self, i: int, u_nmpc: np.ndarray, t: float) -> None:
-        """Send vehicle i what its mode allows, and log it."""
-        mode = self.sup.modes[i]
-        g = self.params.g
-        if mode == Mode.FLY:
-            u = np.asarray(u_nmpc, float)
-        elif mode == Mode.LAND:
-            u = faults.hover_hold_input(self._x[i], self.sup.landing_target(i, t), self.params)
-        elif mode == Mode.DESCEND:
-            u = np.array([self.sup.limits.descent_fraction * g, 0.0, 0.0, 0.0])
-        else:  # STOP, LOST: motors off (LOST: nothing reaches it anyway)
-            u = np.zeros(4)
-        r = self.robots[i]
-        if mode in (Mode.STOP, Mode.LOST):
-            sp = Setpoint(0.0, 0.0, 0.0, 0)
-        else:
-            sp = to_setpoint(u, r.thrust, self.limits, yaw_rate_sign=r.yaw_rate_sign, g=g, zero_thrust=self.dry_run)
-        if i not in self._estopped:
-            self.link.send(i, sp)
-        self.log.command_row(t, r.uav, mode.name, u, sp)
+    def request_estop(self, reason: str) -> None:
+        """Stop every motor at once (the e-stop key) and end the flight."""
+        if self.abort_reason is None:
+            self.abort_reason = reason
+        self.streamer.request("estop_all", reason)
 
-    def _tick(self, inputs: np.ndarray) -> np.ndarray:
-        """Send ``inputs`` (n, 4) for tick k, log the timing, wait for tick k + 1, measure."""
-        t = self._actual_start
-        compute = time.perf_counter() - self._read_wall
-        compute_cpu = time.thread_time() - self._read_cpu
-        for i in range(self.n_agents):
-            self._command(i, inputs[i], t)
+    def _locked(self, fn):
+        with self.streamer._lock:
+            return fn()
+
+    # ---------------------------------------------------------------- ticks
+    def _tick(self, compute: float = 0.0, compute_cpu: float = 0.0) -> np.ndarray:
+        """Wait for tick k + 1 of the schedule, log the tick's timing, poses and health, return the state."""
         deadline = self._tick_start + self.h
         late = self.clock.now() > deadline
         self.clock.sleep_until(deadline)
@@ -170,90 +148,171 @@ class CrazyfliePlant:
         self.log.tick_row(self.k, self._actual_start, now - self._actual_start, compute, compute_cpu, late)
         self._actual_start = now
         self._tick_start = max(deadline, now) if late else deadline
+        self._x, _ = self.streamer.state()
+        rows = []
+        for i, acc in enumerate(self.sup.accepted):
+            new = acc is not None and acc.t > self._logged_t[i]
+            rows.append(acc if new else None)
+            if new:
+                self._logged_t[i] = acc.t
+                self.max_z[i] = max(self.max_z[i], float(acc.p[2]))
+        self.log.pose_row(self.k, rows)
+        for i, r in enumerate(self.robots):
+            self.log.health_row(now, r.uav, self.sup.modes[i].name, self.link.value(i, "pm.vbat"),
+                                self.link.link_quality[i], self.link.latency_ms[i])
         self.k += 1
-        return self._read()
+        self._watch_streamer(now)
+        self._read_wall = time.perf_counter()
+        self._read_cpu = time.thread_time()
+        return self._x.copy()
+
+    def _watch_streamer(self, now: float) -> None:
+        """The streamer's own watchdog: if it failed or stopped running, land directly from here."""
+        stalled = not self.clock.virtual and now - self.streamer.heartbeat > STREAMER_WATCHDOG_S
+        if (self.streamer.error or stalled) and self.abort_reason is None:
+            why = self.streamer.error or f"the setpoint streamer did not run for {now - self.streamer.heartbeat:.2f} s"
+            self.abort_reason = f"streamer failed: {why}"
+            self._locked(lambda: self.streamer.land_all_now(self.abort_reason))
+
+    def _check_abort(self) -> None:
+        if self.abort_reason is not None:
+            raise FlightAborted(f"{self.abort_reason}: landing every vehicle")
 
     # ---------------------------------------------------------------- Plant protocol
     def reset(self, x0: np.ndarray) -> np.ndarray:
         x0 = np.asarray(x0, float)
-        self._preflight()
+        self.streamer.start()
         self._tick_start = self._actual_start = self.clock.now()
-        start = self._x[:, :3].copy()
-        steps = int(round(self.takeoff_s / self.h))
-        settle = int(round(TAKEOFF_SETTLE_S / self.h)) if steps else 0
-        for k in range(steps + settle):
-            target = start + (x0[:, :3] - start) * smoothstep((k + 1) / steps) if k < steps else x0[:, :3]
-            u = np.stack([faults.hover_hold_input(self._x[i], target[i], self.params) for i in range(self.n_agents)])
-            x = self._tick(u)
-            if self.sup.done:
-                raise FlightEnded("every vehicle stopped during take-off; see events.csv")
-            err = np.linalg.norm(x[:, :3] - x0[:, :3], axis=1).max()
-            if k >= steps and err < TAKEOFF_TOLERANCE_M and np.linalg.norm(x[:, 3:6], axis=1).max() < 0.05:
-                break
-        if steps and err >= TAKEOFF_TOLERANCE_M:
-            self.log.events([_event(self.clock.now(), "takeoff_unsettled",
-                                    f"{err:.3f} m from the initial positions after {TAKEOFF_SETTLE_S:g} s of hold")])
+        self._preflight(x0)
+        self._check_abort()
+        if self.dry_run:  # nothing takes off: the formation's setpoints go out with motor command 0
+            self.log.events(self._locked(lambda: [e for i in range(self.n_agents)
+                                                  for e in self.sup.arm(i, self.clock.now())]))
+        else:
+            self._take_off(x0[:, :3])
+        self.log.events(self._locked(lambda: self.sup.start_formation(self.clock.now())))
         self.log.events([_event(self.clock.now(), "formation_start", f"tick {self.k}")])
         self.formation_start_k = self.k
-        return self._x.copy() if steps == 0 else x
+        return self._x.copy()
 
-    def _preflight(self) -> None:
-        """Unlock thrust, wait for every vehicle's battery reading and pose; refuse take-off if not."""
-        wall_deadline = time.perf_counter() + self.battery_wait_s
-        for i in range(self.n_agents):
-            self.link.unlock(i)
-        self.clock.sleep_until(self.clock.now() + self.h)  # one tick: the firmwares' log blocks report
-        while True:
-            got = self.poses.read()
-            volts = [self.link.value(i, "pm.vbat") for i in range(self.n_agents)]
-            missing = [r.name for r in self.robots if r.name not in got]
-            if (all(v is not None for v in volts) and not missing) or time.perf_counter() > wall_deadline:
-                break
-            # wait in wall time for cflib's receiving threads (a virtual clock does not move meanwhile, so an
-            # emulated flight starts at the same flight time whatever the machine's load), and keep the
-            # firmwares' setpoint watchdog fed with zero-thrust setpoints
-            time.sleep(PREFLIGHT_POLL_S)
-            for i in range(self.n_agents):
-                self.link.unlock(i)
-        refused = battery_check(volts, [r.min_battery_v for r in self.robots])
-        if missing:
-            refused.append(_event(0.0, "takeoff_refused", f"no pose for {missing}"))
+    def _wait_wall(self, until_wall: float, done) -> None:
+        """Tick until ``done()`` or the wall-time deadline; cflib's threads work meanwhile."""
+        while not done() and time.perf_counter() < until_wall:
+            self._tick()
+            time.sleep(PREFLIGHT_POLL_S if self.clock.virtual else 0.0)
+            self._check_abort()
+
+    def _preflight(self, x0: np.ndarray) -> None:
+        """The checks of :mod:`repro.fly.checks`, in order; refuse at the first that fails."""
+        names = [r.name for r in self.robots]
+        n = self.n_agents
+        self._wait_wall(time.perf_counter() + self.battery_wait_s,
+                        lambda: all(self.link.value(i, "pm.vbat") is not None for i in range(n))
+                        and all(a is not None for a in self.sup.accepted))
+        poses = list(self.sup.accepted)
+        refused = checks.standing(names, poses, x0)
+        if not refused:
+            missing = [[p for p in checks.REQUIRED_PARAMS if not self.link.has_param(i, p)] for i in range(n)]
+            refused = checks.firmware(names, [self.link.protocol_version(i) for i in range(n)],
+                                      [r.yaw_rate_sign for r in self.robots], missing)
+        if not refused:
+            volts = [self.link.value(i, "pm.vbat") for i in range(n)]
+            refused = [f"UAV {e.uav} ({names[e.uav - 1]}): {e.detail}"
+                       for e in battery_check(volts, [r.min_battery_v for r in self.robots])]
+        if not refused:
+            self._reset_estimators(poses)
+            self._wait_wall(time.perf_counter() + ESTIMATOR_SETTLE_S, lambda: False)
+            est = [self._estimate(i) for i in range(n)]
+            refused = checks.estimator(names, est, list(self.sup.accepted))
         if refused:
-            self.log.events(refused)
-            raise TakeoffRefused("take-off refused: " + "; ".join(
-                f"UAV {e.uav}: {e.detail}" if e.uav else e.detail for e in refused))
+            self.log.events([_event(self.clock.now(), "takeoff_refused", line) for line in refused])
+            raise TakeoffRefused("take-off refused: " + "; ".join(refused))
+        volts = [self.link.value(i, "pm.vbat") for i in range(n)]
         self.log.events([_event(self.clock.now(), "preflight_ok",
-                                "battery " + ", ".join(f"{v:.2f}" for v in volts) + " V")])
-        self._read()
+                                "battery " + ", ".join(f"{v:.2f}" for v in volts) + " V; estimators agree with "
+                                "motion capture")])
+
+    def _reset_estimators(self, poses) -> None:
+        """The Kalman estimator, its initial state at the motion-capture pose, and its reset."""
+        from repro.fly.supervisor import yaw_deg
+
+        for i, pose in enumerate(poses):
+            self.link.set_param(i, "stabilizer.estimator", checks.KALMAN)
+            for axis, v in zip("XYZ", pose.p, strict=True):
+                self.link.set_param(i, f"kalman.initial{axis}", float(v))
+            self.link.set_param(i, "kalman.initialYaw", float(np.radians(yaw_deg(pose.q))))
+            self.link.set_param(i, "kalman.resetEstimation", 1)
+        self._wait_wall(time.perf_counter() + 0.1, lambda: False)
+        for i in range(self.n_agents):
+            self.link.set_param(i, "kalman.resetEstimation", 0)
+
+    def _estimate(self, i: int):
+        vals = [self.link.value(i, f"stateEstimate.{k}") for k in ("x", "y", "z", "yaw")]
+        return None if any(v is None for v in vals) else vals
+
+    def _take_off(self, starts: np.ndarray) -> None:
+        """On-board take-off, one vehicle after the other, then the move to the starts; wait until there."""
+        self._locked(lambda: self.streamer.take_off(starts, self.takeoff_s))
+        n = self.n_agents
+        budget = n * (self.takeoff_s + 3.0) + 20.0  # flight-clock bound on the whole take-off
+        end = self.clock.now() + budget
+        while self.clock.now() < end:
+            self._tick()
+            self._check_abort()
+            if self.sup.done and any(m != Mode.IDLE for m in self.sup.modes):
+                raise FlightEnded("every vehicle stopped during take-off; see events.csv")
+            ready = self.streamer.ready_t
+            if len(ready) == n and self.clock.now() >= max(ready.values()):
+                err = np.linalg.norm(self._x[:, :3] - starts, axis=1).max()
+                if err < TAKEOFF_TOLERANCE_M or self.clock.now() >= max(ready.values()) + TAKEOFF_SETTLE_S:
+                    if err >= TAKEOFF_TOLERANCE_M:
+                        self.log.events([_event(self.clock.now(), "takeoff_unsettled",
+                                                f"{err:.3f} m from the starts {TAKEOFF_SETTLE_S:g} s after the move")])
+                    return
+        self.request_land(f"take-off not done within {budget:.0f} s")
+        self._check_abort()
 
     def step(self, u: np.ndarray, t: float) -> np.ndarray:
-        x = self._tick(np.asarray(u, float))
+        compute = time.perf_counter() - self._read_wall
+        compute_cpu = time.thread_time() - self._read_cpu
+        if self.clock.virtual and self.charge_compute:
+            self.clock.spend(compute)
+        self.streamer.post(np.asarray(u, float))
+        self._check_abort()
+        x = self._tick(compute, compute_cpu)
+        self._check_abort()
         if self.sup.done:
-            raise FlightEnded(f"the supervisor stopped every vehicle at t = {self.clock.now():.2f} s; "
-                              "see events.csv")
+            raise FlightEnded(f"the supervisor ended the flight at t = {self.clock.now():.2f} s; see events.csv")
         return x
+
+    def departed(self) -> list[int]:
+        """Vehicles (0-based) that left the formation since the last call: their neighbours drop them."""
+        new = sorted(self.sup.departed - self._reported)
+        self._reported.update(new)
+        return new
 
     def freeze(self, i: int, x: np.ndarray) -> None:
         """A real vehicle cannot be frozen: it lands instead (the loop's dropout fault)."""
-        self.log.events(self.sup.land(i, self.clock.now(), "dropout fault"))
+        self.log.events(self._locked(lambda: self.sup.land(i, self.clock.now(), "dropout fault")))
 
     def close(self) -> None:
-        """Land what still flies (short descent), notify-stop every firmware, close link and log."""
+        """Land everything in the air (closed loop, on board), wait until down; then close link and log."""
         if self._closed:
             return
         self._closed = True
         try:
             exc = sys.exc_info()[1]
-            if exc is not None and not isinstance(exc, FlightEnded):
+            if isinstance(exc, FlightAborted):
+                why = self.abort_reason or str(exc)
+            elif exc is not None and not isinstance(exc, FlightEnded):
                 why = "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
-                self.log.events(self.sup.abort(self.clock.now(), why))
-                self._aborting = True
             else:
-                # the scenario's end: whatever still flies lands
-                for i in range(self.n_agents):
-                    self.log.events(self.sup.land(i, self.clock.now(), "end of the scenario"))
+                why = "end of the scenario"
+            self.landing = True
+            self.log.events(self._locked(lambda: self.sup.land_all(self.clock.now(), why)))
             self._wind_down()
         finally:
+            self.streamer.stop()
             for i in range(self.n_agents):
                 self.link.notify_stop(i)
             self.log.events([_event(self.clock.now(), "notify_stop", "setpoint stop sent; links closed")])
@@ -262,19 +321,15 @@ class CrazyfliePlant:
             self.log.close()
 
     def _wind_down(self) -> None:
-        """Keep ticking (landing / descending vehicles) until all are stopped or the descent time is up."""
+        """Tick until every vehicle is down (stopped, lost or never armed), within the landings' time bound."""
         lim = self.sup.limits
-        budget = max(lim.abort_descent_s, max(self._x[:, 2].max(), 0.0) / lim.land_speed_mps + 3.0)
+        budget = max([self.sup.land_duration(i) for i in range(self.n_agents)] + [1.0]) + lim.land_grace_s + 3.0
         end = self.clock.now() + budget
         while not self.sup.done and self.clock.now() < end:
-            if self._aborting and all(
-                    m in (Mode.DESCEND, Mode.STOP, Mode.LOST) for m in self.sup.modes) and \
-                    self.clock.now() - max(self.sup.since) >= lim.abort_descent_s:
-                break  # the short descent of an abort is over
-            self._tick(np.zeros((self.n_agents, 4)))
-
-
-def _event(t: float, kind: str, detail: str):
-    from repro.fly.supervisor import Event
-
-    return Event(t, 0, kind, detail)
+            self._tick()
+        if not self.sup.done:
+            up = [self.robots[i].name for i, m in enumerate(self.sup.modes) if m.airborne]
+            self.log.events([_event(self.clock.now(), "wind_down_timeout",
+                                    f"{up} not down after {budget:.1f} s; stopping their motors")])
+            self.log.events(self._locked(lambda: self.sup.estop_all(self.clock.now(), "wind-down timeout")))
+            self._locked(lambda: [self.streamer._apply(i, self.clock.now()) for i in range(self.n_agents)])

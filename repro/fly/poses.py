@@ -180,19 +180,34 @@ class ReplaySource:
 
 class EmulatedSource:
     """Poses of emulated Crazyflies (subject name -> :class:`~repro.fly.emulator.EmulatedCrazyflie`),
-    each stepped to ``clock.now()`` before it is read."""
+    each stepped to ``clock.now()`` before it is read, with a motion-capture system's noise: Gaussian,
+    ``noise_m`` [m] on each coordinate and ``noise_rad`` on each axis of the attitude (a live system's
+    pose is never bit-identical twice; the supervisor reads a repeated pose as a frozen stream)."""
 
-    def __init__(self, firmwares: dict, clock):
+    def __init__(self, firmwares: dict, clock, *, noise_m: float = 2e-4, noise_rad: float = 1e-3, seed: int = 0):
         self.firmwares = dict(firmwares)
         self.clock = clock
+        self.noise_m, self.noise_rad = float(noise_m), float(noise_rad)
+        self._rng = np.random.default_rng([seed, 0x9C])
+        self._last: dict[str, Pose] = {}
 
     def read(self) -> dict[str, Pose]:
         now = self.clock.now()
         out = {}
         for name, fw in self.firmwares.items():
+            last = self._last.get(name)
+            if last is not None and last.t == now:
+                out[name] = last  # one frame per instant
+                continue
             fw.advance_to(now)
             p, q = fw.pose()
-            out[name] = Pose(now, p, q)
+            p = p + self._rng.normal(0.0, self.noise_m, 3)
+            dq = np.concatenate([[1.0], 0.5 * self._rng.normal(0.0, self.noise_rad, 3)])
+            w1, x1, y1, z1 = q
+            w2, x2, y2, z2 = dq
+            q = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                          w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+            out[name] = self._last[name] = Pose(now, p, q / np.linalg.norm(q))
         return out
 
     def close(self) -> None:

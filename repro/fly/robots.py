@@ -11,6 +11,12 @@ Format (every key but ``name``, ``uav`` and ``uri`` has a default; unknown keys 
     hover_trim = 44000                     # measured command at hover (docs/hardware.md)
     yaw_rate_sign = -1.0                   # cflib yawrate = sign * deg(psi_dot); check with --check-signs
     min_battery_v = 3.8                    # take-off is refused below this (pm.vbat)
+    land_battery_v = 3.2                   # in flight, the vehicle lands below this for 1 s
+
+Physical bounds, each refused with one line: the motors at their clamp (60000) must lift at least
+``MIN_THRUST_TO_WEIGHT`` times the vehicle's weight (``mass_kg = 34``, grams written as kilograms, cannot
+fly), and the fit's force at the hover trim must be within ``TRIM_FORCE_BAND`` of the weight (a trim of
+4400 never lifts a 34 g vehicle on the default fit).
 
 With ``--link sim`` and no robots file, :func:`emulated_robots` makes one emulated vehicle per UAV.
 """
@@ -21,8 +27,15 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from repro.core.fields import setting
-from repro.fly.setpoint import ThrustMap
+from repro.fly.setpoint import THRUST_CLAMP, ThrustMap
 from repro.io import schema
+
+#: the motors at their clamp must lift this multiple of the weight (room to control; a Crazyflie 2.x has ~1.9)
+MIN_THRUST_TO_WEIGHT = 1.3
+#: the fitted force at the hover trim, as a fraction of the weight (a measured trim on a sane fit)
+TRIM_FORCE_BAND = (0.7, 1.3)
+#: standard gravity [m/s^2] (the bounds above are ratios; the NMPC's g is the scenario's)
+G0 = 9.81
 
 #: URI schemes each --link accepts
 LINK_SCHEMES = {"radio": ("radio",), "udp": ("udp",), "sim": ("emu",)}
@@ -38,6 +51,7 @@ class Robot:
     thrust: ThrustMap = field(default_factory=ThrustMap)
     yaw_rate_sign: float = -1.0
     min_battery_v: float = 3.8
+    land_battery_v: float = 3.2
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,7 @@ class RobotEntry:
     hover_trim: int | None = setting(None, ge=1000, le=60000, doc="measured motor command at hover")
     yaw_rate_sign: float = setting(-1.0, choices=(1, -1), doc="cflib yawrate = sign * deg(psi_dot)")
     min_battery_v: float = setting(3.8, gt=0, doc="take-off is refused below this [V]")
+    land_battery_v: float = setting(3.2, gt=0, doc="in flight, the vehicle lands below this for 1 s [V]")
 
 
 @dataclass(frozen=True)
@@ -75,8 +90,22 @@ def _robot(e: RobotEntry, where: str, n_agents: int) -> Robot:
         raise schema.expected(f"{where}.thrust_coeffs", "a fit increasing on [0, 1] (a1, a2 >= 0, not both 0)",
                               list(e.thrust_coeffs))
     tmap = ThrustMap(mass_kg=e.mass_kg, coeffs=e.thrust_coeffs, hover_trim=e.hover_trim)
+    weight = e.mass_kg * G0
+    f_max = float(tmap.force(THRUST_CLAMP))
+    if f_max < MIN_THRUST_TO_WEIGHT * weight:
+        raise schema.expected(f"{where}.mass_kg", f"a mass the motors can lift with margin (the fit gives {f_max:.3f} N at "
+                              f"{THRUST_CLAMP}, so at most {f_max / MIN_THRUST_TO_WEIGHT / G0:.3f} kg; grams written "
+                              "as kilograms?)", e.mass_kg)
+    if e.hover_trim is not None:
+        ratio = float(tmap.force(e.hover_trim)) / weight
+        if not TRIM_FORCE_BAND[0] <= ratio <= TRIM_FORCE_BAND[1]:
+            raise schema.expected(f"{where}.hover_trim", f"a motor command whose fitted force is {TRIM_FORCE_BAND[0]:g}.."
+                                  f"{TRIM_FORCE_BAND[1]:g} x the weight (it gives {ratio:.2f} x)", e.hover_trim)
+    if e.land_battery_v >= e.min_battery_v:
+        raise schema.expected(f"{where}.land_battery_v", f"a voltage below min_battery_v = {e.min_battery_v:g} V",
+                              e.land_battery_v)
     return Robot(name=e.name, uav=e.uav, uri=e.uri, thrust=tmap, yaw_rate_sign=e.yaw_rate_sign,
-                 min_battery_v=e.min_battery_v)
+                 min_battery_v=e.min_battery_v, land_battery_v=e.land_battery_v)
 
 
 def load_robots(path: str | Path, n_agents: int, link: str) -> list[Robot]:

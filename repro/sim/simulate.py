@@ -382,12 +382,18 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
         if hold is not None:
             _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
         x[k + 1] = _plant_state(plant.step(u[k], t[k]), n, "step")
+        for i in getattr(plant, "departed", _nobody)():  # a plant's vehicle that left the formation (real flights)
+            swarm.remove_from_formation(i)
         if bad := blow_up(x[k + 1], u[k], s.scenario.p_min, s.scenario.p_max):
             return k + 1, *bad
         hist.append(x[k + 1])
         if progress is not None:
             progress(k + 1, K)
     return None
+
+
+def _nobody() -> list[int]:
+    return []
 
 
 def _stopped_uav(stop, hold: np.ndarray, k: int, xm: np.ndarray, u, z, z_v, stat: dict, model) -> None:
