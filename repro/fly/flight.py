@@ -365,8 +365,10 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
             res = simulate(s, backend_factory, plant=plant, progress=progress)
         except (FlightEnded, FlightAborted) as exc:
             return FlightResult(out, False, str(exc), None, fws)
-        # frame k + 1 is tick k, and the replay counts its start from the first frame
-        results.atomic_write_text(out / "replay.toml", replay_config_text(s, robots, plant.formation_start_k * h))
+        # frame k + 1 is the read ending tick k, the replay counts its start from the first frame, and the
+        # formation's first state is the read ending tick formation_start_k - 1
+        results.atomic_write_text(out / "replay.toml",
+                                  replay_config_text(s, robots, (plant.formation_start_k - 1) * h))
         summary = analysis.summarize(s, res)
         results.save_run(out / "run", res, s, summary=summary, extra={"flight": str(out)})
         if not opts.dry_run and max(plant.max_z) < NOTHING_FLEW_Z_M:

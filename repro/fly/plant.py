@@ -180,7 +180,13 @@ class CrazyfliePlant:
 
     # ---------------------------------------------------------------- Plant protocol
     def reset(self, x0: np.ndarray) -> np.ndarray:
-        x0 = np.asarray(x0, float)
+        try:
+            return self._reset(np.asarray(x0, float))
+        except BaseException:  # the loop's try/finally starts after reset: land here (finding 2)
+            self.close()
+            raise
+
+    def _reset(self, x0: np.ndarray) -> np.ndarray:
         self.streamer.start()
         self._tick_start = self._actual_start = self.clock.now()
         self._preflight(x0)
