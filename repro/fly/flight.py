@@ -316,6 +316,11 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
     out.mkdir(parents=True, exist_ok=True)
     if (out / "poses.csv").exists():
         raise ConfigError(f"{out}: already holds a flight log (poses.csv); expected a new directory")
+    kind = opts.mocap  # the pose source's options, checked before the controller's warm-up
+    if kind.startswith("replay:") and not Path(kind.split(":", 1)[1]).is_file():
+        raise ConfigError(f"--mocap {kind}: expected an existing Vicon CSV export, got no such file")
+    if not (kind == "sim" or kind.startswith("replay:") or kind in MOCAP_KINDS):
+        raise ConfigError(f"--mocap: expected one of {list(MOCAP_KINDS) + ['replay:LOG', 'sim']}, got {kind!r}")
     if backend_factory is None:
         from repro.io.runner import default_backend
 

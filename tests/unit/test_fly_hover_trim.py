@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_hover_trim_from_a_hover_flight(tmp_path):
-    s = load_scenario(ROOT / "configs/fly/hover.toml", overrides=["sim.duration=6.0",
+    s = load_scenario(ROOT / "configs/fly/hover.toml", overrides=["sim.duration=8.0",
                                                                          "scenario.snapshot_times=[0.0]"])
     assumed = ThrustMap()
     strong = ThrustMap(coeffs=(0.0, 0.0, assumed.coeffs[2] * 1.1))
@@ -32,8 +32,9 @@ def test_hover_trim_from_a_hover_flight(tmp_path):
     assert res.completed
     ev = pd.read_csv(out / "events.csv")
     t_start = float(ev[ev.kind == "formation_start"].t_s.iloc[0])
-    trim, n = hover_trim(out / "commands.csv", 1, t_from=t_start + 3.0, t_to=t_start + 6.0)  # the last 3 s
-    assert n == 60
+    # the last 3 s (the hand-over from the on-board take-off to the NMPC on a 10 % wrong map settles first)
+    trim, n = hover_trim(out / "commands.csv", 1, t_from=t_start + 5.0, t_to=t_start + 8.0)
+    assert abs(n - 150) <= 1  # 3 s of attitude setpoints at the streamer's 50 Hz (an end on the grid or not)
     # steady hover: the residual vertical acceleration is tiny, so the median command is the true trim
     # to within a few counts of the uint16 command (0.1 % of it)
     assert abs(trim - true_trim) < 0.001 * true_trim
@@ -43,9 +44,9 @@ def test_hover_trim_from_a_hover_flight(tmp_path):
     robots.write_text(f'[[robot]]\nname = "cf1"\nuav = 1\nuri = "emu://1"\nhover_trim = {trim}\n')
     res2 = fly(s, tmp_path / "trimmed", FlightOptions(fast=True, takeoff_s=2.0, robots=str(robots),
                                                        emulation=Emulation(thrust=strong)))
-    # the formation law anchors no altitude (it follows the measured velocity), so what the trim buys is the
-    # take-off reaching 1 m (the hover hold has no integral action) and no climb afterwards
+    # the take-off is on board (its own integral action), so both flights reach 1 m; what the trim buys is
+    # the NMPC's altitude after the hand-over (the NMPC has no integral action)
     z_off = [np.abs(r.result.x[:, 0, 2] - 1.0).max() for r in (res, res2)]
-    assert z_off[0] > 0.2 and z_off[1] < 0.05
-    ev2 = pd.read_csv(tmp_path / "trimmed" / "events.csv")
-    assert "takeoff_unsettled" in set(pd.read_csv(out / "events.csv").kind) and "takeoff_unsettled" not in set(ev2.kind)
+    assert z_off[1] < z_off[0] < 0.05, z_off  # measured: 3.7 cm untrimmed, 2.6 cm trimmed
+    for d in (out, tmp_path / "trimmed"):
+        assert "takeoff_unsettled" not in set(pd.read_csv(d / "events.csv").kind)
