@@ -28,21 +28,22 @@ def test_hover_trim_from_a_hover_flight(tmp_path):
     assert true_trim == pytest.approx(assumed.command(g, g) / math.sqrt(1.1), rel=1e-12)
 
     out = tmp_path / "hover"
-    res = fly(s, out, FlightOptions(fast=True, takeoff_s=2.0, emulation=Emulation(thrust=strong)))
+    res = fly(s, out, FlightOptions(fast=True, takeoff_s=2.0, charge_compute=False, emulation=Emulation(thrust=strong)))
     assert res.completed
     ev = pd.read_csv(out / "events.csv")
     t_start = float(ev[ev.kind == "formation_start"].t_s.iloc[0])
     # the last 3 s (the hand-over from the on-board take-off to the NMPC on a 10 % wrong map settles first)
     trim, n = hover_trim(out / "commands.csv", 1, t_from=t_start + 5.0, t_to=t_start + 8.0)
     assert abs(n - 150) <= 1  # 3 s of attitude setpoints at the streamer's 50 Hz (an end on the grid or not)
-    # steady hover: the residual vertical acceleration is tiny, so the median command is the true trim
-    # to within a few counts of the uint16 command (0.1 % of it)
-    assert abs(trim - true_trim) < 0.001 * true_trim
+    # steady hover: the residual vertical acceleration is tiny, so the median command is the true trim to
+    # within 0.2 %: the motion-capture noise (0.2 mm) makes the command jitter, and with F ~ c^2 a jittering
+    # command that holds the weight on average sits below the trim (measured: 41819 for 41866, -0.11 %)
+    assert abs(trim - true_trim) < 0.002 * true_trim
 
     # the same flight with the measured trim in a robots file: altitude now held (the assumed map was 10 % off)
     robots = tmp_path / "robots.toml"
     robots.write_text(f'[[robot]]\nname = "cf1"\nuav = 1\nuri = "emu://1"\nhover_trim = {trim}\n')
-    res2 = fly(s, tmp_path / "trimmed", FlightOptions(fast=True, takeoff_s=2.0, robots=str(robots),
+    res2 = fly(s, tmp_path / "trimmed", FlightOptions(fast=True, takeoff_s=2.0, robots=str(robots), charge_compute=False,
                                                        emulation=Emulation(thrust=strong)))
     # the take-off is on board (its own integral action), so both flights reach 1 m; what the trim buys is
     # the NMPC's altitude after the hand-over (the NMPC has no integral action)
