@@ -172,7 +172,7 @@ def _pose_source(opts: FlightOptions, robots, fws, clock, seed: int = 0):
     else:
         raise ConfigError(f"--mocap: expected one of {list(MOCAP_KINDS) + ['replay:LOG', 'sim']}, got {kind!r}")
     faults = opts.pose_faults
-    return FaultyPoses(src, faults, clock) if (faults.dropouts or faults.nans or faults.jumps) else src
+    return FaultyPoses(src, faults, clock) if faults else src
 
 
 class _Stepping:

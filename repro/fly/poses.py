@@ -220,12 +220,21 @@ class PoseFaults:
 
     ``dropouts``: (subject, t_start, t_end) -- the body is missing over [t_start, t_end);
     ``nans``: (subject, t_start, t_end) -- its pose is NaN over the interval;
-    ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m].
+    ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m];
+    ``freezes``: (subject, t_start, t_end) -- the stream re-sends its last pose before t_start, with
+    new time stamps (a frozen tracker);
+    ``yaw_flips``: (subject, t_start, t_end) -- its attitude is turned by 180 deg about world z (a small
+    symmetric marker set matched the wrong way round).
     """
 
     dropouts: list = field(default_factory=list)
     nans: list = field(default_factory=list)
     jumps: list = field(default_factory=list)
+    freezes: list = field(default_factory=list)
+    yaw_flips: list = field(default_factory=list)
+
+    def __bool__(self) -> bool:
+        return any((self.dropouts, self.nans, self.jumps, self.freezes, self.yaw_flips))
 
 
 class FaultyPoses:
@@ -233,10 +242,22 @@ class FaultyPoses:
 
     def __init__(self, source, faults: PoseFaults, clock):
         self.source, self.faults, self.clock = source, faults, clock
+        self.subjects = getattr(source, "subjects", [])
+        self._held: dict[str, Pose] = {}
 
     def read(self) -> dict[str, Pose]:
         now = self.clock.now()
         out = self.source.read()
+        for name, t0, t1 in self.faults.freezes:
+            if name in out and now < t0:
+                self._held[name] = out[name]
+            elif t0 <= now < t1 and name in self._held:
+                held = self._held[name]
+                out[name] = Pose(out[name].t if name in out else now, held.p.copy(), held.q.copy())
+        for name, t0, t1 in self.faults.yaw_flips:
+            if t0 <= now < t1 and name in out:
+                w, x, y, z = out[name].q  # (0, 0, 0, 1) * q: a half turn about world z
+                out[name] = Pose(out[name].t, out[name].p, np.array([-z, -y, x, w]))
         for name, t0, t1 in self.faults.dropouts:
             if t0 <= now < t1:
                 out.pop(name, None)

@@ -9,7 +9,8 @@ flight log records its events. The rules (defaults in :class:`SafetyLimits`):
 
 - a pose that is not finite, that moved farther than ``max_speed_mps`` allows since the last accepted
   pose (plus ``jump_tolerance_m``), or whose yaw turned faster than ``max_yaw_rate_dps`` allows (plus
-  ``yaw_tolerance_deg``: a flipped yaw of a symmetric marker set) is **rejected**;
+  ``yaw_tolerance_deg``, and never more than :data:`MAX_YAW_STEP_DEG`: a flipped yaw of a symmetric
+  marker set) is **rejected**;
 - a stream that repeats the very same pose for longer than ``frozen_s`` (a live system always has
   noise) is **frozen**: its samples are no longer accepted;
 - no accepted pose for more than ``stale_s``: that vehicle **lands** on its on-board estimate (the
@@ -42,6 +43,10 @@ from enum import IntEnum
 import numpy as np
 
 from repro.fly.poses import Pose
+
+
+#: the largest yaw change between two accepted poses, whatever the time between them [deg]
+MAX_YAW_STEP_DEG = 90.0
 
 
 class Mode(IntEnum):
@@ -246,7 +251,9 @@ class Supervisor:
                                     f"moved {step:.3f} m in {dt:.3f} s, expected <= {allowed:.3f} m"))
                 return
             turn = abs(angle_diff_deg(yaw_deg(pose.q), yaw_deg(last.q)))
-            allowed = lim.max_yaw_rate_dps * dt + lim.yaw_tolerance_deg
+            # capped: after a long gap a flipped stream must not become acceptable (its extposes would turn
+            # the on-board estimate by 180 deg, and the on-board position loop would then push it away)
+            allowed = min(lim.max_yaw_rate_dps * dt + lim.yaw_tolerance_deg, MAX_YAW_STEP_DEG)
             if turn > allowed:
                 events.append(Event(t, i + 1, "pose_rejected",
                                     f"yaw turned {turn:.1f} deg in {dt:.3f} s, expected <= {allowed:.1f} deg "

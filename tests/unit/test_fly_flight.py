@@ -369,3 +369,19 @@ def test_a_slow_controller_is_refused_before_arming(tmp_path):
     with pytest.raises(TakeoffRefused, match=r"the controller's solve took .* ms after its compile"):
         fly(short(), tmp_path / "slow", opts(max_solve_s=1e-7))
     assert not (tmp_path / "slow" / "commands.csv").exists()  # not even connected
+
+
+@pytest.mark.parametrize("fault, kind", [("freezes", "pose_frozen"), ("yaw_flips", "pose_rejected")])
+def test_a_frozen_stream_or_a_flipped_yaw_lands_that_vehicle(tmp_path, fault, kind):
+    """Finding 9: a tracker re-sending its last pose, or a symmetric marker set matched the wrong way round,
+    is not taken as the truth: the vehicle lands on its on-board estimate, the others fly on."""
+    s = short(4.0)
+    out = tmp_path / fault
+    res = fly(s, out, opts(pose_faults=PoseFaults(**{fault: [("cf2", 6.0, 99.0)]})))
+    ev = events(out)
+    assert (ev[ev.kind == kind].uav == 2).all() and (ev.kind == kind).any()
+    land = ev[ev.kind == "land"]
+    assert land.uav.iloc[0] == 2 and "no accepted pose" in land.detail.iloc[0]
+    assert res.completed
+    assert_landed_closed_loop(out, res)
+    assert_no_collision(out, s)

@@ -163,3 +163,11 @@ def test_battery_check_refuses_low_or_missing_readings():
     ev = battery_check([4.0, 3.5, None, math.nan], [3.8] * 4)
     assert [e.uav for e in ev] == [2, 3, 4]
     assert ev[0].detail == "battery 3.50 V, expected >= 3.80 V"
+
+
+def test_a_flipped_yaw_stays_rejected_however_long_it_lasts():
+    sup = flying(1)
+    run(sup, 0.0, [pose(0.0, [0, 0, 1], yawed(0))])
+    for k in range(1, 200):  # 2 s of a flipped stream: never accepted, however much time has passed
+        run(sup, 0.01 * k, [pose(0.01 * k, [0, 0, 1], yawed(180))])
+    assert sup.accepted[0].t == 0.0 and sup.modes == [Mode.LAND]
