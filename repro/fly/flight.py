@@ -355,10 +355,10 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
                         "fast": opts.fast, "takeoff_s": opts.takeoff_s, "mocap_latency_s": opts.mocap_latency_s},
             "controller": {"first_solve_s": first_s, "solve_s": solve_s}})
         log = FlightLog(out, [r.name for r in robots], 1.0 / h)
-        log.events([Event(clock.now(), 0, "timing", timing_statement(s, solve_s, opts.mocap_latency_s, link))])
         sup = Supervisor(len(robots), opts.safety or safety_limits(s), [r.land_battery_v for r in robots])
         plant = CrazyfliePlant(robots, link, poses, clock, h, s.model.params(), log, sup, opts.limits,
-                               dry_run=opts.dry_run, takeoff_s=opts.takeoff_s, charge_compute=opts.charge_compute)
+                               dry_run=opts.dry_run, takeoff_s=opts.takeoff_s, charge_compute=opts.charge_compute,
+                               timing=lambda lk=link: timing_statement(s, solve_s, opts.mocap_latency_s, lk))
         link = poses = log = None  # the plant owns and closes them now
         sigs.plant = plant
         keys = opts.keys if opts.keys is not None else (sys.stdin if sys.stdin is not None and sys.stdin.isatty()
@@ -400,13 +400,14 @@ ESTIMATE_LOG = ("pm.vbat", "stateEstimate.x", "stateEstimate.y", "stateEstimate.
 NOTHING_FLEW_Z_M = 0.2
 
 
-def timing_statement(s: Scenario, solve_s: float, mocap_latency_s: float, link) -> str:
-    """The delays of the loop, against the model's ``nmpc.input_delay``: the measured solve, the declared
-    motion-capture latency and the radio's one-way latency (half cflib's p95 round trip, when measured)."""
+def timing_statement(s: Scenario, solve_s: float, mocap_latency_s: float, link) -> tuple[str, float]:
+    """The delays of the loop against the model's ``nmpc.input_delay``: the measured solve, the declared
+    motion-capture latency and the radio's one-way latency (half cflib's p95 round trip, when measured).
+    Returns the statement and the total [s]."""
     rtt = [v for v in link.latency_ms if v is not None]
     radio = max(rtt) / 2e3 if rtt else None
     total = solve_s + mocap_latency_s + (radio or 0.0)
-    radio_txt = f"{radio * 1e3:.1f} ms" if radio is not None else "not yet measured"
+    radio_txt = f"{radio * 1e3:.1f} ms" if radio is not None else "not measured"
     return (f"nmpc.input_delay = {s.nmpc.input_delay * 1e3:.1f} ms in the model; measured solve {solve_s * 1e3:.1f} ms"
             f" + declared mocap latency {mocap_latency_s * 1e3:.1f} ms + radio one way {radio_txt} = "
-            f"{total * 1e3:.1f} ms")
+            f"{total * 1e3:.1f} ms"), total

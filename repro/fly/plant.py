@@ -92,11 +92,16 @@ class CrazyfliePlant:
     charge_compute : bool
         On a virtual clock, advance the clock by the controller's measured compute time before its
         command is posted (the vehicles fly on meanwhile, as on the wall clock).
+    timing : callable () -> (str, float), optional
+        The loop's delay statement and total [s] (:func:`repro.fly.flight.timing_statement`), made at the
+        end of the pre-flight (the radio's latency is measured by then); a total over one control
+        period refuses the take-off (the model's dead time is at most h).
     """
 
     def __init__(self, robots, link, poses, clock, h: float, params: QuadrotorParams, log: FlightLog,
                  supervisor: Supervisor, limits: Limits, *, dry_run: bool = False, takeoff_s: float = 3.0,
-                 battery_wait_s: float = 3.0, rate_hz: float = STREAM_HZ, charge_compute: bool = True):
+                 battery_wait_s: float = 3.0, rate_hz: float = STREAM_HZ, charge_compute: bool = True,
+                 timing=None):
         if not (takeoff_s > 0.0 and np.isfinite(takeoff_s)):
             raise ValueError(f"takeoff_s: expected > 0 s, got {takeoff_s}")
         self.robots, self.link, self.poses, self.clock = list(robots), link, poses, clock
@@ -104,7 +109,7 @@ class CrazyfliePlant:
         self.h = float(h)
         self.params, self.log, self.sup, self.limits = params, log, supervisor, limits
         self.dry_run, self.takeoff_s, self.battery_wait_s = dry_run, float(takeoff_s), battery_wait_s
-        self.charge_compute = charge_compute
+        self.charge_compute, self.timing = charge_compute, timing
         self.streamer = Streamer(self.robots, link, poses, clock, supervisor, log, params.g, limits, rate_hz=rate_hz,
                                  dry_run=dry_run)
         self.k = 0
@@ -230,6 +235,12 @@ class CrazyfliePlant:
             self._wait_wall(time.perf_counter() + ESTIMATOR_SETTLE_S, lambda: False)
             est = [self._estimate(i) for i in range(n)]
             refused = checks.estimator(names, est, list(self.sup.accepted))
+        if not refused and self.timing is not None:
+            text, total = self.timing()
+            self.log.events([_event(self.clock.now(), "timing", text)])
+            if total > self.h:
+                refused = [f"the loop's delay {total * 1e3:.1f} ms exceeds one control period ({self.h * 1e3:.0f} ms), "
+                           "the most the model's input_delay can represent"]
         if refused:
             self.log.events([_event(self.clock.now(), "takeoff_refused", line) for line in refused])
             raise TakeoffRefused("take-off refused: " + "; ".join(refused))

@@ -79,7 +79,8 @@ class MocapSource:
     clock
         The flight clock.
     connect_timeout_s : float
-        Deadline for the first frame [s]; past it the child is killed and :class:`MocapError` raised.
+        Deadline for the first frame holding at least one rigid body [s] (VRPN with no server streams
+        empty frames); past it the child is killed and :class:`MocapError` raised.
     """
 
     def __init__(self, kind: str, hostname: str, clock, *, connect_timeout_s: float = 5.0):
@@ -101,8 +102,8 @@ class MocapSource:
         where = f"{kind} at {hostname!r}"
         if not self._first.wait(connect_timeout_s):
             self.close()
-            raise MocapError(f"{where}: no frame within {connect_timeout_s:g} s; expected a running, reachable "
-                             "motion-capture server")
+            raise MocapError(f"{where}: no frame with a rigid body within {connect_timeout_s:g} s; expected a "
+                             "running, reachable motion-capture server streaming the vehicles")
         if self._error is not None:
             self.close()
             raise MocapError(f"{where}: {self._error}")
@@ -119,7 +120,8 @@ class MocapSource:
             poses = {name: Pose(t, np.array(v[:3], float), np.array(v[3:], float)) for name, v in msg.items()}
             with self._lock:
                 self._latest.update(poses)
-            self._first.set()
+            if poses:  # an empty frame is not a connection (VRPN with no server streams empty frames)
+                self._first.set()
         if self._error is None:
             self._error = "the motion-capture reader stopped"
         self._first.set()

@@ -82,6 +82,7 @@ class SafetyLimits:
     hold_s: float = 0.2
     silent_land_s: float = 1.0
     land_speed_mps: float = 0.3
+    min_land_s: float = 2.0
     landed_z_m: float = 0.05
     land_grace_s: float = 1.5
     battery_persist_s: float = 1.0
@@ -328,8 +329,10 @@ class Supervisor:
         return events
 
     def land_duration(self, i: int) -> float:
-        """Planned duration [s] of vehicle i's landing: its height over ``land_speed_mps``, at least 1 s."""
-        return max(self.land_from_z[i] / self.limits.land_speed_mps, 1.0)
+        """Planned duration [s] of vehicle i's landing: its height over ``land_speed_mps``, at least
+        ``min_land_s`` (a low vehicle, just taken off, gets time for its on-board loop to follow the plan
+        down: the firmware stops the motors at the plan's end)."""
+        return max(self.land_from_z[i] / self.limits.land_speed_mps, self.limits.min_land_s)
 
     @property
     def done(self) -> bool:

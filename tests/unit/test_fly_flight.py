@@ -112,6 +112,7 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
     assert m.eps_f_per_edge[-1] < 0.05
     ev = events(out)
     assert list(ev.kind[:2]) == ["timing", "preflight_ok"] and (ev.kind == "landed").sum() == 3
+    assert "nmpc.input_delay = 20.0 ms in the model; measured solve" in ev.detail.iloc[0]
     assert ev.kind.iloc[-1] == "notify_stop"
     assert_landed_closed_loop(out, res)
     # the streamer: every flying vehicle got a setpoint at least every 100 ms (finding 1), at >= 50 Hz
@@ -363,6 +364,12 @@ def test_swapped_rigid_body_names_are_caught_at_take_off_and_everything_lands(tm
     assert not res.completed and "identity_check_failed" in set(ev.kind)
     assert "swapped rigid-body names" in ev[ev.kind == "identity_check_failed"].detail.iloc[0]
     assert all(fw.x[2] < 0.1 for fw in res.emulators)
+
+
+def test_a_loop_delay_over_one_period_is_refused(tmp_path):
+    with pytest.raises(TakeoffRefused, match=r"the loop's delay .* ms exceeds one control period \(50 ms\)"):
+        fly(short(), tmp_path / "late", opts(mocap_latency_s=0.06))
+    assert "hl_takeoff" not in set(commands(tmp_path / "late").command)
 
 
 def test_a_slow_controller_is_refused_before_arming(tmp_path):

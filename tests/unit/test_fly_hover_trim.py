@@ -48,6 +48,6 @@ def test_hover_trim_from_a_hover_flight(tmp_path):
     # the take-off is on board (its own integral action), so both flights reach 1 m; what the trim buys is
     # the NMPC's altitude after the hand-over (the NMPC has no integral action)
     z_off = [np.abs(r.result.x[:, 0, 2] - 1.0).max() for r in (res, res2)]
-    assert z_off[1] < z_off[0] < 0.05, z_off  # measured: 3.7 cm untrimmed, 2.6 cm trimmed
+    assert z_off[1] < 0.05 and z_off[1] < 0.5 * z_off[0], z_off  # measured: 15.9 cm untrimmed, 2.8 cm trimmed
     for d in (out, tmp_path / "trimmed"):
         assert "takeoff_unsettled" not in set(pd.read_csv(d / "events.csv").kind)

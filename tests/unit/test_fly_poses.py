@@ -10,21 +10,20 @@ from repro.fly.clock import WallClock  # noqa: E402
 from repro.fly.poses import MocapError, MocapSource  # noqa: E402
 
 
-def test_mock_backend_streams_frames_through_the_reader():
-    src = MocapSource("mock", "unused", WallClock(), connect_timeout_s=10.0)
-    try:
-        assert src.read() == {}  # the library's mock has no rigid bodies: an empty frame, but a frame
-        assert src._proc.poll() is None
-    finally:
-        src.close()
-    assert src._proc.poll() is not None  # the child is gone
+def test_a_backend_streaming_only_empty_frames_is_not_connected():
+    # the library's mock, and VRPN with no server, stream frames without a rigid body (finding 9 of issue 19)
+    for kind in ("mock", "vrpn"):
+        t0 = time.perf_counter()
+        with pytest.raises(MocapError, match=rf"^{kind} at '127.0.0.1': no frame with a rigid body within 1 s"):
+            MocapSource(kind, "127.0.0.1", WallClock(), connect_timeout_s=1.0)
+        assert time.perf_counter() - t0 < 5.0
 
 
 @pytest.mark.parametrize("kind", ["vicon", "optitrack"])
 def test_no_server_is_a_one_line_error_within_the_deadline(kind):
     # with no server these two backends block inside the library, holding the interpreter lock
     t0 = time.perf_counter()
-    with pytest.raises(MocapError, match=rf"^{kind} at '127.0.0.1': no frame within 1 s; expected a running"):
+    with pytest.raises(MocapError, match=rf"^{kind} at '127.0.0.1': no frame with a rigid body within 1 s"):
         MocapSource(kind, "127.0.0.1", WallClock(), connect_timeout_s=1.0)
     assert time.perf_counter() - t0 < 5.0
 
