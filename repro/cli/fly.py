@@ -4,6 +4,10 @@ Real vehicles (``--link radio|udp`` with ``--robots ROBOTS.toml`` and a motion-c
 emulated ones (``--link sim``: a fake firmware per UAV behind cflib's own packet code). The log is
 written as the flight goes (docs/hardware.md lists the files and the hardware checklist).
 ``--check-signs`` is the props-off sign check instead of a flight.
+
+During a flight: Ctrl-C (or SIGTERM) lands every vehicle, closed loop on board, and the command returns
+once all are down; a second Ctrl-C while they land is ignored. ``e`` then Enter stops every motor at
+once (emergency stop); ``l`` then Enter lands every vehicle.
 """
 
 from __future__ import annotations
@@ -22,9 +26,17 @@ def add_parser(sub):
     p.add_argument("--check-signs", action="store_true",
                    help="props off: command each axis in turn and print stabilizer.* and ctrltarget.* read back")
     p.add_argument("--fast", action="store_true", help="emulated vehicles on a virtual clock (no waiting)")
-    p.add_argument("--takeoff-s", type=float, default=3.0, help="take-off duration [s]")
+    p.add_argument("--takeoff-s", type=float, default=3.0, help="on-board take-off duration [s], in (0, 30]")
+    p.add_argument("--mocap-latency-ms", type=float, default=5.0,
+                   help="the motion-capture system's declared latency [ms] (it enters the pre-flight timing statement)")
+    p.add_argument("--emulate", choices=["model", "rotorpy"], default="model",
+                   help="with --link sim: the emulated vehicle's dynamics (the toolkit's model, or RotorPy's Crazyflie)")
     p.add_argument("--out", help="flight directory (created; must not hold a flight log); required unless "
                    "--check-signs")
+    p.epilog = ("During a flight: Ctrl-C or SIGTERM lands every vehicle (on board, closed loop) and returns when all "
+                "are down; a second Ctrl-C while landing is ignored. 'e' + Enter: emergency stop of every motor; "
+                "'l' + Enter: land every vehicle. Exit status 0: flown to the end; 1: ended early (the log says "
+                "why) or nothing flew; 2: refused (one line).")
     p.set_defaults(func=run)
 
 
@@ -35,8 +47,14 @@ def run(args) -> int:
     from repro.io.config import load_scenario
 
     s = load_scenario(args.scenario)
+    from repro.errors import ConfigError
+    from repro.fly.flight import Emulation
+
+    if args.emulate != "model" and args.link != "sim":
+        raise ConfigError(f"--emulate {args.emulate}: expected --link sim (it chooses the emulated vehicle)")
     opts = FlightOptions(mocap=args.mocap, link=args.link, robots=args.robots, dry_run=args.dry_run,
-                         fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s)
+                         fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s,
+                         mocap_latency_s=args.mocap_latency_ms / 1e3, emulation=Emulation(vehicle=args.emulate))
     if args.check_signs:
         from repro.fly.signs import check_signs
 
@@ -44,8 +62,6 @@ def run(args) -> int:
             print(line)
         return 0
     if not args.out:
-        from repro.errors import ConfigError
-
         raise ConfigError("--out: expected the flight directory to write the log to")
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")

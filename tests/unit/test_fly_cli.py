@@ -72,3 +72,33 @@ def test_simulated_faults_are_refused(tmp_path, capsys):
     cfg.write_text(f'extends = "{TRIANGLE}"\n[faults]\nposition_noise_std = 0.01\n')
     err = one_line_error(capsys, ["fly", str(cfg), "--mocap", "sim", "--link", "sim", "--out", str(tmp_path / "o")])
     assert "faults.position_noise_std: a flight takes no simulated faults" in err
+
+
+@pytest.mark.parametrize("table, message", [
+    ("mass_kg = 34", "robot[0].mass_kg: expected a mass the motors can lift with margin (the fit gives 0.623 N at "
+                     "60000, so at most 0.049 kg; grams written as kilograms?), got 34.0"),  # 0.743 (60000/65535)^2 N
+    ("hover_trim = 4400", "robot[0].hover_trim: expected a motor command whose fitted force is 0.7..1.3 x the weight "
+                          "(it gives 0.01 x), got 4400"),
+    ("land_battery_v = 3.9", "robot[0].land_battery_v: expected a voltage below min_battery_v = 3.8 V, got 3.9"),
+])
+def test_physically_impossible_robots_are_refused(tmp_path, capsys, table, message):
+    """Finding 7: grams written as kilograms, a trim that never lifts, a landing voltage above take-off's."""
+    robots = tmp_path / "robots.toml"
+    robots.write_text("\n".join(f'[[robot]]\nname = "cf{i}"\nuav = {i}\nuri = "emu://{i}"' + ("\n" + table if i == 1
+                                                                                            else "") for i in (1, 2, 3)))
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "sim", "--link", "sim",
+                                  "--fast", "--out", str(tmp_path / "o")])
+    assert message in err
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "31"])
+def test_takeoff_duration_must_be_positive(tmp_path, capsys, value):
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", value,
+                                  "--out", str(tmp_path / "o")])
+    assert "--takeoff-s: expected a take-off duration in (0, 30] s" in err
+
+
+def test_emulated_vehicle_choice_needs_the_emulated_link(tmp_path, capsys):
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "vicon", "--link", "radio", "--robots", "r.toml",
+                                  "--emulate", "rotorpy", "--out", str(tmp_path / "o")])
+    assert "--emulate rotorpy: expected --link sim" in err
