@@ -3,7 +3,7 @@
 Real vehicles (``--link radio|udp`` with ``--robots ROBOTS.toml`` and a motion-capture system) or
 emulated ones (``--link sim``: a fake firmware per UAV behind cflib's own packet code). The log is
 written as the flight goes (docs/hardware.md lists the files and the hardware checklist).
-``--check-signs`` is the props-off sign check instead of a flight.
+``--check-signs`` is the sign check instead of a flight (``--props-on``: with the measured response).
 
 During a flight: Ctrl-C (or SIGTERM) lands every vehicle, closed loop on board, and the command returns
 once all are down; a second Ctrl-C while they land is ignored. ``e`` then Enter stops every motor at
@@ -24,13 +24,17 @@ def add_parser(sub):
     p.add_argument("--link", required=True, choices=["radio", "udp", "sim"], help="how to reach the vehicles")
     p.add_argument("--dry-run", action="store_true", help="zero thrust on every setpoint, everything else live")
     p.add_argument("--check-signs", action="store_true",
-                   help="props off: command each axis in turn and print stabilizer.* and ctrltarget.* read back")
+                   help="props off: command each axis in turn and compare the firmware's decoded setpoint (ctrltarget.*) with its convention; exit 1 unless every axis agrees")
+    p.add_argument("--props-on", action="store_true",
+                   help="with --check-signs: also fly each vehicle (props on) and measure each axis' response by "
+                   "motion capture (docs/hardware.md, step 5)")
+    p.add_argument("--sim-vehicle", choices=["model", "rotorpy"], default="model",
+                   help="with --link sim: the emulated vehicles' dynamics, the toolkit's model or RotorPy's Crazyflie "
+                   "(a vehicle this toolkit did not write; needs the [vehicle] extra)")
     p.add_argument("--fast", action="store_true", help="emulated vehicles on a virtual clock (no waiting)")
     p.add_argument("--takeoff-s", type=float, default=3.0, help="on-board take-off duration [s], in (0, 30]")
     p.add_argument("--mocap-latency-ms", type=float, default=5.0,
                    help="the motion-capture system's declared latency [ms] (it enters the pre-flight timing statement)")
-    p.add_argument("--emulate", choices=["model", "rotorpy"], default="model",
-                   help="with --link sim: the emulated vehicle's dynamics (the toolkit's model, or RotorPy's Crazyflie)")
     p.add_argument("--out", help="flight directory (created; must not hold a flight log); required unless "
                    "--check-signs")
     p.epilog = ("During a flight: Ctrl-C or SIGTERM lands every vehicle (on board, closed loop) and returns when all "
@@ -50,22 +54,30 @@ def run(args) -> int:
     from repro.errors import ConfigError
     from repro.fly.flight import Emulation
 
-    if args.emulate != "model" and args.link != "sim":
-        raise ConfigError(f"--emulate {args.emulate}: expected --link sim (it chooses the emulated vehicle)")
+    if args.sim_vehicle != "model" and args.link != "sim":
+        raise ConfigError(f"--sim-vehicle {args.sim_vehicle}: emulated dynamics need --link sim, got --link {args.link}")
     opts = FlightOptions(mocap=args.mocap, link=args.link, robots=args.robots, dry_run=args.dry_run,
                          fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s,
-                         mocap_latency_s=args.mocap_latency_ms / 1e3, emulation=Emulation(vehicle=args.emulate))
+                         mocap_latency_s=args.mocap_latency_ms / 1e3,
+                         emulation=Emulation(firmware={"vehicle": args.sim_vehicle}))
     if args.check_signs:
         from repro.fly.signs import check_signs
 
-        for line in check_signs(s, opts):
-            print(line)
-        return 0
+        lines = check_signs(s, opts, props_on=args.props_on)
+        for line in lines:
+            print(line.text)
+        bad = [ln for ln in lines if ln.verdict != "agrees"]
+        print(f"sign check: {len(lines) - len(bad)} of {len(lines)} lines agree"
+              + ("" if not bad else "; do not fly: " + ", ".join(f"{ln.robot} {ln.stage} {ln.axis}" for ln in bad)))
+        return 1 if bad else 0
     if not args.out:
         raise ConfigError("--out: expected the flight directory to write the log to")
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:
+        return 1
+    if not args.dry_run and (grounded := nothing_flew(s, res.out_dir)):
+        print(f"repro fly: FAILED: {grounded}; the scenario ran on vehicles that did not fly (events.csv)")
         return 1
     from repro.core import analysis
 
@@ -73,3 +85,28 @@ def run(args) -> int:
     print(json.dumps({k: summary.get(k) for k in ("min_dij", "min_dim", "final_eps_f_per_edge", "final_max_eps_v",
                                                   "failed_solves")}, indent=1))
     return 0
+
+
+#: a vehicle "flew" when it reached this fraction of its initial height above the floor
+FLEW_FRACTION = 0.5
+
+
+def nothing_flew(s, out_dir) -> str | None:
+    """Which vehicles never reached ``FLEW_FRACTION`` of their initial height in the log, as one clause (None:
+    all flew). A formation "flown" on vehicles still on the floor is a failure, not a flight."""
+    import numpy as np
+
+    from repro.fly.flightlog import max_altitudes
+
+    import json
+    from pathlib import Path
+
+    heights = max_altitudes(out_dir)
+    z0 = np.asarray(s.scenario.initial_positions, float)[:, 2]
+    robots = json.loads((Path(out_dir) / "meta.json").read_text())["robots"]
+    low = []
+    for r in robots:
+        z, got = z0[r["uav"] - 1], heights.get(r["name"], float("nan"))
+        if not got >= FLEW_FRACTION * z:
+            low.append(f"{r['name']} reached {got:.2f} m of its {z:.2f} m")
+    return "; ".join(low) or None

@@ -63,6 +63,8 @@ class Emulation:
     subjects: tuple[str, ...] | None = None
     start_offsets: tuple | None = None
     yaw0: float = 0.0
+    #: the emulator's own options (repro.fly.emulator.EmulatedCrazyflie): signs, response, vehicle, ...
+    firmware: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -121,7 +123,7 @@ def robots_for(s: Scenario, opts: FlightOptions) -> list[Robot]:
     if opts.link not in LINKS:
         raise ConfigError(f"--link: expected one of {list(LINKS)}, got {opts.link!r}")
     if opts.robots is not None:
-        return load_robots(opts.robots, s.n_agents, opts.link)
+        return load_robots(opts.robots, s.n_agents, opts.link, s.scenario.initial_positions)
     if opts.link != "sim":
         raise ConfigError(f"--robots: --link {opts.link} needs a robots file (ROBOTS.toml: one [[robot]] per UAV)")
     return emulated_robots(s.n_agents)
@@ -144,7 +146,7 @@ def make_emulators(s: Scenario, robots: list[Robot], em: Emulation, clock=None) 
         if em.motor_scale != 1.0:  # motors stronger (or weaker) than the robot's map: F_true = scale * F_map
             true = ThrustMap(mass_kg=true.mass_kg, coeffs=tuple(em.motor_scale * c for c in true.coeffs))
         fw = emulator.EmulatedCrazyflie(r.uri, s.model.params(), s.nmpc.h, x0, thrust=true, yaw_sign=em.yaw_sign,
-                                        battery_v=em.battery_v, clock=clock, vehicle=em.vehicle)
+                                        battery_v=em.battery_v, clock=clock, **({"vehicle": em.vehicle} | em.firmware))
         emulator.register(fw)
         fws.append(fw)
     return fws
@@ -172,7 +174,7 @@ def _pose_source(opts: FlightOptions, robots, fws, clock, seed: int = 0):
     else:
         raise ConfigError(f"--mocap: expected one of {list(MOCAP_KINDS) + ['replay:LOG', 'sim']}, got {kind!r}")
     faults = opts.pose_faults
-    return FaultyPoses(src, faults, clock) if faults else src
+    return FaultyPoses(src, faults, clock) if faults.any() else src
 
 
 class _Stepping:
@@ -196,7 +198,8 @@ def replay_config_text(s: Scenario, robots: list[Robot], start_s: float) -> str:
     lines = ["# Written by repro fly: replay this flight with", "#   repro replay poses.csv --config replay.toml",
              f"scenario = {json.dumps(str(Path(s.source).resolve()))}", "", "[subjects]"]
     lines += [f"{r.name} = {r.uav}" for r in robots]
-    lines += ["", "[replay]", f"start = {start_s!r}", "max_interpolate_gap_s = 0.2", ""]
+    lines += ["", "[replay]", f"start = {start_s!r}", "max_interpolate_gap_s = 0.2",
+              f"c19_time_s = {float(s.sim.duration) - s.nmpc.h!r}  # the formation's last tick (C19 at its end)", ""]
     return "\n".join(lines)
 
 
@@ -376,9 +379,6 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
                                   replay_config_text(s, robots, (plant.formation_start_k - 1) * h))
         summary = analysis.summarize(s, res)
         results.save_run(out / "run", res, s, summary=summary, extra={"flight": str(out)})
-        if not opts.dry_run and max(plant.max_z) < NOTHING_FLEW_Z_M:
-            return FlightResult(out, False, f"{s.name}: nothing flew (the highest pose was {max(plant.max_z):.3f} m)",
-                                res, fws)
         return FlightResult(out, True, f"{s.name}: flew {len(res.t) - 1} ticks", res, fws)
     finally:
         sigs.plant = None
@@ -396,8 +396,6 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
 
 #: the log block of every vehicle: battery and the on-board estimate (5 floats: within a block's 26 bytes)
 ESTIMATE_LOG = ("pm.vbat", "stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
-#: a flight whose highest pose stayed below this [m] did not fly
-NOTHING_FLEW_Z_M = 0.2
 
 
 def timing_statement(s: Scenario, solve_s: float, mocap_latency_s: float, link) -> tuple[str, float]:

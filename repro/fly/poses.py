@@ -79,8 +79,7 @@ class MocapSource:
     clock
         The flight clock.
     connect_timeout_s : float
-        Deadline for the first frame holding at least one rigid body [s] (VRPN with no server streams
-        empty frames); past it the child is killed and :class:`MocapError` raised.
+        Deadline for the first frame [s]; past it the child is killed and :class:`MocapError` raised.
     """
 
     def __init__(self, kind: str, hostname: str, clock, *, connect_timeout_s: float = 5.0):
@@ -103,7 +102,7 @@ class MocapSource:
         if not self._first.wait(connect_timeout_s):
             self.close()
             raise MocapError(f"{where}: no frame with a rigid body within {connect_timeout_s:g} s; expected a "
-                             "running, reachable motion-capture server streaming the vehicles")
+                             "running, reachable motion-capture server tracking the vehicles")
         if self._error is not None:
             self.close()
             raise MocapError(f"{where}: {self._error}")
@@ -120,8 +119,8 @@ class MocapSource:
             poses = {name: Pose(t, np.array(v[:3], float), np.array(v[3:], float)) for name, v in msg.items()}
             with self._lock:
                 self._latest.update(poses)
-            if poses:  # an empty frame is not a connection (VRPN with no server streams empty frames)
-                self._first.set()
+            if any(np.all(np.isfinite(pz.p)) for pz in poses.values()):
+                self._first.set()  # connected = a rigid body seen (VRPN with no server sends empty frames)
         if self._error is None:
             self._error = "the motion-capture reader stopped"
         self._first.set()
@@ -223,20 +222,20 @@ class PoseFaults:
     ``dropouts``: (subject, t_start, t_end) -- the body is missing over [t_start, t_end);
     ``nans``: (subject, t_start, t_end) -- its pose is NaN over the interval;
     ``jumps``: (subject, t_start, t_end, (dx, dy, dz)) -- its position is offset over the interval [m];
-    ``freezes``: (subject, t_start, t_end) -- the stream re-sends its last pose before t_start, with
-    new time stamps (a frozen tracker);
-    ``yaw_flips``: (subject, t_start, t_end) -- its attitude is turned by 180 deg about world z (a small
-    symmetric marker set matched the wrong way round).
+    ``yaw_flips``: (subject, t_start, t_end) -- its orientation turned 180 deg about world z;
+    ``frozen``: (subject, t_start, t_end) -- the last pose before t_start re-sent with the current time stamp.
     """
 
     dropouts: list = field(default_factory=list)
     nans: list = field(default_factory=list)
     jumps: list = field(default_factory=list)
-    freezes: list = field(default_factory=list)
+    #: (subject, t_start, t_end): its yaw is off by 180 deg (a symmetric marker set fitted the wrong way round)
     yaw_flips: list = field(default_factory=list)
+    #: (subject, t_start, t_end): the stream re-sends its last pose from before t_start, freshly stamped
+    frozen: list = field(default_factory=list)
 
-    def __bool__(self) -> bool:
-        return any((self.dropouts, self.nans, self.jumps, self.freezes, self.yaw_flips))
+    def any(self) -> bool:
+        return bool(self.dropouts or self.nans or self.jumps or self.yaw_flips or self.frozen)
 
 
 class FaultyPoses:
@@ -250,15 +249,15 @@ class FaultyPoses:
     def read(self) -> dict[str, Pose]:
         now = self.clock.now()
         out = self.source.read()
-        for name, t0, t1 in self.faults.freezes:
-            if name in out and now < t0:
+        for name, t0, t1 in self.faults.frozen:
+            if now < t0 and name in out:
                 self._held[name] = out[name]
             elif t0 <= now < t1 and name in self._held:
-                held = self._held[name]
-                out[name] = Pose(out[name].t if name in out else now, held.p.copy(), held.q.copy())
+                old = self._held[name]
+                out[name] = Pose(out[name].t if name in out else now, old.p.copy(), old.q.copy())
         for name, t0, t1 in self.faults.yaw_flips:
             if t0 <= now < t1 and name in out:
-                w, x, y, z = out[name].q  # (0, 0, 0, 1) * q: a half turn about world z
+                w, x, y, z = out[name].q  # Rz(pi) * q: (0, 0, 0, 1) * (w, x, y, z)
                 out[name] = Pose(out[name].t, out[name].p, np.array([-z, -y, x, w]))
         for name, t0, t1 in self.faults.dropouts:
             if t0 <= now < t1:

@@ -37,12 +37,20 @@ def test_emulated_flight_from_the_cli(tmp_path, capsys):
 
 
 def test_check_signs_reads_back_every_axis(capsys):
-    from repro.fly.flight import FlightOptions
-    from repro.fly.signs import check_signs
-    from repro.io.config import load_scenario
+    """On the firmware's conventions every axis of every vehicle agrees (main: OPPOSITE SIGN on pitch and yaw)."""
+    assert main(["fly", TRIANGLE, "--mocap", "sim", "--link", "sim", "--check-signs"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 10 and all("(agrees)" in ln for ln in out[:9]), out
+    assert out[-1] == "sign check: 9 of 9 lines agree"
 
-    lines = check_signs(load_scenario(TRIANGLE), FlightOptions(), hold_s=0.15)
-    assert len(lines) == 9 and all("(agrees)" in ln for ln in lines), lines
+
+def test_check_signs_exits_1_on_a_wrong_axis(tmp_path, capsys):
+    robots = tmp_path / "robots.toml"
+    robots.write_text('[[robot]]\nname = "cf1"\nuav = 1\nuri = "emu://1"\nyaw_rate_sign = 1.0\n')
+    assert main(["fly", str(ROOT / "configs/fly/hover.toml"), "--robots", str(robots), "--mocap", "sim",
+                 "--link", "sim", "--check-signs", "--fast"]) == 1
+    out = capsys.readouterr().out
+    assert "(WRONG SIGN)" in out and out.strip().endswith("do not fly: cf1 props off yaw")
 
 
 def test_bad_robots_file(tmp_path, capsys):
@@ -98,7 +106,58 @@ def test_takeoff_duration_must_be_positive(tmp_path, capsys, value):
     assert "--takeoff-s: expected a take-off duration in (0, 30] s" in err
 
 
-def test_emulated_vehicle_choice_needs_the_emulated_link(tmp_path, capsys):
-    err = one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "vicon", "--link", "radio", "--robots", "r.toml",
-                                  "--emulate", "rotorpy", "--out", str(tmp_path / "o")])
-    assert "--emulate rotorpy: expected --link sim" in err
+def short_triangle(tmp_path, duration=2.0):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(f'extends = "{TRIANGLE}"\n[scenario]\nsnapshot_times = [0.0]\n[sim]\nduration = {duration}\n')
+    return str(cfg)
+
+
+def test_a_flight_in_which_nothing_flew_fails(tmp_path, capsys, monkeypatch):
+    """Motors too weak to lift (a third of the assumed map): main ran the scenario to its end on the floor,
+    printed "flew 40 ticks" and exited 0. Now the on-board take-off's identity check sees the first body not
+    rise, everything is stopped on the floor, and the flight fails."""
+    from repro.fly import emulator
+    from repro.fly.setpoint import ThrustMap
+
+    real = emulator.EmulatedCrazyflie.__init__
+
+    def weak(self, *a, **kw):
+        kw["thrust"] = ThrustMap(coeffs=(0.0, 0.0, 0.743 / 3))
+        real(self, *a, **kw)
+
+    monkeypatch.setattr(emulator.EmulatedCrazyflie, "__init__", weak)
+    assert main(["fly", short_triangle(tmp_path), "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", "1",
+                 "--out", str(tmp_path / "f")]) == 1
+    out = capsys.readouterr().out
+    assert "every vehicle stopped during take-off" in out
+    import pandas as pd
+
+    ev = pd.read_csv(tmp_path / "f" / "events.csv")
+    assert "did not rise" in ev[ev.kind == "identity_check_failed"].detail.iloc[0]
+
+
+def test_the_wall_clock_rehearsal_flies(tmp_path, capsys):
+    """No --fast: the emulated firmwares stamp setpoints on arrival on the wall clock; on main they stamped
+    them with their own lagging time, re-locked thrust and never left the floor (while exiting 0)."""
+    from repro.fly.flightlog import max_altitudes
+
+    out = tmp_path / "wall"
+    assert main(["fly", short_triangle(tmp_path, 1.0), "--mocap", "sim", "--link", "sim", "--takeoff-s", "1",
+                 "--out", str(out)]) == 0
+    assert min(max_altitudes(out).values()) > 0.9
+
+
+@pytest.mark.slow  # ~30 s: RotorPy steps each vehicle at 100 Hz through take-off, formation and landing
+def test_a_whole_flight_rehearsed_on_rotorpy(tmp_path, capsys):
+    """The emulated firmwares fly RotorPy's Crazyflie (motors, aerodynamics, its own attitude loop): the flight
+    is rehearsed on a vehicle the toolkit did not write."""
+    pytest.importorskip("rotorpy")
+    from repro.fly.flightlog import max_altitudes
+
+    out = tmp_path / "rotorpy"
+    assert main(["fly", short_triangle(tmp_path, 1.0), "--mocap", "sim", "--link", "sim", "--sim-vehicle", "rotorpy",
+                 "--fast", "--takeoff-s", "1", "--out", str(out)]) == 0
+    assert "flew 20 ticks" in capsys.readouterr().out and min(max_altitudes(out).values()) > 0.9
+    assert "--sim-vehicle rotorpy: emulated dynamics need --link sim" in one_line_error(
+        capsys, ["fly", TRIANGLE, "--mocap", "vicon", "--link", "radio", "--robots", "x.toml", "--sim-vehicle",
+                 "rotorpy", "--out", str(tmp_path / "o")])

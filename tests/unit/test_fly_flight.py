@@ -80,9 +80,15 @@ def assert_landed_closed_loop(out, res, uavs=(1, 2, 3)):
 
 
 def assert_no_collision(out, s):
+    """No pair closer than 2 r_uav (the NMPC's safety distance) while both are in the air (z > 0.1 m), and
+    none closer than r_uav while one of them is (a vehicle landing beside one on the floor: a 92 mm frame
+    with its propellers spans ~0.13 m, so r_uav between centres still leaves a gap)."""
     _, p = positions(out)
-    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)[:, [0, 0, 1], [1, 2, 2]]
-    assert np.nanmin(d) > 2 * s.scenario.r_uav
+    a, b = [0, 0, 1], [1, 2, 2]
+    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)[:, a, b]
+    up_a, up_b = p[:, a, 2] > 0.1, p[:, b, 2] > 0.1
+    assert np.nanmin(np.where(up_a & up_b, d, np.inf)) > 2 * s.scenario.r_uav
+    assert np.nanmin(np.where(up_a | up_b, d, np.inf)) > s.scenario.r_uav
 
 
 def assert_inside_fence(out, s):
@@ -378,7 +384,7 @@ def test_a_slow_controller_is_refused_before_arming(tmp_path):
     assert not (tmp_path / "slow" / "commands.csv").exists()  # not even connected
 
 
-@pytest.mark.parametrize("fault, kind", [("freezes", "pose_frozen"), ("yaw_flips", "pose_rejected")])
+@pytest.mark.parametrize("fault, kind", [("frozen", "pose_frozen"), ("yaw_flips", "pose_rejected")])
 def test_a_frozen_stream_or_a_flipped_yaw_lands_that_vehicle(tmp_path, fault, kind):
     """Finding 9: a tracker re-sending its last pose, or a symmetric marker set matched the wrong way round,
     is not taken as the truth: the vehicle lands on its on-board estimate, the others fly on."""
