@@ -88,8 +88,9 @@ class FlightOptions:
     mocap_latency_s: float = 0.005
     #: where the e-stop and land-all keys are read from (None: stdin when it is a terminal)
     keys: object | None = None
-    #: on a virtual clock, charge the controller's measured compute time to the clock
-    charge_compute: bool = True
+    #: on a virtual clock, charge the controller's measured compute time to the clock (off by default: a
+    #: loaded test machine would then decide an emulated flight; the wall-clock rehearsal shows real timing)
+    charge_compute: bool = False
 
 
 @dataclass
@@ -341,9 +342,12 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
         from repro.fly.emulator import UdpFirmwareServer
 
         servers = [UdpFirmwareServer(fw) for fw in fws]
+    runner = None
     if fws and not opts.fast:
         for fw in fws:  # a real vehicle runs whether or not the ground station looks at it
             fw.start(clock)
+    elif fws:  # on the virtual clock too: the vehicles move on even when nothing reads them
+        runner = clock.periodic(0.01, lambda: [fw.advance_to(clock.now()) for fw in fws], name="emulated-vehicles")
     uris = [srv.uri for srv in servers] if servers else [r.uri for r in robots]
     link = poses = log = None
     plant = None
@@ -387,6 +391,8 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
                 obj.close()
         from repro.fly import emulator
 
+        if runner is not None:
+            runner.stop()
         for fw in fws:
             fw.stop()
             emulator.unregister(fw)

@@ -100,7 +100,7 @@ class CrazyfliePlant:
 
     def __init__(self, robots, link, poses, clock, h: float, params: QuadrotorParams, log: FlightLog,
                  supervisor: Supervisor, limits: Limits, *, dry_run: bool = False, takeoff_s: float = 3.0,
-                 battery_wait_s: float = 3.0, rate_hz: float = STREAM_HZ, charge_compute: bool = True,
+                 battery_wait_s: float = 3.0, rate_hz: float = STREAM_HZ, charge_compute: bool = False,
                  timing=None):
         if not (takeoff_s > 0.0 and np.isfinite(takeoff_s)):
             raise ValueError(f"takeoff_s: expected > 0 s, got {takeoff_s}")
@@ -123,6 +123,7 @@ class CrazyfliePlant:
         self._read_cpu = time.thread_time()
         self._logged_t = [-np.inf] * self.n_agents
         self._reported: set[int] = set()
+        self._bypassed = False
         self._x = np.zeros((self.n_agents, 9))
         self.max_z = [-np.inf] * self.n_agents  # the highest accepted pose of each vehicle [m]
 
@@ -153,7 +154,9 @@ class CrazyfliePlant:
         self.log.tick_row(self.k, self._actual_start, now - self._actual_start, compute, compute_cpu, late)
         self._actual_start = now
         self._tick_start = max(deadline, now) if late else deadline
-        self._x, _ = self.streamer.state()
+        if self._bypassed:
+            self.streamer.bypass_call()
+        self._x = self.streamer.state()
         rows = []
         for i, acc in enumerate(self.sup.accepted):
             new = acc is not None and acc.t > self._logged_t[i]
@@ -172,12 +175,16 @@ class CrazyfliePlant:
         return self._x.copy()
 
     def _watch_streamer(self, now: float) -> None:
-        """The streamer's own watchdog: if it failed or stopped running, land directly from here."""
-        stalled = not self.clock.virtual and now - self.streamer.heartbeat > STREAMER_WATCHDOG_S
-        if (self.streamer.error or stalled) and self.abort_reason is None:
-            why = self.streamer.error or f"the setpoint streamer did not run for {now - self.streamer.heartbeat:.2f} s"
-            self.abort_reason = f"streamer failed: {why}"
-            self._locked(lambda: self.streamer.land_all_now(self.abort_reason))
+        """The streamer's own watchdog: an error in it lands everything (through the streamer, which runs on);
+        a streamer that stopped running is bypassed: the on-board landings are commanded from here."""
+        stalled = now - self.streamer.heartbeat > STREAMER_WATCHDOG_S
+        if stalled and not self._bypassed:
+            self._bypassed = True
+            why = f"the setpoint streamer did not run for {now - self.streamer.heartbeat:.2f} s"
+            self.abort_reason = self.abort_reason or f"streamer failed: {why}"
+            self.streamer.land_all_now(f"streamer failed: {why}")  # its lock may be held by a hung call: not taken
+        elif self.streamer.error and self.abort_reason is None:
+            self.request_land(f"streamer failed: {self.streamer.error}")
 
     def _check_abort(self) -> None:
         if self.abort_reason is not None:

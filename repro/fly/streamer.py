@@ -117,10 +117,15 @@ class Streamer:
         """``"land_all"`` or ``"estop_all"``, carried out at the next call (thread- and signal-safe)."""
         self._requests.append((kind, reason))
 
-    def state(self) -> tuple[np.ndarray, list]:
-        """The measured state (n, 9) from the latest accepted poses, and each vehicle's fresh pose (or None)."""
-        with self._lock:
-            return self._x.copy(), list(self._fresh)
+    def state(self) -> np.ndarray:
+        """The measured state (n, 9) from the latest accepted poses (a hung call holding the lock does not
+        block the reader: past 50 ms it copies without it)."""
+        locked = self._lock.acquire(timeout=0.05)
+        try:
+            return self._x.copy()
+        finally:
+            if locked:
+                self._lock.release()
 
     def take_off(self, targets: np.ndarray, takeoff_s: float) -> None:
         """Take every vehicle off, one after the other (the identity check), then move it to its start."""
@@ -144,12 +149,14 @@ class Streamer:
         try:
             with self._lock:
                 self._call(self.clock.now())
-        except Exception as exc:  # the loop's watchdog sees self.error and lands what it can
-            self.error = f"{type(exc).__name__}: {exc}"
-            try:
-                self.log.events([_event(self.clock.now(), "streamer_error", self.error)])
-            except Exception:
-                pass
+        except Exception as exc:  # the loop's watchdog sees self.error and lands everything
+            error = f"{type(exc).__name__}: {exc}"
+            if error != self.error:  # once per distinct error, not 50 times a second
+                self.error = error
+                try:
+                    self.log.events([_event(self.clock.now(), "streamer_error", error)])
+                except Exception:
+                    pass
         self.calls += 1
         self.max_call_s = max(self.max_call_s, time.perf_counter() - w0)
 
@@ -167,13 +174,19 @@ class Streamer:
         self.log.events(self.sup.update(t, [got.get(r.name) for r in self.robots], health))
         self._after_update()
         self._take_off_step(t)
+        failed = []
         for i in range(self.n):
-            self._apply(i, t)
-            if self.sup.modes[i] == Mode.FLY and self._u[i] is not None:
-                self._send_attitude(i, t)
-            if self.sup.modes[i] not in (Mode.LOST, Mode.IDLE):
-                self.link.emergency_stop_watchdog(i)
+            try:  # one vehicle's failure must not starve the others of setpoints
+                self._apply(i, t)
+                if self.sup.modes[i] == Mode.FLY and self._u[i] is not None:
+                    self._send_attitude(i, t)
+                if self.sup.modes[i] not in (Mode.LOST, Mode.IDLE):
+                    self.link.emergency_stop_watchdog(i)
+            except Exception as exc:
+                failed.append(f"UAV {i + 1}: {type(exc).__name__}: {exc}")
         self.heartbeat = t
+        if failed:
+            raise RuntimeError("; ".join(failed))
 
     def _read(self, t: float) -> dict:
         try:
@@ -302,6 +315,31 @@ class Streamer:
         self.link.send(i, sp)
         self._low_level[i] = True
         self.log.command_row(t, r.uav, "FLY", u, sp)
+
+    def bypass_call(self) -> None:
+        """The least the vehicles need while the streamer is hung (called by the control loop, without the
+        lock a hung call may hold): fresh poses to the estimators, the emergency-stop watchdog fed, and
+        each on-board landing stopped once its plan has had its time plus the grace."""
+        t = self.clock.now()
+        try:
+            got = self.poses.read()
+        except ReproError:
+            got = {}
+        for i, r in enumerate(self.robots):
+            mode = self.sup.modes[i]
+            if not mode.airborne:
+                continue
+            try:
+                pose = got.get(r.name)
+                if pose is not None and np.isfinite(pose.p).all() and np.isfinite(pose.q).all():
+                    self.link.send_extpose(i, pose.p, pose.q)
+                self.link.emergency_stop_watchdog(i)
+                if mode == Mode.LAND and t - self.sup.since[i] > self.sup.land_duration(i) + self.sup.limits.land_grace_s:
+                    self.sup.modes[i] = Mode.STOP
+                    self.log.events([_event(t, "stop", "on-board landing over (streamer bypassed)", i + 1)])
+                    self._apply(i, t)
+            except Exception:  # the others must still be served
+                pass
 
     def land_all_now(self, reason: str) -> None:
         """From the control loop's watchdog, when the streamer itself failed: land whatever flies, directly."""

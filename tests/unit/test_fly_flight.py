@@ -34,7 +34,6 @@ def short(duration=3.0):
 
 def opts(**kw):
     em = kw.pop("emulation", Emulation())
-    kw.setdefault("charge_compute", False)  # a loaded test machine must not decide the flight (one test charges)
     return FlightOptions(fast=True, takeoff_s=1.5, emulation=em, **kw)
 
 
@@ -121,6 +120,9 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
     assert "nmpc.input_delay = 20.0 ms in the model; measured solve" in ev.detail.iloc[0]
     assert ev.kind.iloc[-1] == "notify_stop"
     assert_landed_closed_loop(out, res)
+    # the emergency-stop watchdog was fed to the end (if this process died, the motors would stop within 1 s)
+    assert all(fw.commander.estop_watchdog_t is not None and fw.commander.estop_watchdog_t > 10.0
+               for fw in res.emulators)
     # the streamer: every flying vehicle got a setpoint at least every 100 ms (finding 1), at >= 50 Hz
     c = commands(out)
     for u in (1, 2, 3):
@@ -398,3 +400,53 @@ def test_a_frozen_stream_or_a_flipped_yaw_lands_that_vehicle(tmp_path, fault, ki
     assert res.completed
     assert_landed_closed_loop(out, res)
     assert_no_collision(out, s)
+
+
+def test_an_error_in_the_streamer_lands_everything_and_the_others_still_get_setpoints(tmp_path, monkeypatch):
+    """One vehicle's sends fail in the streamer (a bug, a dead radio path): the others still get their
+    setpoints, and the control loop's watchdog lands every vehicle."""
+    from repro.fly import streamer
+
+    real = streamer.Streamer._send_attitude
+
+    def broken(self, i, t):
+        if i == 1 and t > 6.0:
+            raise OSError("radio path of UAV 2 broke")
+        real(self, i, t)
+
+    monkeypatch.setattr(streamer.Streamer, "_send_attitude", broken)
+    out = tmp_path / "streamer"
+    res = fly(short(), out, opts())
+    ev = events(out)
+    assert (ev.kind == "streamer_error").sum() == 1 and "radio path of UAV 2 broke" in ev.detail[ev.kind == "streamer_error"].iloc[0]
+    assert ev[ev.kind == "land_all"].detail.iloc[0].startswith("streamer failed: RuntimeError: UAV 2: OSError")
+    c = commands(out)
+    t_err = ev[ev.kind == "streamer_error"].t_s.iloc[0]
+    for u in (1, 3):  # kept on 50 Hz setpoints until their landing began
+        a = c[(c.uav == u) & (c.command == "attitude")].t_s.to_numpy()
+        assert np.diff(a).max() <= 0.1 and a.max() >= t_err
+    assert_landed_closed_loop(out, res)
+
+
+def test_a_hung_streamer_is_bypassed_and_the_vehicles_land_on_board(tmp_path, monkeypatch):
+    """The streamer stops running altogether: the control loop's watchdog commands the on-board landings
+    itself; each firmware then lands on its estimate and stops its motors at the plan's end."""
+    from repro.fly import streamer
+
+    real = streamer.Streamer._call
+
+    def hang(self, t):
+        if t < 6.0:
+            real(self, t)
+
+    monkeypatch.setattr(streamer.Streamer, "_call", hang)
+    out = tmp_path / "hung"
+    res = fly(short(), out, opts())
+    ev = events(out)
+    assert "the setpoint streamer did not run" in ev[ev.kind == "land_all"].detail.iloc[0]
+    c = commands(out)
+    assert sorted(c[c.command == "hl_land"].uav) == [1, 2, 3]
+    assert sorted(c[c.command == "hl_stop"].uav) == [1, 2, 3]
+    for fw in res.emulators:  # landed on board, on the floor, the emergency-stop watchdog still fed
+        assert "land" in fw.hl_commands and fw.x[2] < 0.1
+        assert "emergency" not in fw.commander.lock_reason, fw.commander.lock_reason
