@@ -84,10 +84,21 @@ def standing(names: list[str], poses: list, starts: np.ndarray) -> list[str]:
     return out
 
 
-def firmware(names: list[str], protocols: list[int], yaw_signs: list[float], missing_params: list[list[str]]) -> list[str]:
-    """Lines refusing the take-off for the firmware's protocol versions, the robots' yaw-rate signs and
-    the parameters each firmware lacks."""
+#: ``supervisor.info`` bit of a locked firmware (supervisor.c; cflib's ``BIT_IS_LOCKED``)
+SUPERVISOR_LOCKED_BIT = 6
+
+
+def firmware(names: list[str], protocols: list[int], yaw_signs: list[float], missing_params: list[list[str]],
+             supervisor_info: list | None = None) -> list[str]:
+    """Lines refusing the take-off for the firmware's protocol versions, the robots' yaw-rate signs, the
+    parameters each firmware lacks, and a firmware whose supervisor reports it locked (``supervisor.info``,
+    None where the firmware does not log it)."""
     out = []
+    info = supervisor_info if supervisor_info is not None else [None] * len(names)
+    for i, (name, bits) in enumerate(zip(names, info, strict=True)):
+        if bits is not None and int(bits) >> SUPERVISOR_LOCKED_BIT & 1:
+            out.append(f"UAV {i + 1} ({name}): its firmware is locked (an emergency stop, or the previous flight's "
+                       "emergency-stop watchdog); expected a vehicle power-cycled since")
     for i, (name, v, sign, missing) in enumerate(zip(names, protocols, yaw_signs, missing_params, strict=True)):
         want = YAW_RATE_SIGN_BY_PROTOCOL.get(v)
         if want is None:

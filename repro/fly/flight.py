@@ -353,7 +353,7 @@ def _fly(s, out_dir, opts, backend_factory, progress, say, sigs) -> FlightResult
     plant = None
     try:
         poses = _pose_source(opts, robots, fws, clock, s.scenario.seed)
-        link = SwarmLink(uris, log_blocks=(ESTIMATE_LOG,), log_period_ms=50)
+        link = SwarmLink(uris, log_blocks=(ESTIMATE_LOG,), log_period_ms=50, optional_log_blocks=(("supervisor.info",),))
         results.atomic_write_json(out / "meta.json", {
             "scenario": s.name, "source": str(s.source), "config": s.to_dict(), "seed": s.scenario.seed,
             "robots": [robot_table(r) for r in robots], "versions": results.versions(),

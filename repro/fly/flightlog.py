@@ -52,7 +52,7 @@ class _Csv:
         self._w = csv.writer(self._fh, lineterminator="\n")
         self._w.writerow(columns)
         self._fh.flush()
-        self._lock = threading.Lock()  # the streamer's thread and the control loop both write
+        self._lock = threading.RLock()  # the streamer thread, the control loop and its signal handler write
 
     def row(self, values) -> None:
         with self._lock:

@@ -51,7 +51,8 @@ class SwarmLink:
     """cflib connections to the vehicles at ``uris`` (index i is UAV i + 1)."""
 
     def __init__(self, uris: list[str], *, connect_timeout_s: float = 10.0,
-                 log_blocks: tuple[tuple[str, ...], ...] = (("pm.vbat",),), log_period_ms: int = 100):
+                 log_blocks: tuple[tuple[str, ...], ...] = (("pm.vbat",),), log_period_ms: int = 100,
+                 optional_log_blocks: tuple[tuple[str, ...], ...] = ()):
         _init_cflib()
         from cflib.crazyflie import Crazyflie
 
@@ -86,6 +87,9 @@ class SwarmLink:
             for i in range(len(self.uris)):
                 for variables in log_blocks:  # a block carries at most 26 bytes of data: 6 floats
                     self._start_log(i, variables, log_period_ms)
+                for variables in optional_log_blocks:  # only where the firmware has them (older ones lack some)
+                    if all(self.cfs[i].log.toc.get_element_by_complete_name(v) is not None for v in variables):
+                        self._start_log(i, variables, log_period_ms)
         except BaseException:
             self.close()
             raise

@@ -232,7 +232,8 @@ class CrazyfliePlant:
         if not refused:
             missing = [[p for p in checks.REQUIRED_PARAMS if not self.link.has_param(i, p)] for i in range(n)]
             refused = checks.firmware(names, [self.link.protocol_version(i) for i in range(n)],
-                                      [r.yaw_rate_sign for r in self.robots], missing)
+                                      [r.yaw_rate_sign for r in self.robots], missing,
+                                      [self.link.value(i, "supervisor.info") for i in range(n)])
         if not refused:
             volts = [self.link.value(i, "pm.vbat") for i in range(n)]
             refused = [f"UAV {e.uav} ({names[e.uav - 1]}): {e.detail}"

@@ -450,3 +450,19 @@ def test_a_hung_streamer_is_bypassed_and_the_vehicles_land_on_board(tmp_path, mo
     for fw in res.emulators:  # landed on board, on the floor, the emergency-stop watchdog still fed
         assert "land" in fw.hl_commands and fw.x[2] < 0.1
         assert "emergency" not in fw.commander.lock_reason, fw.commander.lock_reason
+
+
+def test_a_locked_firmware_is_refused_before_arming(tmp_path, monkeypatch):
+    """A vehicle still locked by the previous flight's emergency-stop watchdog (supervisor.info bit 6)."""
+    from repro.fly import flight
+
+    real = flight.make_emulators
+
+    def locked(*a, **kw):
+        fws = real(*a, **kw)
+        fws[1].commander.stop("emergency-stop watchdog expired")
+        return fws
+
+    monkeypatch.setattr(flight, "make_emulators", locked)
+    with pytest.raises(TakeoffRefused, match=r"UAV 2 \(cf2\): its firmware is locked"):
+        fly(short(), tmp_path / "locked", opts())
