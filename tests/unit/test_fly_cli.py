@@ -82,6 +82,30 @@ def test_simulated_faults_are_refused(tmp_path, capsys):
     assert "faults.position_noise_std: a flight takes no simulated faults" in err
 
 
+@pytest.mark.parametrize("table, message", [
+    ("mass_kg = 34", "robot[0].mass_kg: expected a mass the motors can lift with margin (the fit gives 0.623 N at "
+                     "60000, so at most 0.049 kg; grams written as kilograms?), got 34.0"),  # 0.743 (60000/65535)^2 N
+    ("hover_trim = 4400", "robot[0].hover_trim: expected a motor command whose fitted force is 0.7..1.3 x the weight "
+                          "(it gives 0.01 x), got 4400"),
+    ("land_battery_v = 3.9", "robot[0].land_battery_v: expected a voltage below min_battery_v = 3.8 V, got 3.9"),
+])
+def test_physically_impossible_robots_are_refused(tmp_path, capsys, table, message):
+    """Finding 7: grams written as kilograms, a trim that never lifts, a landing voltage above take-off's."""
+    robots = tmp_path / "robots.toml"
+    robots.write_text("\n".join(f'[[robot]]\nname = "cf{i}"\nuav = {i}\nuri = "emu://{i}"' + ("\n" + table if i == 1
+                                                                                            else "") for i in (1, 2, 3)))
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--robots", str(robots), "--mocap", "sim", "--link", "sim",
+                                  "--fast", "--out", str(tmp_path / "o")])
+    assert message in err
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "31"])
+def test_takeoff_duration_must_be_positive(tmp_path, capsys, value):
+    err = one_line_error(capsys, ["fly", TRIANGLE, "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", value,
+                                  "--out", str(tmp_path / "o")])
+    assert "--takeoff-s: expected a take-off duration in (0, 30] s" in err
+
+
 def short_triangle(tmp_path, duration=2.0):
     cfg = tmp_path / "short.toml"
     cfg.write_text(f'extends = "{TRIANGLE}"\n[scenario]\nsnapshot_times = [0.0]\n[sim]\nduration = {duration}\n')
@@ -89,8 +113,9 @@ def short_triangle(tmp_path, duration=2.0):
 
 
 def test_a_flight_in_which_nothing_flew_fails(tmp_path, capsys, monkeypatch):
-    """Motors too weak to lift (a third of the assumed map): the scenario runs to its end on the floor. main
-    printed "flew 40 ticks" and exited 0; it is a failure."""
+    """Motors too weak to lift (a third of the assumed map): main ran the scenario to its end on the floor,
+    printed "flew 40 ticks" and exited 0. Now the on-board take-off's identity check sees the first body not
+    rise, everything is stopped on the floor, and the flight fails."""
     from repro.fly import emulator
     from repro.fly.setpoint import ThrustMap
 
@@ -104,7 +129,11 @@ def test_a_flight_in_which_nothing_flew_fails(tmp_path, capsys, monkeypatch):
     assert main(["fly", short_triangle(tmp_path), "--mocap", "sim", "--link", "sim", "--fast", "--takeoff-s", "1",
                  "--out", str(tmp_path / "f")]) == 1
     out = capsys.readouterr().out
-    assert "flew 40 ticks" not in out or ("FAILED: cf1 reached 0.0" in out and "did not fly" in out), out
+    assert "every vehicle stopped during take-off" in out
+    import pandas as pd
+
+    ev = pd.read_csv(tmp_path / "f" / "events.csv")
+    assert "did not rise" in ev[ev.kind == "identity_check_failed"].detail.iloc[0]
 
 
 def test_the_wall_clock_rehearsal_flies(tmp_path, capsys):

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("cflib")
 
-from repro.fly.flight import Emulation, FlightOptions, fly  # noqa: E402
+from repro.fly.flight import FlightOptions, fly  # noqa: E402
 from repro.io.config import load_scenario  # noqa: E402
 from repro.replays.pipeline import replay  # noqa: E402
 
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def flight(tmp_path_factory):
     s = load_scenario(ROOT / "configs/fly/triangle.toml", overrides=["sim.duration=3.0", "scenario.snapshot_times=[0.0]"])
     out = tmp_path_factory.mktemp("c19") / "f"
-    res = fly(s, out, FlightOptions(fast=True, takeoff_s=0.0, emulation=Emulation(on_ground=False)))
+    res = fly(s, out, FlightOptions(fast=True, takeoff_s=1.5, charge_compute=False))
     assert res.completed
     return s, out
 
