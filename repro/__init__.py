@@ -1,7 +1,7 @@
 """mracon-repro: reproduce the MRACon-NMPC leaderless UAV formation paper.
 
 The public API is the names in ``__all__``; everything else is reachable through its module
-(``repro.core.dynamics.f``, ``repro.core.theory.build_xi``, ...). A first simulation::
+(``repro.core.dynamics.f``, ``repro.core.error_dynamics.build_xi``, ...). A first simulation::
 
     import repro
     s = repro.load_scenario("configs/hexagon_short.toml", overrides={"sim.duration": 2.0})
@@ -58,7 +58,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "read_vicon": ("repro.io.vicon", "read_vicon"),
     "ViconLog": ("repro.io.vicon", "ViconLog"),
     "replay": ("repro.replays.pipeline", "replay"),
-    "ReplayResult": ("repro.replays.pipeline", "ReplayResult"),
+    "ReplayResult": ("repro.replays.result", "ReplayResult"),
     # errors
     "ReproError": ("repro.errors", "ReproError"),
     "ConfigError": ("repro.errors", "ConfigError"),
@@ -77,7 +77,8 @@ if TYPE_CHECKING:  # static type checkers and IDEs see the real objects
     from repro.errors import ConfigError, ReproError
     from repro.io.config import load_scenario
     from repro.io.vicon import ViconLog, read_vicon
-    from repro.replays.pipeline import ReplayResult, replay
+    from repro.replays.pipeline import replay
+    from repro.replays.result import ReplayResult
     from repro.sim.simulate import SimResult, make_plant, simulate
 
 

@@ -4,7 +4,7 @@ Theorem 3.1's hypotheses (a spanning tree, ``sqrt(Delta) <= gamma < 1/h``) are s
 converges iff ``mu = 0`` is a simple eigenvalue of L (a spanning tree) and every other eigenvalue of Xi has modulus
 < 1 (docs/spectral.md#converse): :func:`convergence_problem` says why it does not, :func:`exact_gamma_min` finds
 the smallest gamma for which it does, and :func:`xi_left_eigenvector`, :func:`xi_limit_error` give the limit of
-Lemma 3.2. Xi, its spectrum and the report of every check are :mod:`repro.core.theory`.
+Lemma 3.2. Xi and its spectrum are :mod:`repro.core.error_dynamics`, the report of every check :mod:`repro.core.theory`.
 
 Numerical core: numpy and scipy.
 """
@@ -15,16 +15,8 @@ import math
 
 import numpy as np
 
-from repro.core.theory import (
-    ENTRY_TOL,
-    UNIT_CIRCLE_TOL,
-    _lambda_pairs,
-    _params,
-    _slem,
-    build_xi,
-    exact_eigenvalues,
-    laplacian_eigenvalues,
-)
+from repro.core.error_dynamics import _lambda_pairs, _params, build_xi, exact_eigenvalues, laplacian_eigenvalues
+from repro.core.theory import ENTRY_TOL, UNIT_CIRCLE_TOL, _slem
 from repro.core.topology import Digraph, as_adjacency, source_components
 
 __all__ = ["convergence_problem", "exact_gamma_min", "xi_left_eigenvector", "xi_limit_error"]

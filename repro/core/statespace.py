@@ -2,7 +2,7 @@
 
 ``xi[k+1] = (Xi (x) I3) xi[k] + (Psi (x) I3) theta[k]`` (eq. 5) in the error coordinates, or the same system in
 physical coordinates (:func:`reference_statespace`); :func:`statespace_poles_match` checks that python-control's
-poles equal the spectrum of :func:`repro.core.theory.exact_eigenvalues`.
+poles equal the spectrum of :func:`repro.core.error_dynamics.exact_eigenvalues`.
 
 Numerical core: numpy and scipy; python-control is imported lazily in :func:`reference_statespace`.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from repro.core.theory import _laplacian, _params, build_psi, build_xi, exact_eigenvalues
+from repro.core.error_dynamics import _laplacian, _params, build_psi, build_xi, exact_eigenvalues
 from repro.core.topology import as_adjacency
 from repro.errors import ConfigError
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from repro.core import convergence, theory
+from repro.core import convergence, error_dynamics, theory
 from repro.core.metrics import formation_error, max_pair_offset_error
 from repro.core.reference import simulate_reference_model
 from repro.core.topology import Digraph
@@ -68,7 +68,7 @@ def _c1(ctx: ClaimContext) -> ClaimResult:
         r = theory.check(c.graph, c.gamma, c.h)
         good = r.gamma_bound_ok and r.xi_nonnegative and r.xi_positive_diagonal and r.xi_row_sum_error <= tol
         ok &= good
-        diag = float(np.diag(theory.build_xi(c.graph, c.gamma, c.h)).min())
+        diag = float(np.diag(error_dynamics.build_xi(c.graph, c.gamma, c.h)).min())
         parts.append(f"{name} (Delta={r.delta:g}): min entry {fmt(r.xi_min_entry)}, min diag {diag:.3g}, "
                      f"max|Xi1-1| {fmt(r.xi_row_sum_error)}")
         details[name] = {"gamma_bound_ok": r.gamma_bound_ok, "min_entry": r.xi_min_entry, "min_diag": diag,

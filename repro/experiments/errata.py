@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from repro.core import convergence, theory
+from repro.core import convergence, error_dynamics
 from repro.core.metrics import formation_error
 from repro.core.reference import formation_input, simulate_reference_model
 from repro.experiments.claims import EXTENSION_MODULES, SETTLE_TIME_S, ClaimContext
@@ -115,7 +115,7 @@ def _e4(ctx: ClaimContext) -> str:
     a = c.graph.adjacency.copy()
     a[0, 0] = 1.0
     lap = np.diag(a.sum(axis=1) - np.diag(a)) - a  # d_i = sum_{j != i} a_ij, L = D - A keeps a_ii
-    a2, b2, _, _ = theory.paper_blocks(c.gamma, c.h)
+    a2, b2, _, _ = error_dynamics.paper_blocks(c.gamma, c.h)
     xi = np.kron(np.eye(a.shape[0]), a2) - np.kron(lap, b2)
     return (f"hexagon with a_11 = 1 kept in L = D - A: max|L 1| = {np.abs(lap.sum(axis=1)).max():g}, "
             f"max|Xi 1 - 1| = {np.abs(xi.sum(axis=1) - 1).max():.3g} (= h/gamma), so Xi is not stochastic")
@@ -144,7 +144,7 @@ def _e7(ctx: ClaimContext) -> str:
     steps = 100
     z, z_v = simulate_reference_model(c.graph, c.offsets, c.p0, np.zeros_like(c.p0), c.gamma, c.h, c.v_star,
                                       steps)
-    xi3 = np.kron(theory.build_xi(c.graph, c.gamma, c.h), np.eye(3))
+    xi3 = np.kron(error_dynamics.build_xi(c.graph, c.gamma, c.h), np.eye(3))
     k = np.arange(steps + 1)[:, None, None]
 
     def stacked(zt):

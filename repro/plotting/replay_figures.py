@@ -279,7 +279,7 @@ def fig_controller_disagreement(states, ctrl, fig=None) -> Plot:
 
 
 def draw_replay_figures(result, out_dir: str | Path) -> list[Path]:
-    """Draw and save every figure a :class:`repro.replays.pipeline.ReplayResult` supports; return the files.
+    """Draw and save every figure a :class:`repro.replays.result.ReplayResult` supports; return the files.
 
     Always ``replay_trajectories``; with a config also ``fig_formation_error_real``,
     ``fig_formation_traj_real`` and ``fig_formation_scenario`` (snapshot times of the replay config);

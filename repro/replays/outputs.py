@@ -8,7 +8,6 @@ Outputs of :func:`write_replay`: ``trajectories.csv``, ``gaps.csv``, ``markers.c
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -16,10 +15,8 @@ import pandas as pd
 from repro.core.analysis import RunMetrics
 from repro.io import results, vicon, vicon_write
 from repro.replays.controller import CONSTRAINT_FAMILIES, ControllerReplay, reference_drift, tilt
+from repro.replays.result import ReplayResult
 from repro.replays.states import ReplayStates
-
-if TYPE_CHECKING:
-    from repro.replays.pipeline import ReplayResult
 
 __all__ = ["TRAJECTORIES_FILE", "GAPS_FILE", "METRICS_FILE", "CONTROLLER_FILE", "SUMMARY_FILE", "MARKERS_FILE",
            "RIGID_BODIES_FILE", "metrics_table", "controller_table", "marker_summary", "write_replay"]

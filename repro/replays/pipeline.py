@@ -22,34 +22,20 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from repro.core.analysis import RunMetrics
 from repro.io import results, vicon
 from repro.io.replay_config import ReplayConfig, load_replay_config
-from repro.replays.controller import ControllerReplay, controller_replay, controller_summary, reference_init_mode
+from repro.replays.controller import controller_replay, controller_summary, reference_init_mode
 from repro.replays.metrics import c19_numbers, replay_metrics
 from repro.replays.nanstats import last_finite, nan_max, nan_min
 from repro.replays.outputs import marker_summary
-from repro.replays.states import ReplayStates, replay_states
+from repro.replays.result import ReplayResult
+from repro.replays.states import replay_states
 
-__all__ = ["ReplayResult", "replay"]
-
-
-@dataclass
-class ReplayResult:
-    """Everything a replay computed (``config``, ``states``, ``metrics``, ``controller``: None without a
-    config; ``controller`` also None when the controller replay was not asked for)."""
-
-    log: vicon.ViconLog
-    config: ReplayConfig | None = None
-    states: ReplayStates | None = None
-    metrics: RunMetrics | None = None
-    controller: ControllerReplay | None = None
-    summary: dict = field(default_factory=dict)
+__all__ = ["replay"]
 
 
 def replay(log_path: str | Path, config: str | Path | ReplayConfig | None = None, *,

@@ -13,7 +13,7 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from repro.core import theory
+from repro.core import error_dynamics, theory
 from repro.core.topology import Digraph
 
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -52,7 +52,7 @@ def admissible_gamma(draw, g: Digraph, h: float) -> float:
 @given(data=st.data(), g=digraphs(), h=st.sampled_from([0.02, 0.05, 0.08]))
 def test_xi_is_stochastic_for_admissible_gamma(data, g, h):
     gamma = admissible_gamma(data.draw, g, h)
-    xi = theory.build_xi(g, gamma, h)
+    xi = error_dynamics.build_xi(g, gamma, h)
     # entries are O(1) (at most 2 * 2 h / gamma * Delta): rounding is ~1e-16
     np.testing.assert_allclose(xi.sum(axis=1), 1.0, atol=1e-12)
     assert xi.min() >= -1e-12
@@ -66,7 +66,7 @@ def test_xi_is_stochastic_for_admissible_gamma(data, g, h):
 def test_lemma_3_1_both_ways(data, g):
     h = 0.05
     gamma = admissible_gamma(data.draw, g, h)
-    xi = theory.build_xi(g, gamma, h)
+    xi = error_dynamics.build_xi(g, gamma, h)
     xi_adj = (xi > 1e-12).astype(float)  # Lemma 3.1's graph G-bar: positive off-diagonal entries
     np.fill_diagonal(xi_adj, 0.0)
     tree_g = has_spanning_tree_nx(g.adjacency)
@@ -79,10 +79,10 @@ def test_lemma_3_1_both_ways(data, g):
 @given(g=digraphs(weighted=True), gamma=st.floats(0.3, 15.0))
 def test_exact_eigenvalues_match_direct_eig_when_well_separated(g, gamma):
     h = 0.05
-    exact = theory.exact_eigenvalues(g, gamma, h)
+    exact = error_dynamics.exact_eigenvalues(g, gamma, h)
     gaps = np.abs(exact[:, None] - exact[None, :]) + np.eye(exact.size)
     assume(gaps.min() > 1e-4)  # simple eigenvalues: direct eig is then accurate to ~cond * eps
-    direct = np.linalg.eigvals(theory.build_xi(g, gamma, h))
+    direct = np.linalg.eigvals(error_dynamics.build_xi(g, gamma, h))
     dist = np.abs(direct[:, None] - exact[None, :])
     # each direct eigenvalue has its own exact partner (gaps > 1e-4 >> error ~1e-10 make the matching unique)
     assert dist.min(axis=1).max() < 1e-8
@@ -100,7 +100,7 @@ def test_theorem_hypotheses_imply_convergence(data, g):
     assert r.converges
     assert r.eig1_alg_multiplicity == 1
     # direct eig agrees that everything else is strictly inside (Jordan scatter is << 1 - SLEM here)
-    lam = np.sort(np.abs(np.linalg.eigvals(theory.build_xi(g, gamma, h))))[::-1]
+    lam = np.sort(np.abs(np.linalg.eigvals(error_dynamics.build_xi(g, gamma, h))))[::-1]
     assert abs(lam[0] - 1) < 1e-8
     assert lam.size == 2 or lam[1] < 1.0
 

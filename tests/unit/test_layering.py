@@ -1,7 +1,9 @@
 """The package layering of ``repro/``, checked on package paths.
 
 The sub-packages form layers, lowest first; a module may import (at import time or deferred into a function) only
-its own package or a lower one, so that no import runs back up and there are no cycles between packages. The
+its own package or a lower one, so that no import runs back up and there are no cycles between packages; and no
+modules import each other round a circle, not even deferred or for annotations only, so that every module can be
+read, tested and moved after the ones it builds on. The
 numerical core additionally imports nothing but numpy, scipy and the standard library. Checked statically on the
 import statements of every module's source (found by file path, never executed) and, for the core, dynamically in a
 fresh interpreter. Imports under ``if TYPE_CHECKING:`` are annotations only and never run, so they are exempt.
@@ -61,10 +63,11 @@ def _imports(module: str) -> list[tuple[str, bool]]:
     return _imports_in(MODULES[module].read_text(encoding="utf-8"))
 
 
-def _imports_in(text: str) -> list[tuple[str, bool]]:
+def _imports_in(text: str, *, annotations: bool = False) -> list[tuple[str, bool]]:
     """``(imported module, deferred)`` for every import statement that can run; ``from repro import x`` names repro.x.
 
-    Imports under a top-level ``if TYPE_CHECKING:`` are left out: they are annotations for type checkers only.
+    Imports under a top-level ``if TYPE_CHECKING:`` are left out (they are annotations for type checkers only)
+    unless ``annotations``.
     """
     tree = ast.parse(text)
     top = set(map(id, tree.body))
@@ -79,7 +82,7 @@ def _imports_in(text: str) -> list[tuple[str, bool]]:
                 names = [node.module]
         else:
             continue
-        if _in_type_checking(tree, node):
+        if not annotations and _in_type_checking(tree, node):
             continue
         deferred = id(node) not in top
         found += [(name, deferred) for name in names]
@@ -177,3 +180,95 @@ def test_import_repro_alone_loads_no_numerics():
     code = "import sys, repro; print(sorted(m for m in ('numpy', 'osqp', 'matplotlib', 'pandas') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def import_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """Module -> the modules of ``sources`` it imports, in any way: at import time, deferred, or for annotations.
+
+    ``from a.b import c`` names the module ``a.b.c`` when there is one, else ``a.b``. A module's own package
+    (imported implicitly with it) is not an edge, so a package that re-exports its modules is no circle by itself.
+    """
+    graph: dict[str, set[str]] = {m: set() for m in sources}
+    for module, text in sources.items():
+        tree = ast.parse(text)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in sources else node.module
+                         for a in node.names]
+            else:
+                continue
+            graph[module] |= {n for n in names if n in sources and n != module}
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles of a module graph: its strongly connected components of more than one module, sorted.
+
+    Tarjan's algorithm, iterative (no recursion limit on deep chains).
+    """
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    circles = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph[child]))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    circles.append(sorted(component))
+    return sorted(circles)
+
+
+def test_the_circle_check_finds_a_circle_and_passes_a_chain():
+    # a three-module circle closed by a deferred import, a two-module one closed under TYPE_CHECKING (the form
+    # replays/outputs <-> replays/pipeline had), and a chain beside them that is no circle
+    sources = {
+        "pkg": "",
+        "pkg.a": "from pkg import b\n",
+        "pkg.b": "import pkg.c\n",
+        "pkg.c": "def f():\n    from pkg.a import thing\n",
+        "pkg.d": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.e import Result\n",
+        "pkg.e": "from pkg.d import summary\n",
+        "pkg.f": "from pkg.a import thing\nimport numpy\n",
+        "pkg.g": "from pkg import f\n",
+    }
+    graph = import_graph(sources)
+    assert graph["pkg.a"] == {"pkg.b"} and graph["pkg.c"] == {"pkg.a"} and graph["pkg.d"] == {"pkg.e"}
+    assert import_circles(graph) == [["pkg.a", "pkg.b", "pkg.c"], ["pkg.d", "pkg.e"]]
+    del sources["pkg.c"], sources["pkg.d"]
+    assert import_circles(import_graph(sources)) == []
+
+
+def test_no_module_imports_round_a_circle():
+    graph = import_graph({m: path.read_text(encoding="utf-8") for m, path in MODULES.items()})
+    assert import_circles(graph) == [], "modules that import each other round a circle (move the shared piece "\
+        "to a module both can import)"

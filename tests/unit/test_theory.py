@@ -14,7 +14,7 @@ import pytest
 import scipy.linalg
 from oracles import paper_digraph
 
-from repro.core import convergence, statespace, theory
+from repro.core import convergence, error_dynamics, statespace, theory
 from repro.core.reference import formation_input, reference_step, simulate_reference_model
 from repro.core.topology import Digraph
 from repro.errors import ConfigError, GraphError
@@ -62,16 +62,16 @@ def test_xi_equals_the_papers_gamma_blocks():
     rng = np.random.default_rng(2)
     for g in (HEXAGON, M, chain(4)):
         expected = xi_from_blocks(g.adjacency, 2.0, H)
-        np.testing.assert_allclose(theory.build_xi(g, 2.0, H), expected, atol=1e-15)  # same products
+        np.testing.assert_allclose(error_dynamics.build_xi(g, 2.0, H), expected, atol=1e-15)  # same products
     w = rng.uniform(0.2, 3.0, len(A.edges))
     ga = Digraph.from_edges(9, A.edges, w)
     expected = xi_from_blocks(ga.adjacency, 1.3, 0.07)
-    np.testing.assert_allclose(theory.build_xi(ga, 1.3, 0.07), expected, atol=1e-15)
+    np.testing.assert_allclose(error_dynamics.build_xi(ga, 1.3, 0.07), expected, atol=1e-15)
 
 
 def test_psi_blocks():
     g = HEXAGON
-    psi = theory.build_psi(g, 2.0, H)
+    psi = error_dynamics.build_psi(g, 2.0, H)
     d = g.in_degrees
     for i in range(7):
         # I (x) C - L (x) D: diagonal block [[0, 0], [-d_i h / gamma, -2h]],
@@ -128,7 +128,7 @@ def test_spec_2_2_table(row):
 @pytest.mark.parametrize("row", [r for r in THEORY_CASES if r[-1]], ids=[r[0] for r in THEORY_CASES if r[-1]])
 def test_exact_eigenvalues_match_direct_solvers_on_diagonalisable_cases(row):
     g, gamma = row[1], row[2]
-    exact = theory.exact_eigenvalues(g, gamma, H)
+    exact = error_dynamics.exact_eigenvalues(g, gamma, H)
     xi = xi_from_blocks(g.adjacency, gamma, H)
     for direct in (np.linalg.eigvals(xi), scipy.linalg.eig(xi, right=False)):
         # simple eigenvalues of an O(1) matrix: backward-stable eig is accurate to ~1e-14; match as multisets
@@ -147,7 +147,7 @@ def test_jordan_chain_case_uses_exact_slem():
 
 
 def test_eigenvalue_map_for_a_dag_is_the_in_degrees():
-    lam = theory.exact_eigenvalues(dag_delta3(), 1.2, H)
+    lam = error_dynamics.exact_eigenvalues(dag_delta3(), 1.2, H)
     for k, mu in enumerate([0, 1, 2, 3]):  # mu = in-degrees of the DAG
         root = np.sqrt(complex(1.44 - mu))
         expected = {1 - H * 1.2 + H * root, 1 - H * 1.2 - H * root}
@@ -274,8 +274,8 @@ def test_psi_drives_the_tracking_errors():
     xi0 = _stack((z - offsets)[None], (zv - v_star)[None], gamma)[0]
     xi1 = _stack((z1 - offsets - H * v_star)[None], (zv1 - v_star)[None], gamma)[0]
     theta = np.stack([e, ev], axis=1).reshape(-1)  # [e^1, e_v^1, ..., e^n, e_v^n]
-    xi3 = np.kron(theory.build_xi(g, gamma, H), np.eye(3))
-    psi3 = np.kron(theory.build_psi(g, gamma, H), np.eye(3))
+    xi3 = np.kron(error_dynamics.build_xi(g, gamma, H), np.eye(3))
+    psi3 = np.kron(error_dynamics.build_psi(g, gamma, H), np.eye(3))
     pred = xi3 @ xi0 + psi3 @ theta
     np.testing.assert_allclose(xi1, pred, atol=1e-13)
 
@@ -291,7 +291,7 @@ def test_statespace_poles_match_eig_xi():
         assert statespace.statespace_poles_match(g, 2.0, H)
     ss = statespace.reference_statespace(HEXAGON, 2.0, H)
     assert ss.dt == H and ss.nstates == 42
-    np.testing.assert_array_equal(ss.A, np.kron(theory.build_xi(HEXAGON, 2.0, H), np.eye(3)))
+    np.testing.assert_array_equal(ss.A, np.kron(error_dynamics.build_xi(HEXAGON, 2.0, H), np.eye(3)))
 
 
 def test_physical_statespace_reproduces_the_reference_model():
@@ -338,4 +338,4 @@ def test_self_loop_adjacency_is_rejected():
     a = np.array(HEXAGON.adjacency)
     a[0, 0] = 1
     with pytest.raises(GraphError, match="E4"):
-        theory.build_xi(a, 2.0, H)
+        error_dynamics.build_xi(a, 2.0, H)
