@@ -47,6 +47,9 @@ def run(args) -> int:
         from repro.errors import ConfigError
 
         raise ConfigError("--out: expected the flight directory to write the log to")
+    from repro.io.paths import output_dir
+
+    output_dir(args.out, "--out")  # --dry-run flies the same path: zero thrust is its only difference
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:

@@ -4,7 +4,8 @@ Resolves every run of the sweep file (:mod:`repro.experiments.sweep`), runs the 
 (``--workers``, default: the number of cores) or on a Dask cluster (``--scheduler tcp://HOST:PORT``
 or ``--scheduler local-dask``), then writes ``DIR/summary.csv`` and the sweep figures. Rerunning
 an interrupted sweep finishes the missing runs only. ``--report`` prints the Markdown table of how
-each fault changes collisions and errors; ``--dry-run`` lists the runs without running them.
+each fault changes collisions and errors; ``--dry-run`` makes every check of the run (options, ``--out``, each
+run resolved and validated) and lists the runs, writing and running nothing.
 """
 
 from __future__ import annotations
@@ -23,32 +24,26 @@ def add_parser(sub):
                    help="print a Markdown table of how each fault changes collisions and errors")
     p.add_argument("--no-figures", action="store_true", help="do not draw the sweep figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--dry-run", action="store_true", help="resolve and list the runs, run nothing")
+    p.add_argument("--dry-run", action="store_true",
+                   help="every check of the run, then list the runs; write and run nothing")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from pathlib import Path
-
     from repro.experiments import sweep
-    from repro.io import results
-    from repro.io.paths import output_dir
 
     spec = sweep.load_sweep(args.sweep)
-    out = Path(args.out)
-    if not args.dry_run:
-        output_dir(out, "--out")
-    if args.dry_run:
-        runs, dup = sweep.expand(spec)
-        done = sum(results.is_complete(out / sweep.RUNS_DIR / r.key, r.scenario) for r in runs)
-        print(f"sweep {spec.name}: {len(runs)} runs ({dup} duplicate parameter sets merged), {done} finished "
-              f"in {out}")
+    if args.dry_run:  # every check of the run (sweep.dry_run shares them), nothing written or run
+        plan = sweep.dry_run(spec, args.out, workers=args.workers, scheduler=args.scheduler)
+        runs = plan.runs
+        print(f"sweep {spec.name}: {len(runs)} runs ({plan.n_duplicates} duplicate parameter sets merged), "
+              f"{plan.n_finished} finished in {args.out}")
         for r in runs[:20]:
             print(f"  {r.index:4d} {r.key} " + " ".join(f"{k}={v}" for k, v in r.params.items()))
         if len(runs) > 20:
             print(f"  ... {len(runs) - 20} more")
         return 0
-    outcome = sweep.run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+    outcome = sweep.run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                               progress=not args.no_progress, figures=not args.no_figures)
     df = sweep.summary_table(outcome.out_dir, spec, outcome.runs)
     n_coll = int((df["collisions"] > 0).sum()) if len(df) else 0

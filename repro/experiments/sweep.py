@@ -63,7 +63,7 @@ from repro.experiments.sweep_summary import (
 from repro.experiments.workers import guarded_pool
 from repro.io import results
 from repro.io.config import scenario_from_dict
-from repro.io.paths import contained
+from repro.io.paths import contained, output_dir
 from repro.io.sweep_config import Axis, SweepSpec, load_sweep
 
 __all__ = [
@@ -79,6 +79,8 @@ __all__ = [
     "load_sweep",
     "expand",
     "execute_run",
+    "check_options",
+    "dry_run",
     "run_sweep",
     "summary_table",
     "label_vector_levels",
@@ -162,26 +164,79 @@ def _pool_map(tasks: list[dict], workers: int, done: Callable[[str], None]) -> l
     return errors
 
 
-def _dask_client(scheduler: str, workers: int):
+def _check_scheduler(scheduler: str) -> None:
+    """dask.distributed installed and an address it can use; one-line ConfigError if not."""
     try:
-        from dask.distributed import Client, LocalCluster
+        import dask.distributed  # noqa: F401
     except ImportError as exc:
         raise ConfigError(f"--scheduler {scheduler}: needs dask.distributed; install it with "
                           "pip install 'mracon-repro[sweep]' (or 'dask[distributed]')") from exc
+    if scheduler != "local-dask" and not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://")):
+        raise ConfigError(f"--scheduler: expected tcp://HOST:PORT (a running Dask scheduler) or local-dask, "
+                          f"got {scheduler!r}")
+
+
+def _dask_client(scheduler: str, workers: int):
+    from dask.distributed import Client, LocalCluster
+
     if scheduler == "local-dask":
         import logging
 
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
         return Client(cluster), cluster
-    if not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://")):
-        raise ConfigError(f"--scheduler: expected tcp://HOST:PORT (a running Dask scheduler) or local-dask, "
-                          f"got {scheduler!r}")
     try:
         return Client(scheduler, timeout="20s"), None
     except OSError as exc:
         raise ConfigError(f"--scheduler {scheduler}: could not connect to a Dask scheduler there "
                           f"({exc})") from exc
+
+
+def check_options(out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+                  create: bool = True) -> tuple[Path, int]:
+    """What a sweep checks of its options before it resolves or runs anything; the run and ``--dry-run`` share it.
+
+    ``workers`` must be an integer >= 1 (None: the number of cores), ``scheduler`` an address Dask can use
+    (dask.distributed installed; ``tcp://HOST:PORT`` and the like, or ``local-dask``), and ``out_dir`` a folder
+    that can be written (:func:`repro.io.paths.output_dir`: not a file, a device or under one; created unless
+    ``create`` is False). Returns ``(out_dir resolved, workers)``.
+    """
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers: expected an integer >= 1, got {workers!r}")
+    if scheduler is not None:
+        _check_scheduler(scheduler)
+    return output_dir(out_dir, "--out", create=create).resolve(), workers
+
+
+@dataclass
+class DryRun:
+    """What :func:`dry_run` found: the resolved runs, the parameter sets merged into them, those already finished."""
+
+    out_dir: Path
+    runs: list[RunSpec]
+    n_duplicates: int
+    n_finished: int
+
+
+def dry_run(spec: SweepSpec | str | Path, out_dir: str | Path, *, workers: int | None = None,
+            scheduler: str | None = None) -> DryRun:
+    """Everything :func:`run_sweep` checks, with nothing written and nothing run.
+
+    The same option checks (:func:`check_options`, without creating ``out_dir``), every run resolved and
+    validated (:func:`repro.experiments.sweep_plan.expand`, which refuses a divergent reference model, an
+    impossible start or a run beyond the size limits), the finished runs counted as the run would reuse them,
+    and, when runs are pending on a remote scheduler, a connection to it opened and closed (the run would
+    refuse a scheduler it cannot reach). ``local-dask`` starts no cluster here: only its import is checked.
+    """
+    spec = spec if isinstance(spec, SweepSpec) else load_sweep(spec)
+    out, _ = check_options(out_dir, workers=workers, scheduler=scheduler, create=False)
+    runs, dup = expand(spec)
+    finished = sum(results.is_complete(out / RUNS_DIR / r.key, r.scenario) for r in runs)
+    if scheduler is not None and scheduler != "local-dask" and finished < len(runs):
+        client, _ = _dask_client(scheduler, 1)
+        client.close()
+    return DryRun(out_dir=out, runs=runs, n_duplicates=dup, n_finished=finished)
 
 
 def _dask_map(tasks: list[dict], scheduler: str, workers: int, done: Callable[[str], None]):
@@ -214,7 +269,7 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, *, workers: int
     out_dir : path
         The sweep directory (``runs/``, ``sweep.json``, ``summary.csv``, ``figures/``).
     workers : int, optional
-        Worker processes (default ``os.cpu_count()``).
+        Worker processes, >= 1 (default ``os.cpu_count()``).
     scheduler : str, optional
         ``"tcp://HOST:PORT"`` (a running Dask scheduler whose workers see ``out_dir``) or
         ``"local-dask"`` (a :class:`dask.distributed.LocalCluster` of ``workers`` processes);
@@ -226,19 +281,18 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, *, workers: int
 
     Raises
     ------
+    ConfigError
+        For options :func:`check_options` refuses (``out_dir`` is created only after they pass), and for runs
+        that do not resolve; nothing has run then.
     SweepInterrupted
         When a pool worker died; the finished runs are kept.
     SweepError
         When some runs raised (after all the others finished).
     """
     spec = spec if isinstance(spec, SweepSpec) else load_sweep(spec)
-    out = Path(out_dir).resolve()
-    workers = int(workers or os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers: expected >= 1, got {workers}")
     t0 = time.perf_counter()
+    out, workers = check_options(out_dir, workers=workers, scheduler=scheduler)
     runs, dup = expand(spec)
-    out.mkdir(parents=True, exist_ok=True)
     for stale in (out / RUNNING_DIR).glob("*"):  # markers of runs killed in an earlier invocation
         stale.unlink(missing_ok=True)
     _write_manifest(out, spec, runs, dup)

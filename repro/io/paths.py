@@ -54,27 +54,34 @@ def contained(root: str | Path, name: str, where: str) -> Path:
     return target
 
 
-def _is_dir_or_creatable(path: Path) -> Path | None:
-    """The first existing ancestor of ``path`` that is not a directory, if any."""
+def _nearest_existing(path: Path) -> Path:
+    """``path`` itself when it exists, else its nearest existing ancestor (``.`` at the latest)."""
     for p in [path, *path.parents]:
         if p.exists():
-            return None if p.is_dir() else p
-    return None
+            return p
+    return Path(".")
 
 
-def output_dir(path: str | Path, what: str = "--out") -> Path:
-    """Create the output folder ``path`` (and parents); one-line ConfigError if it cannot be one.
+def output_dir(path: str | Path, what: str = "--out", *, create: bool = True) -> Path:
+    """Check that ``path`` can be the output folder and create it (and parents); one-line ConfigError if not.
 
     Refuses an existing file or device (``/dev/null``), a path under a file, and folders that
-    cannot be created or written to.
+    cannot be created or written to. ``create=False`` (a dry run) makes every one of these checks and
+    creates nothing, so a dry run refuses exactly what the run refuses.
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
         kind = "a file" if path.is_file() else "a device, socket or pipe"
         raise ConfigError(f"{what} {path}: expected a directory to write into, got {kind}")
-    blocker = _is_dir_or_creatable(path)
-    if blocker is not None:
-        raise ConfigError(f"{what} {path}: expected a directory to write into, but {blocker} is not a directory")
+    nearest = _nearest_existing(path)
+    if not nearest.is_dir():
+        raise ConfigError(f"{what} {path}: expected a directory to write into, but {nearest} is not a directory")
+    if not os.access(nearest, os.W_OK | os.X_OK):
+        if nearest == path:
+            raise ConfigError(f"{what} {path}: expected a writable directory, got one without write permission")
+        raise ConfigError(f"{what} {path}: cannot create the directory ({nearest} is not writable)")
+    if not create:
+        return path
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
