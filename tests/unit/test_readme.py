@@ -152,8 +152,20 @@ def _sources() -> Sources:
                    bench=(ROOT / "BENCHMARKS.md").read_text(encoding="utf-8"))
 
 
+#: the quotes of the paper runs, which docs/figures.md ("What the runs show", the README's section before it was cut)
+#: holds in the same sentences
+PAPER_RUN_QUOTES = [q for q in QUOTES if q.name.endswith(("of the paper runs", "none failed", "paper's mode",
+                                                          "paper's topologies"))]
+
+
 def test_readme_numbers_are_the_generated_files_numbers():
     assert disagreements(README.read_text(encoding="utf-8"), _sources()) == []
+
+
+def test_the_figures_page_quotes_the_same_numbers():
+    assert len(PAPER_RUN_QUOTES) == 7
+    page = (ROOT / "docs/figures.md").read_text(encoding="utf-8")
+    assert disagreements(page[page.index("## What the runs show"):], _sources(), PAPER_RUN_QUOTES) == []
 
 
 def test_a_stale_or_missing_number_is_named():
@@ -211,7 +223,9 @@ def test_the_readme_is_a_landing_page():
     lines = README.read_text(encoding="utf-8").splitlines()
     assert len(lines) <= 150
     head = "\n".join(lines[:40])
-    assert "make figures" in head and "make test" in head and "CI runs `.ci/run`" in head
+    assert "make figures" in head and "make test" in head
+    assert re.search(r"CI runs `\.ci/run` [^:]*: \d+ min \d+ s at revision [0-9a-f]{7}", head), \
+        "CI's measured time, and the revision it was measured on, in the first 40 lines"
 
 
 def test_the_docs_index_lists_every_page():
