@@ -117,6 +117,8 @@ QUOTES = [
           lambda s: [[_num(r"\"first\" mode: min d_ij = ([\d.]+)", s.row(s.paper_runs, "C6"))]]),
     Quote("exact gamma_min of the paper's topologies", r"exact γ_min ([\d.]+)–([\d.]+)", _gamma_min),
     Quote("C15 on the vehicle", r"still\s+([\d.]+)–([\d.]+) m at the end: claim C15", _c15_vehicle),
+    Quote("E15's growth of the safety ellipsoid", r"the safety ellipsoid grows ~(\d+)×",
+          lambda s: [[_num(r"inflates the safety ellipsoid about (\d+)x", s.row(s.report, "E15"))]]),
     Quote("the hardware flight on the vehicle",
           r"touches the\s+pole on it \(min d_im (−[\d.]+) m in the configured flight",
           _vehicle_flights_collision_free),
@@ -182,6 +184,17 @@ def test_a_stale_or_missing_number_is_named():
                     bench=sources.bench)
     with pytest.raises(AssertionError, match="C15 does not hold"):
         disagreements(readme, holds)
+
+
+def test_the_readme_limits_are_the_preflight_limits():
+    # not generated files, but the code's constants: the README's limit sentence names them
+    from repro.core import preflight
+
+    text = " ".join(README.read_text(encoding="utf-8").split())
+    limits = re.search(r"beyond ([\d,]+) control steps, (\d+) GiB of estimated memory or (\d+) h", text)
+    steps, gib, hours = limits.groups()
+    assert int(steps.replace(",", "")) == preflight.MAX_STEPS
+    assert int(gib) * 2**30 == preflight.MEMORY_LIMIT_BYTES and int(hours) * 3600 == preflight.WORK_LIMIT_S
 
 
 def test_rounding_rule():
