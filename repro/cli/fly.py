@@ -24,7 +24,8 @@ def add_parser(sub):
     p.add_argument("--link", required=True, choices=["radio", "udp", "sim"], help="how to reach the vehicles")
     p.add_argument("--dry-run", action="store_true", help="zero thrust on every setpoint, everything else live")
     p.add_argument("--check-signs", action="store_true",
-                   help="props off: command each axis in turn and compare the firmware's decoded setpoint (ctrltarget.*) with its convention; exit 1 unless every axis agrees")
+                   help="props off: command each axis in turn and compare the firmware's decoded setpoint "
+                   "(ctrltarget.*) with its convention; exit 1 unless every axis agrees")
     p.add_argument("--props-on", action="store_true",
                    help="with --check-signs: also fly each vehicle (props on) and measure each axis' response by "
                    "motion capture (docs/hardware.md, step 5)")
@@ -47,15 +48,15 @@ def add_parser(sub):
 def run(args) -> int:
     import json
 
-    from repro.fly.flight import FlightOptions, fly
+    from repro.errors import ConfigError
+    from repro.fly.flight import Emulation, FlightOptions, fly
     from repro.io.config import load_scenario
+    from repro.io.paths import output_dir
 
     s = load_scenario(args.scenario)
-    from repro.errors import ConfigError
-    from repro.fly.flight import Emulation
-
     if args.sim_vehicle != "model" and args.link != "sim":
-        raise ConfigError(f"--sim-vehicle {args.sim_vehicle}: emulated dynamics need --link sim, got --link {args.link}")
+        raise ConfigError(f"--sim-vehicle {args.sim_vehicle}: emulated dynamics need --link sim, "
+                          f"got --link {args.link}")
     opts = FlightOptions(mocap=args.mocap, link=args.link, robots=args.robots, dry_run=args.dry_run,
                          fast=args.fast, mocap_host=args.mocap_host, takeoff_s=args.takeoff_s,
                          mocap_latency_s=args.mocap_latency_ms / 1e3,
@@ -74,6 +75,7 @@ def run(args) -> int:
         raise ConfigError("--out: expected the flight directory to write the log to")
     if args.link == "sim" and not args.fast:
         _check_real_time(s, args.sim_vehicle)
+    output_dir(args.out, "--out")  # --dry-run flies the same path: zero thrust is its only difference
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:
@@ -84,7 +86,8 @@ def run(args) -> int:
     lag = max((fw.lag_s for fw in res.emulators), default=0.0)
     if not args.fast and lag > MAX_EMULATION_LAG_S:
         print(f"repro fly: FAILED: the emulated vehicles fell {lag:.2f} s behind the wall clock (expected at most "
-              f"{MAX_EMULATION_LAG_S:g} s): not a real-time rehearsal; use --fast, fewer vehicles or --sim-vehicle model")
+              f"{MAX_EMULATION_LAG_S:g} s): not a real-time rehearsal; use --fast, fewer vehicles or "
+              "--sim-vehicle model")
         return 1
     from repro.core import analysis
 
@@ -103,12 +106,12 @@ MAX_EMULATION_LAG_S = 0.1
 def nothing_flew(s, out_dir) -> str | None:
     """Which vehicles never reached ``FLEW_FRACTION`` of their initial height in the log, as one clause (None:
     all flew). A formation "flown" on vehicles still on the floor is a failure, not a flight."""
+    import json
+    from pathlib import Path
+
     import numpy as np
 
     from repro.fly.flightlog import max_altitudes
-
-    import json
-    from pathlib import Path
 
     heights = max_altitudes(out_dir)
     z0 = np.asarray(s.scenario.initial_positions, float)[:, 2]
@@ -133,7 +136,8 @@ def _check_real_time(s, vehicle: str) -> None:
     cost = emulator.physics_cost(s.model.params(), vehicle)
     load = s.n_agents * cost / emulator.PHYSICS_DT
     if load > MAX_PHYSICS_LOAD:
-        raise ConfigError(f"--sim-vehicle {vehicle}: {s.n_agents} emulated vehicles need {s.n_agents * cost * 1e3:.1f} ms "
+        raise ConfigError(f"--sim-vehicle {vehicle}: {s.n_agents} emulated vehicles need "
+                          f"{s.n_agents * cost * 1e3:.1f} ms "
                           f"of physics per {emulator.PHYSICS_DT * 1e3:g} ms on this machine ({load:.0%} of real time, "
                           f"expected at most {MAX_PHYSICS_LOAD:.0%}); a wall-clock rehearsal would fall behind: "
                           "add --fast, or use --sim-vehicle model")

@@ -197,7 +197,7 @@ def _response(ses: _Session, i: int) -> list[SignLine]:
             t_end = ses.clock.now() + (PULSE_YAW_S if axis == "yaw" else PULSE_TILT_S)
             prev = [before]
 
-            def send():
+            def send(axis=axis, prev=prev):
                 pose = ses.pose(i) or prev[0]
                 x = np.zeros(9)
                 x[:3] = pose.p

@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    s = load_scenario(ROOT / "configs/fly/triangle.toml", overrides=["sim.duration=3.0", "scenario.snapshot_times=[0.0]"])
+    s = load_scenario(ROOT / "configs/fly/triangle.toml",
+                      overrides=["sim.duration=3.0", "scenario.snapshot_times=[0.0]"])
     out = tmp_path_factory.mktemp("c19") / "f"
     res = fly(s, out, FlightOptions(fast=True, takeoff_s=1.5, charge_compute=False))
     assert res.completed
