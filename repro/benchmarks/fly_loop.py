@@ -38,7 +38,14 @@ def fly_benchmark(quick: bool = False, config: str = HARDWARE) -> dict:
         res = fly(s, out, FlightOptions(takeoff_s=2.0))  # the on-board take-off from the floor first
         ticks = pd.read_csv(out / "ticks.csv")
         events = pd.read_csv(out / "events.csv")
-    start = int(events[events.kind == "formation_start"].detail.iloc[0].split()[-1])
+    started = events[events.kind == "formation_start"]
+    if started.empty:  # the flight ended before its formation (the machine too loaded to keep the streamer up?)
+        from repro.errors import ReproError
+
+        last = events.iloc[-2] if len(events) > 1 else events.iloc[-1]
+        raise ReproError(f"bench fly: the flight never reached its formation ({res.message}; last event: "
+                         f"{last.kind} {last.detail})")
+    start = int(started.detail.iloc[0].split()[-1])
     K = int(round(duration / s.nmpc.h))
     t = ticks.iloc[start:start + K]
     period = t.period_s.to_numpy()

@@ -41,8 +41,10 @@ STREAM_HZ = 50.0
 IDENTIFY_DZ_M = 0.02
 #: ... and a body that was not commanded must not move more than this [m]
 IDENTIFY_STILL_M = 0.02
-#: ... within this time [s] of its take-off command
+#: ... within this time [s] of its take-off command, or IDENTIFY_TIMEOUT_FRACTION of the take-off's duration
+#: plus 1 s if longer (the 7th-order take-off plan rises 2 cm of 1 m at ~17 % of its duration)
 IDENTIFY_TIMEOUT_S = 3.0
+IDENTIFY_TIMEOUT_FRACTION = 0.4
 #: speed [m/s] of the on-board move from the take-off point to the start (at least 1 s)
 MOVE_SPEED_MPS = 0.3
 
@@ -230,9 +232,10 @@ class Streamer:
             acc = sup.accepted[i]
             if i not in self._moved and acc is not None and acc.p[2] - self._floor[i][2] >= IDENTIFY_DZ_M:
                 self._moved.add(i)
-            if i not in self._moved and t - t0 > IDENTIFY_TIMEOUT_S:
+            timeout = max(IDENTIFY_TIMEOUT_S, IDENTIFY_TIMEOUT_FRACTION * self._takeoff_s + 1.0)
+            if i not in self._moved and t - t0 > timeout:
                 self._identity_failed(t, f"UAV {i + 1}'s body {self.robots[i].name} did not rise within "
-                                         f"{IDENTIFY_TIMEOUT_S:g} s of its take-off command")
+                                         f"{timeout:g} s of its take-off command")
                 return
         for j in self._queue:
             acc = sup.accepted[j]

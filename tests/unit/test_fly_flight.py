@@ -78,15 +78,18 @@ def assert_landed_closed_loop(out, res, uavs=(1, 2, 3)):
         assert p[k, u - 1, 2] < 0.1, f"UAV {u}: z = {p[k, u - 1, 2]:.3f} m when its motors stopped"
 
 
-def assert_no_collision(out, s):
+def assert_no_collision(out, s, uncontrolled=()):
     """No pair closer than 2 r_uav (the NMPC's safety distance) while both are in the air (z > 0.1 m), and
     none closer than r_uav while one of them is (a vehicle landing beside one on the floor: a 92 mm frame
-    with its propellers spans ~0.13 m, so r_uav between centres still leaves a gap)."""
+    with its propellers spans ~0.13 m, so r_uav between centres still leaves a gap). A pair with an
+    ``uncontrolled`` vehicle (UAV ids: a lost link) is held to r_uav only: the others avoid it through its
+    pose, but the NMPC's 2 r_uav holds between vehicles that avoid each other, not around one that drifts."""
     _, p = positions(out)
-    a, b = [0, 0, 1], [1, 2, 2]
+    a, b = np.array([0, 0, 1]), np.array([1, 2, 2])
     d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)[:, a, b]
     up_a, up_b = p[:, a, 2] > 0.1, p[:, b, 2] > 0.1
-    assert np.nanmin(np.where(up_a & up_b, d, np.inf)) > 2 * s.scenario.r_uav
+    free = np.array([ia + 1 in uncontrolled or ib + 1 in uncontrolled for ia, ib in zip(a, b, strict=True)])
+    assert np.nanmin(np.where(up_a & up_b & ~free, d, np.inf)) > 2 * s.scenario.r_uav
     assert np.nanmin(np.where(up_a | up_b, d, np.inf)) > s.scenario.r_uav
 
 
@@ -140,6 +143,28 @@ def test_flight_log_replays_to_the_same_positions(triangle_flight):
     r = replay_log(out / "poses.csv", out / "replay.toml", controller=False)
     K = len(res.result.t)
     np.testing.assert_allclose(r.states.t[:K], res.result.t, atol=1e-9)
+    np.testing.assert_allclose(r.states.x[:K, :, :3], res.result.x[:, :, :3], atol=1e-8)
+
+
+@pytest.mark.slow
+def test_seven_uav_hexagon_flight_end_to_end_and_replayed(tmp_path):
+    """The paper's hardware flight (7 Crazyflies, 0.8 m hexagon past a pole, 30 s), emulated: on-board
+    take-off one after the other, the formation on the NMPC, on-board landings."""
+    s = load_scenario(ROOT / "configs/scenarios/hardware.toml")
+    out = tmp_path / "hexagon"
+    res = fly(s, out, FlightOptions(fast=True))
+    assert res.completed, res.message
+    summary = analysis.summarize(s, res.result)
+    assert summary["min_dij"] > 1.0 and summary["min_dim"] > 0.0 and summary["failed_solves"] == 0
+    f = read_vicon(out / "poses.csv").frames
+    p = np.stack([f[f.subject == f"cf{i}"][["x_m", "y_m", "z_m"]].to_numpy() for i in range(1, 8)], axis=1)
+    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+    up = p[:, :, 2] > 0.1
+    both = up[:, :, None] & up[:, None, :]
+    iu = np.triu_indices(7, 1)
+    assert np.nanmin(np.where(both, d, np.inf)[:, iu[0], iu[1]]) > 2 * s.scenario.r_uav
+    r = replay_log(out / "poses.csv", out / "replay.toml", controller=False)
+    K = len(res.result.t)
     np.testing.assert_allclose(r.states.x[:K, :, :3], res.result.x[:, :, :3], atol=1e-8)
 
 
@@ -305,7 +330,7 @@ def test_poor_link_lands_that_vehicle_and_a_lost_one_is_left_to_its_firmware(tmp
     assert list(ev[ev.kind == "link_lost"].uav) == [3]
     assert_landed_closed_loop(out, res, (1,))
     assert res.completed  # UAV 2 flew on to the end
-    assert_no_collision(out, s)
+    assert_no_collision(out, s, uncontrolled=(3,))
 
 
 def test_a_stalled_controller_hovers_on_board_then_lands(tmp_path):
@@ -466,3 +491,26 @@ def test_a_locked_firmware_is_refused_before_arming(tmp_path, monkeypatch):
     monkeypatch.setattr(flight, "make_emulators", locked)
     with pytest.raises(TakeoffRefused, match=r"UAV 2 \(cf2\): its firmware is locked"):
         fly(short(), tmp_path / "locked", opts())
+
+
+@pytest.mark.slow  # ~2 min: a flight per SIGINT tick
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_sigint_at_every_seventh_tick_from_preflight_to_landing(tmp_path, monkeypatch, scale):
+    """The done-means of issue 19 swept: SIGINT at ticks 0, 7, 14, ... up to the end of the landing, with the
+    motors 10 % weaker or stronger than the map: every armed vehicle is below 0.1 m when its motors stop,
+    and no pose leaves the geofence."""
+    s = short(2.0)
+    worst = []
+    for k in range(0, 190, 7):
+        _sigint_at(monkeypatch, k)
+        out = tmp_path / f"k{k}"
+        res = fly(s, out, opts(emulation=Emulation(motor_scale=scale)))
+        ev = events(out)
+        armed = sorted(set(ev[ev.kind == "takeoff"].uav))
+        if armed:
+            assert_landed_closed_loop(out, res, armed)
+        assert_inside_fence(out, s)
+        t, p = positions(out)
+        worst.append((k, len(armed), float(np.nanmax(p[:, :, 2]))))
+        monkeypatch.undo()
+    assert len(worst) == 28

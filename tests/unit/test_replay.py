@@ -288,7 +288,7 @@ def test_controller_replay_of_a_noise_free_log_gives_the_run_inputs(run, tmp_pat
 
 @pytest.mark.parametrize("edit, key", [
     (lambda t: t.replace("[replay]", "[replay]\nsmoothing = 3"),
-     "replay: unknown key 'smoothing'; allowed: max_interpolate_gap_s"),
+     "replay: unknown key 'smoothing'; allowed: c19_time_s, max_interpolate_gap_s"),
     (lambda t: t.replace("cf7 = 7", ""), "subjects: expected a subject for every UAV"),
     (lambda t: t.replace("cf7 = 7", "cf7 = 6"), "subjects.cf7"),
     (lambda t: t.replace("cf7 = 7", "cf7 = 8"), "subjects.cf7: expected a UAV id"),

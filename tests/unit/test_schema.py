@@ -70,7 +70,7 @@ KINDS = {
     }),
     "replay config": (REPLAY, lambda p, tmp: ["replay", str(LOG), "--config", str(p), "--out", str(tmp / "o")], {
         "unknown key": (lambda t: _replace(t, "[replay]", "[replay]\nsmoothing = 3"),
-                        "replay: unknown key 'smoothing'; allowed: max_interpolate_gap_s, reference_fit_s, "
+                        "replay: unknown key 'smoothing'; allowed: c19_time_s, max_interpolate_gap_s, reference_fit_s, "
                         "reference_init, reference_resync_s, rotation, savgol_order, savgol_window_s, "
                         "snapshot_times, start, start_hold_s, start_rest_fraction, start_speed_fraction"),
         "wrong type": (lambda t: _replace(t, "savgol_order = 2", 'savgol_order = "two"'),
@@ -116,7 +116,7 @@ KINDS = {
     "robots file": (ROBOTS, lambda p, tmp: ["fly", str(TRIANGLE), "--robots", str(p), "--mocap", "vicon", "--link",
                                             "radio", "--out", str(tmp / "o")], {
         "unknown key": (lambda t: t + '\ncolour = "red"\n',
-                        "robot[2]: unknown key 'colour'; allowed: hover_trim, mass_kg, min_battery_v, name, "
+                        "robot[2]: unknown key 'colour'; allowed: hover_trim, land_battery_v, mass_kg, min_battery_v, name, "
                         "thrust_coeffs, uav, uri, yaw_rate_sign"),
         "wrong type": (lambda t: _replace(t, "uav = 2", 'uav = "two"'),
                        "robot[1].uav: expected an integer >= 1, got 'two'"),
