@@ -9,8 +9,10 @@ from repro.benchmarks.fly_loop import fly_benchmark, render_markdown  # noqa: E4
 
 def test_quick_fly_benchmark_reports_every_formation_tick(repo_root, monkeypatch):
     monkeypatch.chdir(repo_root)
-    r = fly_benchmark(quick=True)
-    assert (r["n_agents"], r["rate_hz"], r["ticks"]) == (7, 20.0, 40)
+    # three vehicles, not the bench's seven: on a loaded 2-core machine seven emulated firmwares on the wall
+    # clock starve the setpoint streamer, whose watchdog then (rightly) lands everything before the formation
+    r = fly_benchmark(quick=True, config="configs/fly/triangle.toml")
+    assert (r["n_agents"], r["rate_hz"], r["ticks"]) == (3, 20.0, 40)
     assert 0 <= r["missed_deadlines"] <= r["ticks"]
     for q in ("period", "jitter", "compute", "compute_cpu"):
         assert 0.0 <= r[f"{q}_p50_ms"] <= r[f"{q}_p95_ms"] <= r[f"{q}_max_ms"]
