@@ -39,6 +39,7 @@ import numpy as np
 
 from repro.core.dynamics import QuadrotorParams
 from repro.core.rotations import euler_zyx_from_quaternion, quaternion_from_euler_zyx
+from repro.errors import ReproError
 from repro.fly import firmware as fwm
 from repro.fly.setpoint import ThrustMap
 
@@ -51,6 +52,8 @@ WATCHDOG_LEVEL_S = fwm.WDT_STABILIZE_S
 WATCHDOG_STOP_S = fwm.WDT_SHUTDOWN_S
 #: physics step of the emulated vehicle [s] (RotorPy's native step)
 PHYSICS_DT = 0.01
+#: an emulated vehicle further behind the wall clock than this [s] cannot keep real time: EmulationTooSlow
+MAX_LAG_S = 0.5
 
 # CRTP ports and channels (cflib.crtp.crtpstack.CRTPPort and the subsystems' constants)
 _PARAM, _COMMANDER, _MEM, _LOG, _LOC, _GENERIC, _HL, _SUPERVISOR, _PLATFORM, _LINK = 2, 3, 4, 5, 6, 7, 8, 9, 13, 15
@@ -80,6 +83,10 @@ ESTIMATOR_KALMAN = 2
 _WAKE = object()
 _FIRMWARES: dict[str, EmulatedCrazyflie] = {}
 _registry_lock = threading.Lock()
+
+
+class EmulationTooSlow(ReproError, RuntimeError):
+    """An emulated vehicle's physics runs slower than the wall clock it must keep up with."""
 
 
 def _packet(port: int, channel: int, data: bytes):
@@ -159,6 +166,9 @@ class EmulatedCrazyflie:
         else:
             raise ValueError(f"vehicle: expected 'model' or 'rotorpy', got {vehicle!r}")
         self._lock = threading.RLock()
+        self.lag_s = 0.0
+        self.too_slow: str | None = None
+        self.errors: list[str] = []  # packets the emulated firmware could not process (a malformed packet)
         self.outbox: queue.Queue = queue.Queue()
         self.link_up = True
         self._runner: threading.Thread | None = None
@@ -238,11 +248,37 @@ class EmulatedCrazyflie:
         return np.array([T, r_roll * math.radians(target.roll_deg), -r_pitch * math.radians(target.pitch_deg),
                          r_yaw * math.radians(target.yawrate_dps)]), c
 
-    def advance_to(self, t: float) -> None:
-        """Run the firmware and integrate the vehicle up to time ``t`` [s] in steps of ``dt``."""
+    def advance_to(self, t: float, raise_lag: bool = True) -> None:
+        """Run the firmware and integrate the vehicle up to time ``t`` [s] in steps of ``dt``.
+
+        On a wall clock the integration itself takes time: :attr:`lag_s` records how far the vehicle's
+        time was behind the clock when it caught up (a vehicle slower than real time never catches up,
+        and a rehearsal on it is not in real time). Past :data:`MAX_LAG_S` it raises
+        :class:`EmulationTooSlow` (``raise_lag``; never on the packet path, where cflib holds its send lock)."""
         with self._lock:
+            t_call = float(self.clock.now()) if self.clock is not None else None
+            n = 0
             while self.t + self.dt <= t + 1e-9:
                 self._physics_step()
+                n += 1
+                # the flight clock moving on while we integrate (a wall clock; a virtual one stands still)
+                if t_call is not None and n % 10 == 0 and float(self.clock.now()) - t_call > MAX_LAG_S:
+                    self._too_slow(float(self.clock.now()) - t_call, raise_lag)
+                    return
+            if t_call is not None:
+                lag = float(self.clock.now()) - self.t
+                self.lag_s = max(self.lag_s, lag)
+                if lag > MAX_LAG_S:
+                    self._too_slow(lag, raise_lag)
+
+    def _too_slow(self, lag: float, raise_lag: bool) -> None:
+        """Catching up takes longer than the time it covers (it would never end): say so, once the caller can hear."""
+        self.lag_s = max(self.lag_s, lag)
+        self.too_slow = (f"{self.uri}: the emulated vehicle ({self.vehicle}) fell {lag:.2f} s behind the wall clock; "
+                         f"expected at most {MAX_LAG_S:g} s: its physics is slower than real time on this machine "
+                         "(use --fast, fewer vehicles or --sim-vehicle model)")
+        if raise_lag:
+            raise EmulationTooSlow(self.too_slow)
 
     def _physics_step(self) -> None:
         u, c = self._input()
@@ -347,14 +383,20 @@ class EmulatedCrazyflie:
                 return
             now = self._now()
             if now > self.t:
-                self.advance_to(now)  # the firmware has run until the packet arrived
+                self.advance_to(now, raise_lag=False)  # the firmware has run until the packet arrived
             self._arrival = max(now, self.t)
             port, ch, d = pk.port, pk.channel, bytes(pk.data)
-            reply = {_LINK: self._linkctrl, _PLATFORM: self._platform, _LOG: self._logging, _PARAM: self._param,
-                     _MEM: self._mem, _COMMANDER: self._commander, _GENERIC: self._generic, _HL: self._highlevel,
-                     _SUPERVISOR: self._supervisor, _LOC: self._localization}.get(port, lambda ch, d: None)(ch, d)
-            if reply is not None:
-                self.outbox.put(_packet(port, reply[0], reply[1]))
+            try:
+                self._dispatch(port, ch, d)
+            except Exception as exc:  # cflib holds its send lock around us: an exception here would deadlock it
+                self.errors.append(f"port {port} channel {ch}: {type(exc).__name__}: {exc}")
+
+    def _dispatch(self, port: int, ch: int, d: bytes) -> None:
+        reply = {_LINK: self._linkctrl, _PLATFORM: self._platform, _LOG: self._logging, _PARAM: self._param,
+                 _MEM: self._mem, _COMMANDER: self._commander, _GENERIC: self._generic, _HL: self._highlevel,
+                 _SUPERVISOR: self._supervisor, _LOC: self._localization}.get(port, lambda ch, d: None)(ch, d)
+        if reply is not None:
+            self.outbox.put(_packet(port, reply[0], reply[1]))
 
     def _linkctrl(self, ch, d):
         if ch == 0:
@@ -491,6 +533,8 @@ class EmulatedCrazyflie:
     def _supervisor(self, ch, d):
         if ch == 0 and d[:1] == b"\x0c":  # CMD_GET_STATE_BITFIELD
             return 0, bytes([0x8C]) + struct.pack("<H", self.supervisor_info())
+        if ch == 1 and d[:1] == b"\x01":  # CMD_ARM_SYSTEM: auto-armed firmware, success and armed
+            return 1, bytes([0x81, 1, 0 if self.commander.locked_until_reboot else 1])
         if d[:1] == b"\x03":  # emergency stop
             self.commander.stop("emergency stop")
         elif d[:1] == b"\x04":  # emergency-stop watchdog: must be renewed within 1 s once sent
@@ -520,6 +564,21 @@ class EmulatedCrazyflie:
         """Emulate a lost radio link: nothing goes through any more (the driver reports the error)."""
         with self._lock:
             self.link_up = False
+
+
+def physics_cost(params: QuadrotorParams, vehicle: str = "model", steps: int = 30) -> float:
+    """Wall time [s] one physics step of one emulated vehicle takes on this machine (median of ``steps``
+    after a warm-up): with n vehicles, a wall-clock rehearsal needs ``n * physics_cost(...) < PHYSICS_DT``."""
+    fw = EmulatedCrazyflie("emu://cost", params, PHYSICS_DT, np.r_[0.0, 0.0, 1.0, np.zeros(6)], vehicle=vehicle)
+    fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 0)
+    fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 40000)
+    times = []
+    for k in range(steps + 5):
+        t0 = time.perf_counter()
+        fw._physics_step()
+        if k >= 5:
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 class UdpFirmwareServer:
