@@ -10,6 +10,7 @@ significant digits for huge and tiny values) for the suite's.
 from __future__ import annotations
 
 from repro.benchmarks.profile import PROFILE_CATEGORIES
+from repro.benchmarks.rounds import NOISY_DRIFT, spread_text
 from repro.io.tables import fmt, table
 
 __all__ = ["render_markdown", "render_markdown_sections", "LABELS"]
@@ -70,28 +71,43 @@ def _nmpc_section(nm: dict) -> list[str]:
              "use `solver.backend = \"daqp\"` (the input-condensed QP by DAQP), the others OSQP.", ""]
     if probe.get("median_ms"):
         lines += [f"Yardstick probe (`{probe['script']}`, an external script run in this benchmark run): median "
-                  f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms. `× probe` is the "
-                  "path's median over the probe's.", ""]
+                  f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms."]
+        if probe.get("round_median_ms"):
+            rm = ", ".join("failed" if m is None else f"{m:.3f}" for m in probe["round_median_ms"])
+            lines[-1] += (f" The probe and every path ran interleaved in {probe['rounds']} rounds (probe, then each "
+                          f"path, again); `× probe` is the median over the rounds of the path's per-round ratio "
+                          f"(its median over that round's probe median), `spread` their smallest and largest, "
+                          f"median ms and p95 ms the medians over the rounds. Probe medians per round: {rm} ms; "
+                          f"drift {100 * probe['drift']:.0f} % (largest minus smallest over smallest).")
+        lines.append("")
+        if probe.get("noisy"):
+            lines += [f"**Noisy run**: the probe moved by {100 * probe['drift']:.0f} % between rounds (more than "
+                      f"{100 * NOISY_DRIFT:.0f} %): the machine's load changed during the benchmark; read the ratios "
+                      "with their spread, and measure again on a quiet machine.", ""]
+        if probe.get("note"):
+            lines += [f"Note: {probe['note']}.", ""]
     elif probe.get("note"):
         lines += [f"Note: {probe['note']}.", ""]
     rows = []
     for case in ("single", "hexagon"):
         for path, r in nm.get(case, {}).items():
-            ratio = r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None
-            rows.append([case, path, _fixed(r["median_ms"]), _fixed(ratio, 2), _fixed(r["p95_ms"]),
-                         _fixed(r["p95_ms"] / r["median_ms"], 1), _fixed(r["max_ms"]),
-                         _fixed(r["median_iterations"], 0), _fixed(r["cost"], 1), _fixed(r["failed_solves"]),
-                         _fixed(r["max_slack"], 4), _fixed(r["min_clearance_m"], 4), _fixed(r["min_dij"], 4)])
-    lines.append(table(["case", "path", "median ms", "× probe", "p95 ms", "p95/median", "max ms", "median it",
-                        "cost", "failed", "max slack", "min clearance m", "min d_ij"], rows))
+            ratio = r.get("ratio_to_probe", r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None)
+            rows.append([case, path, _fixed(r["median_ms"]), _fixed(ratio, 2), spread_text(r.get("ratio_spread")),
+                         _fixed(r["p95_ms"]), _fixed(r.get("p95_over_median", r["p95_ms"] / r["median_ms"]), 1),
+                         _fixed(r["max_ms"]), _fixed(r["median_iterations"], 0), _fixed(r["cost"], 1),
+                         _fixed(r["failed_solves"]), _fixed(r["max_slack"], 4), _fixed(r["min_clearance_m"], 4),
+                         _fixed(r["min_dij"], 4)])
+    lines.append(table(["case", "path", "median ms", "× probe", "spread", "p95 ms", "p95/median", "max ms",
+                        "median it", "cost", "failed", "max slack", "min clearance m", "min d_ij"], rows))
     single = nm["single"]
     if "per_uav" in single and "full_sqp" in single:
         rti, sqp = single["per_uav"]["cost"], single["full_sqp"]["cost"]
         lines += ["", f"RTI closed-loop cost on *single* is {100 * (rti / sqp - 1):+.2f} % against our full "
                   "SQP (iterated to convergence) in the same run."]
     if nm.get("targets"):
-        lines += ["", table(["target", "measured", "goal", "met"],
-                            [[t["what"], t["by"], t["goal"], _met(t["met"])] for t in nm["targets"]])]
+        lines += ["", table(["target", "measured", "spread over rounds", "goal", "met"],
+                            [[t["what"], t["by"], spread_text(t.get("spread"), 2 if "probe" in t["what"] else 1),
+                              t["goal"], _met(t["met"])] for t in nm["targets"]])]
         if any(not t["met"] for t in nm["targets"]):
             lines += ["", "Missed targets: see the profiles below for where the time goes (linearisation, "
                       "condensing and the active-set glue are compiled kernels; what remains is the "

@@ -11,6 +11,7 @@ import dataclasses
 import datetime
 import os
 import platform
+import time
 from pathlib import Path
 
 
@@ -37,37 +38,47 @@ def machine() -> dict:
             "cores": os.cpu_count(), "git_revision": git_revision(), "versions": versions()}
 
 
-def nmpc_benchmark(quick: bool = False) -> dict:
-    """Every NMPC path with every QP backend, and the yardstick probe, in one run.
+def nmpc_benchmark(quick: bool = False, rounds: int | None = None, say=None) -> dict:
+    """Every NMPC path with every QP backend, and the yardstick probe, interleaved over ``rounds`` rounds.
 
     Layout: ``case -> path -> metrics``; the paths of the DAQP backend carry a ``_daqp`` suffix
-    (``per_uav_daqp``, ``batched_daqp``) beside OSQP's. ``probe`` holds the yardstick's median.
+    (``per_uav_daqp``, ``batched_daqp``) beside OSQP's. Each round runs the probe, then every path
+    (:func:`repro.benchmarks.rounds.probe_rounds`): a path's ``ratio_to_probe`` is the median of its
+    per-round ratios, ``ratio_spread`` their range; ``probe`` holds the probe's rounds and drift.
+    ``quick`` (a smoke test of the benchmark, not a measurement): short loops, two rounds.
     """
     from repro.benchmarks import nmpc as bench
+    from repro.benchmarks.rounds import probe_rounds
     from repro.core.scenario import SolverConfig
 
     single_nmpc = bench.single_nmpc()
     daqp = bench.with_backend(None, "daqp")
     sqp = dataclasses.replace(SolverConfig(), mode="sqp")
-    out = {"probe": bench.run_probe(), "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
-    out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
-    out["single"]["per_uav_daqp"] = bench.run_single(solver=daqp, nmpc=single_nmpc)
-    out["single"]["full_sqp"] = bench.run_single(solver=sqp, nmpc=single_nmpc)
-    out["single"]["full_sqp_daqp"] = bench.run_single(solver=bench.with_backend(sqp, "daqp"), nmpc=single_nmpc)
+    rounds = (2 if quick else NMPC_ROUNDS) if rounds is None else int(rounds)
     steps = 40 if quick else 200
+    fns = {("single", "per_uav"): lambda: bench.run_single(nmpc=single_nmpc),
+           ("single", "per_uav_daqp"): lambda: bench.run_single(solver=daqp, nmpc=single_nmpc),
+           ("single", "full_sqp"): lambda: bench.run_single(solver=sqp, nmpc=single_nmpc),
+           ("single", "full_sqp_daqp"): lambda: bench.run_single(solver=bench.with_backend(sqp, "daqp"),
+                                                                  nmpc=single_nmpc)}
     for backend, sfx in (("osqp", ""), ("daqp", "_daqp")):
         over = {"solver.backend": backend}
-        out["hexagon"]["batched" + sfx] = bench.run_hexagon(True, steps=steps, overrides=over)
-        out["hexagon"]["per_uav" + sfx] = bench.run_hexagon(False, steps=steps, overrides=over)
-        out["hexagon"]["full_sqp" + sfx] = bench.run_hexagon(True, steps=steps,
-                                                             overrides=over | {"solver.mode": "sqp"})
-    probe_ms = out["probe"].get("median_ms")
-    if probe_ms:
-        for case in ("single", "hexagon"):
-            for r in out[case].values():
-                r["ratio_to_probe"] = float(r["median_ms"] / probe_ms)
+        fns[("hexagon", "batched" + sfx)] = lambda over=over: bench.run_hexagon(True, steps=steps, overrides=over)
+        fns[("hexagon", "per_uav" + sfx)] = lambda over=over: bench.run_hexagon(False, steps=steps, overrides=over)
+        fns[("hexagon", "full_sqp" + sfx)] = lambda over=over: bench.run_hexagon(
+            True, steps=steps, overrides=over | {"solver.mode": "sqp"})
+    bench.warm_kernels()  # compiled or loaded before the first round (never inside a timed median)
+    with bench.single_steps(quick):
+        res = probe_rounds(fns, bench.run_probe, rounds, progress=say)
+    out = {"probe": res["probe"], "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
+    for (case, path), r in res["paths"].items():
+        out[case][path] = r
     out["targets"] = nmpc_targets(out)
     return out
+
+
+#: interleaved rounds of the probe and every NMPC path in a full (not quick) benchmark run
+NMPC_ROUNDS = 5
 
 
 #: (case, path, max ratio of the median to the probe, max p95 / median): the fast path and the OSQP default
@@ -85,15 +96,16 @@ def nmpc_targets(out: dict) -> list[dict]:
         r = out.get(case, {}).get(path)
         if r is None:
             continue
-        if probe_ms:
-            x = r["median_ms"] / probe_ms
+        if probe_ms:  # the median of the per-round ratios (one run's ratio when there are no rounds)
+            x = r.get("ratio_to_probe", r["median_ms"] / probe_ms)
             rows.append({"what": f"{case} {path}: median per UAV-step / probe", "value": x, "goal": f"<= {ratio}",
-                         "met": bool(x <= ratio),
+                         "met": bool(x <= ratio), "spread": r.get("ratio_spread"),
                          "by": f"{x:.2f}x" + ("" if x <= ratio else f" ({x / ratio:.1f}x over)")})
         if p95:
-            x = r["p95_ms"] / r["median_ms"]
+            x = r.get("p95_over_median", r["p95_ms"] / r["median_ms"])
             rows.append({"what": f"{case} {path}: p95 / median", "value": x, "goal": f"<= {p95}",
-                         "met": bool(x <= p95), "by": f"{x:.1f}" + ("" if x <= p95 else f" ({x / p95:.1f}x over)")})
+                         "met": bool(x <= p95), "spread": r.get("p95_over_median_spread"),
+                         "by": f"{x:.1f}" + ("" if x <= p95 else f" ({x / p95:.1f}x over)")})
     for path in ("per_uav", "per_uav_daqp"):
         r = out.get("single", {}).get(path)
         if r is None:
@@ -126,10 +138,21 @@ def run(args) -> int:
         atomic_write_text(args.markdown, render_markdown(saved))
         print(f"wrote {args.markdown} from {args.json_path}")
         return 0
+    import sys
+
+    from repro.sim import kernels
+
+    def say(line: str) -> None:
+        print(f"repro bench: {line}", file=sys.stderr, flush=True)
+
+    t_start = time.perf_counter()
+    kernels.prepare(say)  # compiled (said once) or loaded here, before anything is timed
     result = {"machine": machine()}
     if args.which in ("nmpc", "all"):
-        result["nmpc"] = nmpc_benchmark(quick=args.quick)
+        say("nmpc: the probe and every path, interleaved")
+        result["nmpc"] = nmpc_benchmark(quick=args.quick, say=lambda m: say(f"nmpc: {m}"))
     if args.which in ("scale", "all"):
+        say("scale: swarm sizes")
         try:
             from repro.experiments import scale
         except ImportError:
@@ -143,17 +166,21 @@ def run(args) -> int:
 
                 scale_figure(result["scale"], args.figures, target_ms=scale.TARGET_MS_PER_STEP)
     if args.which in ("fly", "all"):
+        say("fly: the flight loop")
         from repro.benchmarks import fly_loop as bench_fly
 
         result["fly"] = bench_fly.fly_benchmark(quick=args.quick)
     if args.which in ("vicon", "all"):
+        say("vicon: reader memory")
         from repro.benchmarks import vicon_memory
 
         result["vicon"] = vicon_memory.vicon_memory_benchmark(quick=args.quick)
     if args.which == "all":
+        say("suite: solver comparison, horizons, reciprocal modes, profiles")
         from repro.benchmarks import suite as bench_suite
 
         result["suite"] = bench_suite.bench_all(quick=args.quick, figures_dir=args.figures)
+    result["bench_wall_s"] = time.perf_counter() - t_start
     if args.json_path:
         atomic_write_json(args.json_path, result)
     md = render_markdown(result)

@@ -38,6 +38,12 @@ def run(args) -> int:
     s = load_scenario(args.config, overrides=args.set)
     preflight.require_convergent(s, args.allow_divergent)  # a refused run creates no directory
     output_dir(args.out, "--out")
+    from repro.io import results
+
+    if args.force or not results.is_complete(args.out, s):  # compiled (said once) or loaded before the loop
+        from repro.sim import kernels
+
+        kernels.prepare(lambda line: print(line, file=sys.stderr, flush=True))
     run_dir, reused = run_scenario(s, args.out, force=args.force, progress=not args.no_progress,
                                    batched=False if args.per_uav else None, allow_divergent=args.allow_divergent)
     from repro.io.results import read_meta

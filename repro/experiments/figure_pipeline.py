@@ -43,7 +43,7 @@ def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
 
 
 def _simulate_missing(manifest, names, results_root: Path, *, force: bool, jobs: int | None,
-                      progress: bool) -> set[str]:
+                      progress: bool, say: Say = print) -> set[str]:
     """Simulate the manifest runs that are not finished, on up to ``jobs`` processes at once.
 
     The runs are independent closed loops, so two cores halve the pipeline's simulation time. Returns
@@ -63,6 +63,11 @@ def _simulate_missing(manifest, names, results_root: Path, *, force: bool, jobs:
             uav_steps[name] = s.n_agents * s.sim.duration / s.nmpc.h  # the estimate of its cost
     jobs = _jobs(jobs, len(todo))
     todo.sort(key=lambda item: -uav_steps[item[0]])  # the longest first: none starts last on a free core
+    if todo:
+        from repro.sim import kernels
+
+        if jobs <= 1 or kernels.cold():  # compiled here, said once; the workers then load them from the cache
+            kernels.prepare(say)
     if jobs <= 1:
         return set()  # the sequential loop simulates them, with a per-step progress bar
     bar = None
@@ -71,8 +76,9 @@ def _simulate_missing(manifest, names, results_root: Path, *, force: bool, jobs:
 
         bar = tqdm(total=len(todo), desc=f"simulating {len(todo)} runs on {jobs} processes", unit="run")
     from repro.experiments.workers import guarded_pool
+    from repro.sim.kernels import warm
 
-    with guarded_pool(jobs) as pool:  # its workers die with this process
+    with guarded_pool(jobs, initializer=warm) as pool:  # its workers die with this process; kernels loaded first
         futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides),
                                str(_run_dir(results_root, name))): name for name, spec in todo}
         for fut in as_completed(futures):
@@ -123,7 +129,7 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     counts = opts.setdefault("_counts", {"simulated": 0, "reused": 0})
     loaded: dict[str, LoadedRun] = {}
     fresh = _simulate_missing(manifest, need_results & run_names, results_root, force=force, jobs=jobs,
-                              progress=progress)
+                              progress=progress, say=say)
     say(f"runs ({manifest.path}):")
     for name, spec in manifest.runs.items():
         if name not in run_names:

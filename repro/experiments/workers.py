@@ -55,6 +55,12 @@ def watch_parent(parent: int) -> None:
     threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True, name="watch-parent").start()
 
 
+def _init_worker(parent: int, initializer) -> None:
+    watch_parent(parent)
+    if initializer is not None:
+        initializer()
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM received by the parent: unwinds like Ctrl-C so that the pool is shut down."""
 
@@ -64,16 +70,19 @@ def _raise_terminated(signum, frame):
 
 
 @contextlib.contextmanager
-def guarded_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+def guarded_pool(workers: int, initializer=None) -> Iterator[ProcessPoolExecutor]:
     """A spawn-context ``ProcessPoolExecutor`` whose workers die with this process.
+
+    ``initializer`` (a picklable function of no arguments), if given, runs in every worker after the
+    parent watch (e.g. :func:`repro.sim.kernels.warm`: the compiled kernels loaded before any run).
 
     On a normal exit the pool is shut down and waited for. On an exception (including Ctrl-C and
     SIGTERM, which is turned into :class:`KeyboardInterrupt` while the pool runs, in the main
     thread) pending work is cancelled and the workers are terminated at once.
     """
     ctx = multiprocessing.get_context("spawn")  # clean interpreters: no inherited locks or threads
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=watch_parent,
-                               initargs=(os.getpid(),))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(os.getpid(), initializer))
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
