@@ -45,21 +45,23 @@ class Observation:
     neighbour_rel_ref: np.ndarray | None = None
 
 
-def sensing_sets(p: np.ndarray, radius: float, max_count: int) -> np.ndarray:
+def sensing_sets(p: np.ndarray, radius: float, max_count: int, rows: np.ndarray | None = None) -> np.ndarray:
     """Indices (n, max_count) of the nearest other UAVs within ``radius`` [m]; -1 pads.
 
-    A KD-tree keeps this O(n log n) for large swarms.
+    ``rows`` (m,) int, if given, limits the answer to those UAVs (m, max_count), each row equal to
+    its row of the whole answer. A KD-tree keeps this O(n log n) for large swarms.
     """
     n = p.shape[0]
-    out = np.full((n, max_count), -1, dtype=np.int64)
+    q = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
+    out = np.full((q.size, max_count), -1, dtype=np.int64)
     if n < 2 or max_count == 0:
         return out
     k = min(max_count + 1, n)
-    dist, idx = cKDTree(p).query(p, k=k, distance_upper_bound=radius)
-    idx = np.where(np.isfinite(dist), idx.reshape(n, k), -1)
+    dist, idx = cKDTree(p).query(p if rows is None else p[q], k=k, distance_upper_bound=radius)
+    idx = np.where(np.isfinite(dist), idx.reshape(q.size, k), -1)
     # drop self by identity (ties at distance 0 need care), then move the valid entries to the front
     # keeping their nearest-first order: a stable sort on "is invalid" does both for every row at once
-    idx[idx == np.arange(n)[:, None]] = -1
+    idx[idx == q[:, None]] = -1
     idx = np.take_along_axis(idx, np.argsort(idx < 0, axis=1, kind="stable"), axis=1)
     m = min(max_count, k)
     out[:, :m] = idx[:, :m]
@@ -192,3 +194,61 @@ def controller_input(observations: list[Observation], x_ref: np.ndarray, u_ref: 
         obst[b, m:, 2] = 1.0
     return ControllerInput(x=x, x_ref=x_ref, u_ref=u_ref, obstacles=obst, obstacle_used=obst_used, others_p=op,
                            others_v=ov, others_used=o_used)
+
+
+def members_controller_input(members: tuple[int, int], x_meas: np.ndarray, sensed: np.ndarray,
+                             obstacles: np.ndarray, obstacle_idx: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
+                             n_obstacles: int, n_neighbours: int, views: tuple | None = None) -> ControllerInput:
+    """:func:`controller_input` of the :func:`perceive` observations of UAVs ``lo..hi-1``, without building them.
+
+    The same numbers to the bit, by the same elementwise operations (each sensed UAV's position taken
+    relative to the member and moved back by the member's own measured position, as the two functions
+    do one after the other), on whole arrays instead of one observation at a time: at n = 1000 the
+    per-UAV objects cost more than the arithmetic.
+
+    Parameters
+    ----------
+    members : (lo, hi)
+        The UAVs (0-based slice) of the batch.
+    x_meas : (n, 9)
+        Measured states of all UAVs.
+    sensed : (hi - lo, J) int
+        Their sensing sets (:func:`sensing_sets`; -1 pads, valid entries first).
+    obstacles : (m_obs, 3)
+        Cylinders with the constraint radius; ``obstacle_idx`` (hi - lo, M) int selects the perceived ones
+        (:func:`perceived_obstacles`; -1 pads, valid first).
+    x_ref, u_ref : (hi - lo, N+1, 9), (hi - lo, 4)
+    n_obstacles, n_neighbours : int
+        Slots M and J of the controller.
+    views : (p_view, v_view) or None
+        As for :func:`perceive`: row i of each (n, n, 3) is UAV i's knowledge of the others.
+    """
+    lo, hi = members
+    B = hi - lo
+    x = x_meas[lo:hi].copy()
+    J, M = n_neighbours, n_obstacles
+    s = np.full((B, J), -1, dtype=np.int64)
+    s[:, : min(J, sensed.shape[1])] = sensed[:, :J]
+    s_ok = s >= 0
+    s_i = np.where(s_ok, s, 0)
+    if views is None:
+        p_i = x_meas[lo:hi, :3]
+        p_s, v_s = x_meas[s_i, :3], x_meas[s_i, 3:6]
+    else:
+        b = np.arange(B)[:, None]
+        p_i = views[0][np.arange(lo, hi), np.arange(lo, hi)]
+        p_s, v_s = views[0][lo + b, s_i], views[1][lo + b, s_i]
+    op = np.where(s_ok[..., None], (p_s - p_i[:, None, :]) + x[:, None, :3], x[:, None, :3] + 1e3)
+    ov = np.where(s_ok[..., None], v_s, 0.0)
+    obst = np.zeros((B, M, 3))
+    o_ok = np.zeros((B, M), dtype=bool)
+    if M:
+        oi = np.full((B, M), -1, dtype=np.int64)
+        oi[:, : min(M, obstacle_idx.shape[1])] = obstacle_idx[:, :M]
+        o_ok = oi >= 0
+        c = obstacles[np.where(o_ok, oi, 0)]  # (B, M, 3)
+        near = (c[..., :2] - p_i[:, None, :2]) + x[:, None, :2]
+        obst[..., :2] = np.where(o_ok[..., None], near, x[:, None, :2] + 1e3)
+        obst[..., 2] = np.where(o_ok, c[..., 2], 1.0)
+    return ControllerInput(x=x, x_ref=x_ref, u_ref=u_ref, obstacles=obst, obstacle_used=o_ok, others_p=op,
+                           others_v=ov, others_used=s_ok)

@@ -150,6 +150,43 @@ def formation_input_local(rel_positions, weights, rel_offsets, v_own, gamma, v_s
     return w @ (rel_p + s * rel_d) - 2.0 * g * (v_own - v_star)
 
 
+def neighbour_groups(neighbour_lists, members: range) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The ``members`` grouped by their number of graph neighbours, for :func:`formation_input_groups`.
+
+    ``neighbour_lists[i] = (j (m_i,) int, a_ij (m_i,))``. Returns ``(rows (G,), j (G, m), a (G, m))`` per
+    neighbour count m: the members (0-based UAV indices) with m neighbours, their neighbours and weights.
+    """
+    by_m: dict[int, list[int]] = {}
+    for i in members:
+        by_m.setdefault(len(neighbour_lists[i][0]), []).append(i)
+    out = []
+    for m, rows in sorted(by_m.items()):
+        j = np.array([neighbour_lists[i][0] for i in rows], dtype=np.int64).reshape(len(rows), m)
+        a = np.array([neighbour_lists[i][1] for i in rows], dtype=float).reshape(len(rows), m)
+        out.append((np.asarray(rows, dtype=np.int64), j, a))
+    return out
+
+
+def formation_input_groups(groups, p, v_own, offsets, gamma, v_star, law: str = "corrected") -> np.ndarray:
+    """:func:`formation_input_local` of many UAVs at once, the same numbers to the bit.
+
+    ``groups`` from :func:`neighbour_groups`; ``p`` (n, 3) the positions the UAVs measure, ``v_own`` (n, 3)
+    the velocity each UAV damps (its own, row i for UAV i), ``offsets`` (n, 3). Returns u_f (n, 3), filled at
+    the groups' rows (others zero). Each UAV's ``a_i @ (p_j - p_i + s (delta_i - delta_j))`` is one
+    vector-matrix product, as in :func:`formation_input_local`; the group's products are one stacked matmul,
+    which numpy evaluates item by item with the same kernel.
+    """
+    s = _sign(law, "formation_input_groups")
+    g = _gamma(gamma, "formation_input_groups")
+    v_star = _vec3(v_star, "v_star", "formation_input_groups")
+    out = np.zeros((p.shape[0], 3))
+    for rows, j, a in groups:
+        rel_p = p[j] - p[rows][:, None, :]
+        rel_d = offsets[rows][:, None, :] - offsets[j]
+        out[rows] = np.matmul(a[:, None, :], rel_p + s * rel_d)[:, 0] - 2.0 * g * (v_own[rows] - v_star)
+    return out
+
+
 def reference_step(z, z_v, u_f, h) -> tuple[np.ndarray, np.ndarray]:
     """One step of the reference model (eq. 3): ``(z + h z_v, z_v + h u_f)``.
 

@@ -65,7 +65,7 @@ def scale_scenario(n: int, seed: int = 0, steps: int = 40, base=None):
 
 
 def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warmup: int = 10,
-                    one_core: bool = True, backend: str = "osqp") -> dict:
+                    one_core: bool = True, backend: str = "osqp", workers: int = 1) -> dict:
     """Time the batched closed loop for every swarm size in ``ns``.
 
     Parameters
@@ -80,6 +80,9 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
         Pin this process to one CPU while measuring (restored afterwards; Linux only).
     backend : {"osqp", "daqp"}
         The QP backend of every run.
+    workers : int
+        Processes of the on-board step (``simulate(..., workers=...)``); with more than one, ``one_core``
+        is ignored (the processes are to use the cores).
 
     Returns
     -------
@@ -93,7 +96,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
     from repro.solvers import make_backend
 
     affinity = None
-    if one_core and hasattr(os, "sched_setaffinity"):
+    if one_core and workers <= 1 and hasattr(os, "sched_setaffinity"):
         affinity = os.sched_getaffinity(0)
         os.sched_setaffinity(0, {min(affinity)})
     rows = []
@@ -104,7 +107,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
             s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, backend=backend))
             stamps = []
             t_start = time.perf_counter()
-            res = simulate(s, make_backend, steps=total, batched=True,
+            res = simulate(s, make_backend, steps=total, batched=True, workers=workers,
                            progress=lambda k, K: stamps.append(time.perf_counter()))  # noqa: B023
             step_s = np.diff(np.concatenate([[t_start], stamps]))[warmup:]
             nmpc_s = res.step_time_s[warmup:].sum(axis=1)  # step_time_s is the controller wall / n
@@ -130,7 +133,7 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
     n_arr = np.array([r["n"] for r in rows], dtype=float)
     t_arr = np.array([r["median_ms_per_step"] for r in rows])
     out = {"steps": steps, "warmup": warmup, "seed": seed, "one_core": bool(affinity is not None),
-           "backend": backend, "rows": rows}
+           "backend": backend, "workers": int(workers), "rows": rows}
     if len(rows) >= 2:
         out["loglog_slope"] = float(np.polyfit(np.log(n_arr), np.log(t_arr), 1)[0])
         slope, intercept = np.polyfit(n_arr, t_arr, 1)

@@ -129,14 +129,23 @@ def make_plant(s: Scenario, h: float | None = None, n_agents: int | None = None)
 class Swarm:
     """The n UAVs' on-board logic: reference models, perception and NMPC controllers.
 
-    ``batched=True`` linearises all UAVs in one vectorised call (one OSQP object per UAV);
+    ``batched=True`` linearises all UAVs in one vectorised call (one QP backend per UAV);
     ``batched=False`` runs one controller per UAV (the distributed reference semantics). Both give
-    the same controls.
+    the same controls. ``members = (lo, hi)`` keeps only UAVs lo..hi-1 on board (0-based; default all):
+    their perception, formation inputs, references and controllers, from the whole swarm's
+    measurements, as on a computer that flies those UAVs (:mod:`repro.sim.parallel` runs the slices of
+    a swarm on several processes this way; every UAV's numbers are those of the whole-swarm step, to the
+    bit).
     """
 
-    def __init__(self, s: Scenario, backend_factory, batched: bool | None = None):
+    def __init__(self, s: Scenario, backend_factory, batched: bool | None = None,
+                 members: tuple[int, int] | None = None):
         self.s = s
         n = s.n_agents
+        self.members = (0, n) if members is None else (int(members[0]), int(members[1]))
+        lo, hi = self.members
+        if not 0 <= lo < hi <= n:
+            raise ValueError(f"Swarm: members {self.members} is not a slice of the {n} UAVs")  # programming error
         self.params = s.model.params()
         info = s.scenario
         self.obstacles = s.obstacles_array().copy()
@@ -148,7 +157,7 @@ class Swarm:
         make = lambda b: RTIController(batch=b, params=self.params, nmpc=s.nmpc, solver=s.solver,  # noqa: E731
                                        p_min=info.p_min, p_max=info.p_max, v_max=info.v_max, n_obstacles=self.M,
                                        n_neighbours=self.J, backend_factory=backend_factory)
-        self.controllers = [make(n)] if batched else [make(1) for _ in range(n)]
+        self.controllers = [make(hi - lo)] if batched else [make(1) for _ in range(lo, hi)]
         self.batched = batched
         self._set_graphs([Digraph.from_edges(n, ph.edges) for ph in s.phases])
         self.offsets = [ph.offsets_array() for ph in s.phases]
@@ -158,6 +167,8 @@ class Swarm:
         """The phases' graphs, and each UAV's N_i with its a_ij, found once from the edge lists (no (n, n) array)."""
         self.graphs = graphs
         self.neighbour_sets = [_neighbour_lists(g) for g in graphs]
+        lo, hi = self.members
+        self.neighbour_groups = [reference.neighbour_groups(ns, range(lo, hi)) for ns in self.neighbour_sets]
 
     def remove_from_formation(self, idx: int) -> None:
         """Nobody listens to UAV ``idx`` (0-based) any more, in every phase (the dropout fault)."""
@@ -165,38 +176,62 @@ class Swarm:
 
     def step(self, k: int, phase: int, x_meas: np.ndarray, z: np.ndarray, z_v: np.ndarray,
              views: tuple[np.ndarray, np.ndarray] | None = None, lead: float = 0.0):
-        """One control step from measured states (n, 9): (u (n, 4), u_f (n, 3), stats list, wall time).
+        """One control step of the members from measured states (n, 9): (u (m, 4), u_f (m, 3), stats list,
+        wall time) for the m = hi - lo members (every UAV by default).
 
-        ``views = (p_view, v_view)``, each (n, n, 3), gives what every UAV believes about every other
+        ``z``, ``z_v`` (n, 3) are every UAV's reference model (row i is UAV i's own; a member reads only its
+        row). ``views = (p_view, v_view)``, each (n, n, 3), gives what every UAV believes about every other
         one (row i is UAV i's knowledge, :class:`repro.core.faults.NeighbourEstimator`); None means every
         UAV has this step's measurements of all others. ``lead`` [s]: the dead time every UAV predicted
         its own state through; its horizon reference starts that far ahead too
         (:func:`repro.core.agent.tracking_reference`).
         """
         s = self.s
+        n = s.n_agents
+        lo, hi = self.members
+        rows = None if (lo, hi) == (0, n) else np.arange(lo, hi)
         offs = self.offsets[phase]
         p, v = x_meas[:, :3], x_meas[:, 3:6]
         if views is None:
-            sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J)
+            sensed = agent.sensing_sets(p, s.nmpc.sensing_radius, self.J, rows=rows)
         else:
-            sensed = faults.view_sensing_sets(views[0], s.nmpc.sensing_radius, self.J)
-        seen_obs = agent.perceived_obstacles(p, self.obstacles, s.nmpc.obstacle_sensing_radius, self.M)
-        obs = []
-        for i, (nb, w) in enumerate(self.neighbour_sets[phase]):
-            pi, vi = (p, v) if views is None else (views[0][i], views[1][i])
-            obs.append(agent.perceive(i, pi, vi, x_meas[i], nb, w, offs, sensed[i], self.obstacles,
-                                      seen_obs[i], z if s.law.source == "reference" else None))
-        u_f = np.stack([agent.formation_input(o, z_v[i], s.law.gamma, self.v_star, s.law.law, s.law.source)
-                        for i, o in enumerate(obs)])
-        x_ref, u_ref = agent.tracking_reference(z, z_v, u_f, s.nmpc.horizon, s.nmpc.h, self.params,
+            sensed = faults.view_sensing_sets(views[0], s.nmpc.sensing_radius, self.J)[lo:hi]
+        seen_obs = agent.perceived_obstacles(p[lo:hi], self.obstacles, s.nmpc.obstacle_sensing_radius, self.M)
+        nsets = self.neighbour_sets[phase]
+        if self.batched and views is None:  # perceive's observations as arrays (agent.members_controller_input)
+            p_law, v_law = (z, z_v) if s.law.source == "reference" else (p, v)
+            u_f = reference.formation_input_groups(self.neighbour_groups[phase], p_law, v_law, offs, s.law.gamma,
+                                                   self.v_star, s.law.law)[lo:hi]
+        elif self.batched:  # each UAV's own view of the others (lost measurements)
+            u_f = np.empty((hi - lo, 3))
+            for i in range(lo, hi):
+                nb, w = nsets[i]
+                if s.law.source == "reference":
+                    u_f[i - lo] = reference.formation_input_local(z[nb] - z[i], w, offs[i] - offs[nb], z_v[i],
+                                                                  s.law.gamma, self.v_star, s.law.law)
+                else:
+                    pv = views[0][i]
+                    u_f[i - lo] = reference.formation_input_local(pv[nb] - pv[i], w, offs[i] - offs[nb],
+                                                                  x_meas[i][3:6], s.law.gamma, self.v_star, s.law.law)
+        else:
+            obs = []
+            for i in range(lo, hi):
+                nb, w = nsets[i]
+                pi, vi = (p, v) if views is None else (views[0][i], views[1][i])
+                obs.append(agent.perceive(i, pi, vi, x_meas[i], nb, w, offs, sensed[i - lo], self.obstacles,
+                                          seen_obs[i - lo], z if s.law.source == "reference" else None))
+            u_f = np.stack([agent.formation_input(o, z_v[lo + b], s.law.gamma, self.v_star, s.law.law,
+                                                  s.law.source) for b, o in enumerate(obs)])
+        x_ref, u_ref = agent.tracking_reference(z[lo:hi], z_v[lo:hi], u_f, s.nmpc.horizon, s.nmpc.h, self.params,
                                                 s.nmpc.thrust_ref, lead)
         t0 = time.perf_counter()
         if self.batched:
-            ci = agent.controller_input(obs, x_ref, u_ref, self.M, self.J)
+            ci = agent.members_controller_input(self.members, x_meas, sensed, self.obstacles, seen_obs, x_ref, u_ref,
+                                                self.M, self.J, views)
             outs = [self.controllers[0].step(ci)]
         else:
-            outs = [c.step(agent.controller_input([obs[i]], x_ref[i : i + 1], u_ref[i : i + 1], self.M, self.J))
-                    for i, c in enumerate(self.controllers)]
+            outs = [c.step(agent.controller_input([obs[b]], x_ref[b : b + 1], u_ref[b : b + 1], self.M, self.J))
+                    for b, c in enumerate(self.controllers)]
         wall = time.perf_counter() - t0
         u = np.concatenate([o.u for o in outs])
         return u, u_f, [o.stats for o in outs], wall
@@ -256,7 +291,7 @@ def blow_up(x: np.ndarray, u: np.ndarray | None, p_min, p_max) -> tuple[int, str
 
 def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int | None = None,
              batched: bool | None = None, progress: Callable[[int, int], None] | None = None,
-             plant: Plant | None = None, allow_divergent: bool = False) -> SimResult:
+             plant: Plant | None = None, allow_divergent: bool = False, workers: int = 1) -> SimResult:
     """Run the closed loop of scenario ``s``.
 
     Parameters
@@ -278,6 +313,10 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     allow_divergent : bool
         Fly a scenario whose reference model provably does not converge (a demonstration); refused by
         default with the reason of :func:`repro.core.preflight.require_convergent`.
+    workers : int
+        Processes for the swarm's on-board step (batched path only; :class:`repro.sim.parallel.ParallelSwarm`):
+        1 (default) steps every UAV in this process; W > 1 cuts the UAVs into W slices stepped at once, with
+        bit-identical results. ``backend_factory`` must then be picklable.
 
     Returns
     -------
@@ -300,7 +339,12 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     K = int(round(s.sim.duration / h)) if steps is None else int(steps)
     rng = np.random.default_rng(s.scenario.seed)
     plant = make_plant(s) if plant is None else plant
-    swarm = Swarm(s, backend_factory, batched)
+    if workers > 1 and (s.sim.batched if batched is None else batched) and n > 1:
+        from repro.sim.parallel import ParallelSwarm
+
+        swarm = ParallelSwarm(s, backend_factory, workers)
+    else:
+        swarm = Swarm(s, backend_factory, batched)
 
     x = np.zeros((K + 1, n, 9))
     x[0, :, :3] = np.asarray(s.scenario.initial_positions, float)
@@ -328,7 +372,11 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
             abort = _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress)
     finally:
         plant.close()
+        if hasattr(swarm, "close"):
+            swarm.close()
     info = {"batched": swarm.batched, "aborted": abort is not None}
+    if hasattr(swarm, "slices"):
+        info["workers"] = len(swarm.slices)
     if abort is not None:
         k, i, cause = abort
         info["abort_reason"] = f"run stopped at t = {t[k]:.4g} s (step {k}): UAV {i + 1}: {cause}"
