@@ -49,6 +49,8 @@ def render_markdown(result: dict) -> str:
         lines += _nmpc_section(result["nmpc"])
     if "suite" in result:
         lines.append(render_markdown_sections(result["suite"]))
+    if "swarm" in result:
+        lines += _swarm_section(result["swarm"])
     for key in ("scale", "scale_osqp"):
         if key in result:
             lines += _scale_section(result[key], plot=key == "scale")
@@ -131,7 +133,8 @@ def _scale_section(sc: dict, plot: bool) -> list[str]:
     if rows:
         order = ("n", "median_ms_per_step", "p95_ms_per_step", "max_ms_per_step", "median_ms_per_uav",
                  "median_nmpc_ms_per_step", "realtime_factor")
-        keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order)
+        keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order
+                                                          and not k.endswith("_sha256"))
         lines.append(table(keys, [[_fixed(r[k]) for k in keys] for r in rows]))
         big = max(rows, key=lambda r: r["n"])
         if "realtime_factor" in big:
@@ -142,6 +145,42 @@ def _scale_section(sc: dict, plot: bool) -> list[str]:
                       f"{_fixed(sc.get('loglog_slope'), 2)} (1 = linear)."
                       + (" Plot: `figures/bench_scale.png`." if plot else "")]
     lines.append("")
+    return lines
+
+
+def _swarm_section(sw: dict) -> list[str]:
+    """The large-swarm rows (:mod:`repro.benchmarks.swarm`)."""
+    w = sw["workers"]
+    lines = [f"## Large swarms: 1 process against {w} (`repro bench swarm`, backend daqp)", "",
+             "The scale benchmark's closed loop (grid formation in a cylinder field; measurement, perception, "
+             "formation law, NMPC and plant in every step) for each n, with one process and with "
+             f"{w} (the UAVs cut into {w} slices stepped at once, `simulate(..., workers={w})`), interleaved, the "
+             "yardstick probe run before each size. ms per step: the whole control step, median over the "
+             "measured steps.", ""]
+    rows = []
+    for a, b in zip(sw["one"]["rows"], sw["parallel"]["rows"], strict=True):
+        rows.append([str(a["n"]), _fixed(a["median_ms_per_step"], 1), _fixed(a["median_nmpc_ms_per_step"], 1),
+                     _fixed(b["median_ms_per_step"], 1), _fixed(b["p95_ms_per_step"], 1),
+                     _fixed(b["median_nmpc_ms_per_step"], 1), _fixed(a["median_ms_per_step"] / b["median_ms_per_step"], 2),
+                     _fixed(b["realtime_factor"], 2), "yes" if a["inputs_sha256"] == b["inputs_sha256"] else "**no**",
+                     str(a["failed_solves"] + b["failed_solves"])])
+    lines.append(table(["n", "1 process: ms per step", "NMPC ms", f"{w} processes: ms per step", "p95 ms", "NMPC ms",
+                        "speed-up", "real-time factor", "same inputs", "failed QPs"], rows))
+    pr = sw.get("probe", {})
+    if pr.get("median_ms"):
+        pm = ", ".join("failed" if m is None else f"{m:.3f}" for m in pr["round_median_ms"])
+        lines += ["", f"Probe medians before each size: {pm} ms (drift {100 * pr['drift']:.0f} %)."
+                  + (f" **Noisy run**: the probe moved by more than {100 * NOISY_DRIFT:.0f} % between sizes."
+                     if pr.get("noisy") else "")]
+    for key, label in (("one", "1 process"), ("parallel", f"{w} processes")):
+        if "loglog_slope" in sw[key]:
+            fit = sw[key]["linear_fit_ms"]
+            lines += ["", f"Growth with n, {label}: log-log slope {sw[key]['loglog_slope']:.2f} (1 = linear), "
+                      f"{fit['per_uav']:.3f} ms per UAV + {fit['intercept']:.1f} ms."]
+    if sw.get("targets"):
+        lines += ["", table(["target", "measured", "goal", "met"],
+                            [[t["what"], t["by"], t["goal"], _met(t["met"])] for t in sw["targets"]])]
+    lines += ["", "Plot: `figures/bench_swarm.png`.", ""]
     return lines
 
 

@@ -1,4 +1,4 @@
-"""``repro bench nmpc|scale|fly|vicon|all|render``: measured benchmarks, written as JSON and as BENCHMARKS.md
+"""``repro bench nmpc|swarm|scale|fly|vicon|all|render``: measured benchmarks, written as JSON and as BENCHMARKS.md
 (rendered by :mod:`repro.benchmarks.report`).
 
 Every number is measured in the same process run, side by side; medians and ratios are reported,
@@ -17,7 +17,7 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="run benchmarks (nmpc, scale, all) and write JSON / BENCHMARKS.md")
-    p.add_argument("which", choices=["nmpc", "scale", "fly", "vicon", "all", "render"],
+    p.add_argument("which", choices=["nmpc", "swarm", "scale", "fly", "vicon", "all", "render"],
                    help="which benchmark; 'render' rewrites --markdown from the numbers saved in --json")
     p.add_argument("--json", dest="json_path", help="write the raw numbers to this JSON file")
     p.add_argument("--markdown", help="write a Markdown report (BENCHMARKS.md) here")
@@ -151,6 +151,15 @@ def run(args) -> int:
     if args.which in ("nmpc", "all"):
         say("nmpc: the probe and every path, interleaved")
         result["nmpc"] = nmpc_benchmark(quick=args.quick, say=lambda m: say(f"nmpc: {m}"))
+    if args.which in ("swarm", "all"):
+        from repro.benchmarks import swarm
+
+        say("swarm: 100 to 1000 UAVs, one process and two")
+        result["swarm"] = swarm.swarm_benchmark(quick=args.quick, say=lambda m: say(f"swarm: {m}"))
+        if args.figures:
+            from repro.plotting.bench import swarm_figure
+
+            swarm_figure(result["swarm"], args.figures, target_ms=swarm.TARGET_MS)
     if args.which in ("scale", "all"):
         say("scale: swarm sizes")
         try:

@@ -19,6 +19,7 @@ Its figure is :func:`repro.plotting.bench.scale_figure`, drawn from the numbers 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
 import time
@@ -29,7 +30,7 @@ import numpy as np
 from repro.experiments import generators
 from repro.io.config import load_scenario, scenario_from_dict
 
-__all__ = ["BASE_SCENARIO", "TARGET_MS_PER_STEP", "scale_scenario", "scale_benchmark"]
+__all__ = ["BASE_SCENARIO", "TARGET_MS_PER_STEP", "scale_scenario", "scale_benchmark", "growth"]
 
 BASE_SCENARIO = Path(__file__).resolve().parents[2] / "configs" / "scenarios" / "hexagon.toml"
 """Model, law, NMPC and solver settings of the benchmark: the paper's (Table I) via the hexagon scenario."""
@@ -126,18 +127,13 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
                                                                                 s.nmpc.sensing_radius))),
                 "failed_solves": int(res.failed[warmup:].sum()),
                 "fallback_solves": int(res.fallback[warmup:].sum()),
+                "inputs_sha256": hashlib.sha256(np.ascontiguousarray(res.u).tobytes()).hexdigest(),
             })
     finally:
         if affinity is not None:
             os.sched_setaffinity(0, affinity)
-    n_arr = np.array([r["n"] for r in rows], dtype=float)
-    t_arr = np.array([r["median_ms_per_step"] for r in rows])
     out = {"steps": steps, "warmup": warmup, "seed": seed, "one_core": bool(affinity is not None),
-           "backend": backend, "workers": int(workers), "rows": rows}
-    if len(rows) >= 2:
-        out["loglog_slope"] = float(np.polyfit(np.log(n_arr), np.log(t_arr), 1)[0])
-        slope, intercept = np.polyfit(n_arr, t_arr, 1)
-        out["linear_fit_ms"] = {"intercept": float(intercept), "per_uav": float(slope)}
+           "backend": backend, "workers": int(workers), "rows": rows} | growth(rows)
     big = [r for r in rows if r["n"] == 100]
     if big:
         out["target"] = {"n": 100, "target_ms_per_step": TARGET_MS_PER_STEP,
@@ -145,6 +141,18 @@ def scale_benchmark(ns=(7, 25, 50, 100), steps: int = 40, seed: int = 0, *, warm
                          "realtime_factor": big[0]["realtime_factor"],
                          "met": bool(big[0]["median_ms_per_step"] <= TARGET_MS_PER_STEP)}
     return out
+
+
+def growth(rows: list[dict]) -> dict:
+    """How the median step time grows with n: ``loglog_slope`` (1 = linear) and ``linear_fit_ms``
+    (intercept, per-UAV slope), least squares over ``rows`` (empty with fewer than two sizes)."""
+    if len(rows) < 2:
+        return {}
+    n_arr = np.array([r["n"] for r in rows], dtype=float)
+    t_arr = np.array([r["median_ms_per_step"] for r in rows])
+    slope, intercept = np.polyfit(n_arr, t_arr, 1)
+    return {"loglog_slope": float(np.polyfit(np.log(n_arr), np.log(t_arr), 1)[0]),
+            "linear_fit_ms": {"intercept": float(intercept), "per_uav": float(slope)}}
 
 
 def _neighbours_in_range(x: np.ndarray, radius: float) -> np.ndarray:

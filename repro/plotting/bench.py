@@ -121,3 +121,28 @@ def scale_figure(result: dict, out_dir: str | Path, *, target_ms: float) -> list
                      fontsize=7)
     fig.tight_layout()
     return style.save(fig, out_dir, "bench_scale", close=True)
+
+
+def swarm_figure(result: dict, out_dir: str | Path, *, target_ms: float = 50.0) -> list[Path]:
+    """``bench_swarm.pdf/png`` from the large-swarm rows (:func:`repro.benchmarks.swarm.swarm_benchmark`).
+
+    Left: median ms per control step (whole step, and NMPC only) against n for one process and for the
+    parallel run, with the real-time line ``target_ms``; right: ms per UAV. Returns the paths written.
+    """
+    fig, (a1, a2) = style.new_figure(style.DOUBLE_COLUMN_IN, 2.3, ncols=2)
+    for key, label, mk in (("one", "1 process", "o"), ("parallel", f"{result['workers']} processes", "s")):
+        rows = result[key]["rows"]
+        n = np.array([r["n"] for r in rows])
+        line, = a1.plot(n, [r["median_ms_per_step"] for r in rows], mk + "-", label=f"{label}, whole step")
+        a1.plot(n, [r["median_nmpc_ms_per_step"] for r in rows], mk + ":", color=line.get_color(),
+                label=f"{label}, NMPC only")
+        slope = result[key].get("loglog_slope")
+        a2.plot(n, [r["median_ms_per_uav"] for r in rows], mk + "-", color=line.get_color(),
+                label=label + (f" (log-log slope {slope:.2f})" if slope is not None else ""))
+    a1.axhline(target_ms, color="#c0392b", lw=0.8, ls="--", label=f"real time ({target_ms:.0f} ms per step)")
+    a1.set(xlabel="UAVs n", ylabel="median ms per control step", ylim=(0, None))
+    a1.legend(fontsize=5.5)
+    a2.set(xlabel="UAVs n", ylabel="ms per UAV (median step / n)", ylim=(0, None))
+    a2.legend(fontsize=5.5)
+    fig.tight_layout()
+    return style.save(fig, out_dir, "bench_swarm", close=True)

@@ -80,3 +80,28 @@ def test_targets_carry_the_spread_and_say_no_when_missed():
     assert rows["single per_uav_daqp: p95 / median"]["met"]  # median of 1.67, 2.25, 1.39
     assert not rows["hexagon batched: median per UAV-step / probe"]["met"]  # 0.7 > 0.5
     assert rounds.spread_text(fast["spread"]) == "0.30–0.40"
+
+
+def _swarm_rows(ms, sha="a"):
+    return [{"n": n, "median_ms_per_step": t, "p95_ms_per_step": t, "median_nmpc_ms_per_step": t / 2,
+             "median_ms_per_uav": t / n, "realtime_factor": 50.0 / t, "failed_solves": 0, "inputs_sha256": sha}
+            for n, t in ms]
+
+
+def test_swarm_targets_say_no_when_slow_superlinear_or_different():
+    from repro.benchmarks import swarm
+    from repro.experiments.scale import growth
+
+    good = _swarm_rows([(100, 5.0), (1000, 48.0)])
+    out = {"workers": 2, "parallel": {"rows": good} | growth(good), "one": {"rows": good} | growth(good),
+           "identical_inputs": True, "probe": {}}
+    assert all(t["met"] for t in swarm.swarm_targets(out))
+    bad = _swarm_rows([(100, 5.0), (1000, 80.0)])
+    out = {"workers": 2, "parallel": {"rows": bad} | growth(bad), "one": {"rows": good}, "identical_inputs": False,
+           "probe": {}}
+    t = {r["what"].split(":")[0]: r for r in swarm.swarm_targets(out)}
+    assert not t["1000 UAVs on 2 processes"]["met"] and "1.60x over" in t["1000 UAVs on 2 processes"]["by"]
+    assert not next(r for w, r in t.items() if w.startswith("linear in n"))["met"]  # slope 1.2
+    assert not t["inputs of the two-process runs identical to the one-process runs"]["met"]
+    md = "\n".join(report._swarm_section(out | {"one": {"rows": _swarm_rows([(100, 9.0), (1000, 90.0)], "b")}}))
+    assert "| 1000 | 90.0 |" in md and "**no**" in md
