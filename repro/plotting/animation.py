@@ -18,7 +18,7 @@ from repro.sim.simulate import SimResult
 __all__ = ["animate"]
 
 def _write_movie(fig, draw, frames, path: Path, writer, dpi: float) -> Path:
-    """Draw ``frames`` through ``writer`` into a temporary file, then rename it to ``path``.
+    """Draw ``frames`` through ``writer`` into a temporary file, then rename it to ``path`` (the MP4).
 
     One canvas draw per frame (``writer.grab_frame``); FuncAnimation would draw each frame two
     or three times.
@@ -30,12 +30,49 @@ def _write_movie(fig, draw, frames, path: Path, writer, dpi: float) -> Path:
     return path
 
 
+def _write_gif(fig, draw, frames, path: Path, fps: int, dpi: float, animated: list | None) -> Path:
+    """The GIF of ``frames``, written atomically: every frame drawn once on the Agg canvas and given its own
+    256-colour palette by Pillow's fast octree (~3 ms a frame; colours within a few levels of the drawing).
+
+    Matplotlib's PillowWriter has Pillow build each palette by median cut (~50 ms a frame, a third of the
+    animation's time, measured), for no visible difference on these flat-coloured drawings.
+    With ``animated`` (the artists that move, when nothing else does: a fixed camera window) the rest is
+    drawn once and every frame only restores it and draws those artists on top (blitting).
+    """
+    from PIL import Image
+
+    fig.set_dpi(dpi)
+    canvas = fig.canvas
+    background = None
+    if animated:
+        for a in animated:
+            a.set_animated(True)
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for k in frames:
+        draw(int(k))
+        if background is None:
+            canvas.draw()
+        else:
+            canvas.restore_region(background)
+            for a in sorted(animated, key=lambda a: a.get_zorder()):
+                a.axes.draw_artist(a) if a.axes is not None else fig.draw_artist(a)
+        rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+        images.append(rgb.quantize(colors=256, method=Image.Quantize.FASTOCTREE))
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps),
+                       loop=0)
+    return path
+
+
 def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12, max_frames: int = 150,
-            window_m: float = 26.0, dpi: float = 100, body_scale: float = 0.5) -> list[Path]:
-    """Top-view animation of a run: GIF (PillowWriter), plus MP4 when ffmpeg is available.
+            window_m: float = 26.0, dpi: float = 100, body_scale: float = 0.5, blit: bool = True) -> list[Path]:
+    """Top-view animation of a run: GIF (:func:`_write_gif`), plus MP4 when ffmpeg is available.
 
     At most ``max_frames`` evenly spaced steps are drawn at ``fps`` frames per second. A run wider
-    than ``window_m`` [m] is followed by a camera window of that width centred ahead of the UAVs.
+    than ``window_m`` [m] is followed by a camera window of that width centred ahead of the UAVs; when the
+    window does not move, the still parts are drawn once (``blit``; the frames are the same either way).
 
     Returns
     -------
@@ -93,8 +130,26 @@ def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12,
         ax.set_xlim(x0, x0 + width)
         title.set_text(f"{s.name}   t = {res.t[k]:5.1f} s   phase {ph.name}")
 
+    # The labels and the title sit where matplotlib puts them on the first frame, and stay there: the tick
+    # labels keep their sizes as the window pans, so placing them again on every frame (two thirds of a frame's
+    # text layout, measured) changes nothing.
+    draw(int(frames[0]))
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    to_axes = ax.transAxes.inverted()
+    x, y = ax.xaxis.label.get_position()  # (axes x, display y)
+    ax.xaxis.set_label_coords(x, to_axes.transform((0.0, y))[1])
+    x, y = ax.yaxis.label.get_position()  # (display x, axes y)
+    ax.yaxis.set_label_coords(to_axes.transform((x, 0.0))[0], y)
+    ax.set_title(title.get_text(), y=title.get_position()[1])
+    x0s = {min(max(float(p[k, :, 0].mean()) - 0.4 * width, lo[0]), hi[0] - width) for k in frames.tolist()}
+    still = blit and len(x0s) == 1  # the camera window never moves: only the UAVs, shapes and title are redrawn
     try:
-        written = [_write_movie(fig, draw, frames, out, animation.PillowWriter(fps=fps), dpi)]
+        written = [_write_gif(fig, draw, frames, out, fps, dpi,
+                              trails + bodies + shapes + [title] if still else None)]
+        if still:
+            for a in trails + bodies + shapes + [title]:
+                a.set_animated(False)
         if animation.FFMpegWriter.isAvailable():
             mp4 = animation.FFMpegWriter(fps=fps)
             written.append(_write_movie(fig, draw, frames, out.with_suffix(".mp4"), mp4, dpi))
