@@ -20,6 +20,8 @@ def add_parser(sub):
                    help="override a config value, VALUE parsed as TOML (e.g. nmpc.reciprocal_mode=all)")
     p.add_argument("--force", action="store_true", help="rerun even if a finished run of this config exists")
     p.add_argument("--per-uav", action="store_true", help="one controller per UAV instead of the batched path")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="step the swarm on W processes (batched path; same results, for large swarms)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--allow-divergent", action="store_true",
                    help="fly a scenario whose reference model provably does not converge (refused by default)")
@@ -45,7 +47,8 @@ def run(args) -> int:
 
         kernels.prepare(lambda line: print(line, file=sys.stderr, flush=True))
     run_dir, reused = run_scenario(s, args.out, force=args.force, progress=not args.no_progress,
-                                   batched=False if args.per_uav else None, allow_divergent=args.allow_divergent)
+                                   batched=False if args.per_uav else None, allow_divergent=args.allow_divergent,
+                                   workers=max(1, args.workers))
     from repro.io.results import read_meta
 
     summary = read_meta(run_dir)["summary"]

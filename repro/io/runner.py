@@ -22,11 +22,11 @@ def default_backend():
 
 def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progress: bool = True,
                  steps: int | None = None, batched: bool | None = None,
-                 allow_divergent: bool = False) -> tuple[Path, bool]:
+                 allow_divergent: bool = False, workers: int = 1) -> tuple[Path, bool]:
     """Simulate ``s`` into ``run_dir`` unless a finished run of the same config is there.
 
-    ``allow_divergent`` flies a scenario whose reference model does not converge (see
-    :func:`repro.sim.simulate.simulate`). An aborted run is saved too, its summary marked ``aborted``.
+    ``allow_divergent`` flies a scenario whose reference model does not converge and ``workers`` > 1 steps the
+    swarm on that many processes, with the same results (see :func:`repro.sim.simulate.simulate`). An aborted run is saved too, its summary marked ``aborted``.
     Returns ``(run_dir, reused)``.
     """
     run_dir = Path(run_dir)
@@ -44,7 +44,7 @@ def run_scenario(s: Scenario, run_dir: str | Path, *, force: bool = False, progr
     t0 = time.perf_counter()
     try:
         res = simulate(s, default_backend(), steps=steps, batched=batched, progress=callback,
-                       allow_divergent=allow_divergent)
+                       allow_divergent=allow_divergent, workers=workers)
     finally:
         if bar is not None:
             bar.close()
