@@ -13,7 +13,10 @@ from repro.benchmarks.profile import PROFILE_CATEGORIES
 from repro.benchmarks.rounds import NOISY_DRIFT, spread_text
 from repro.io.tables import fmt, table
 
-__all__ = ["render_markdown", "render_markdown_sections", "LABELS"]
+__all__ = ["render_markdown", "render_markdown_sections", "LABELS", "FIGURES_TARGET_S"]
+
+#: the target of ``make figures`` with every run simulated [s]
+FIGURES_TARGET_S = 30.0
 
 LABELS = {"rti": "ours RTI (per UAV, OSQP)", "rti_daqp": "ours RTI (per UAV, condensed DAQP)",
           "rti_batched": "ours RTI batched (OSQP)", "rti_batched_daqp": "ours RTI batched (condensed DAQP)",
@@ -197,8 +200,10 @@ def render_markdown_sections(result: dict) -> str:
     tg = result.get("targets")
     if tg:
         L += ["### Targets (ratios from this run)", "",
-              table(["target", "measured", "goal", "met"], [[t["what"], t["by"], t["target"], _met(t["met"])]
-                                                              for t in tg]), ""]
+              "`spread over repeats`: the smallest and largest ratio of the interleaved repeats.", "",
+              table(["target", "measured", "spread over repeats", "goal", "met"],
+                    [[t["what"], t["by"], spread_text(t.get("spread"), 1 if t.get("id", "").startswith("p95") else 2),
+                      t["target"], _met(t["met"])] for t in tg]), ""]
     for prof in (p for p in (result.get("profile"), result.get("profile_daqp")) if p):
         L += _profile_section(prof)
     ip = result.get("ipopt_profile")
@@ -228,9 +233,16 @@ def render_markdown_sections(result: dict) -> str:
                      "OSQP it (median)", "min d_ij", "max slack", "failed", "fallbacks"], rows), ""]
     pl = result.get("pipeline")
     if pl:
-        L += ["## Whole pipeline (`make figures`)", "",
-              f"Wall time: {pl['wall_time_s']:.1f} s (from `{pl['source']}`)." if pl.get("measured")
-              else f"Wall time: {pl['note']}.", ""]
+        L += ["## Whole pipeline (`make figures`)", ""]
+        if pl.get("measured"):
+            wall, goal = pl["wall_time_s"], FIGURES_TARGET_S
+            L += [f"Wall time: {pl['wall_time_s']:.1f} s (from `{pl['source']}`; runs simulated in that run: "
+                  f"{pl.get('runs_simulated', '?')}, reused: {pl.get('runs_reused', '?')}).", "",
+                  table(["target", "measured", "goal", "met"],
+                        [["`make figures` wall time with every run simulated", f"{wall:.1f} s", f"<= {goal:.0f} s",
+                          _met(wall <= goal) if pl.get("runs_reused") == 0 else "– (some runs were reused)"]]), ""]
+        else:
+            L += [f"Wall time: {pl['note']}.", ""]
     veh = result.get("vehicle")
     if veh:
         L += _vehicle_section(veh)

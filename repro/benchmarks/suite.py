@@ -35,6 +35,7 @@ __all__ = [
     "horizon_scaling",
     "reciprocal_modes",
     "bench_all",
+    "with_spread",
 ]
 
 HORIZONS = (5, 10, 20, 40)
@@ -184,6 +185,46 @@ def reciprocal_modes(config: str = CROSSING, modes=("first", "all"), steps: int 
     return {"config": config, "rows": rows}
 
 
+def with_spread(targets: list[dict], comparison: dict) -> list[dict]:
+    """``targets`` with the range of each timing ratio over the interleaved repeats (``spread``: [min, max]).
+
+    The repeats of a case ran interleaved (:func:`interleaved`), so repeat r of one solver and repeat r of
+    another shared the machine's state: their ratio is taken per repeat. Cost targets have no spread
+    (the closed loops are deterministic).
+    """
+    def reps(case, key, what="median"):
+        r = comparison.get(case, {}).get(key, {})
+        return np.asarray(r.get(f"repeat_{what}_ms", []), float)
+
+    out = []
+    for t in targets:
+        t = dict(t)
+        tid = t.get("id", "")
+        spread = None
+        if tid in ("rti_speedup", "rti_speedup_single"):  # IPOPT's time over ours (evaluate_targets' pairs)
+            if tid == "rti_speedup":
+                ref = reps("hexagon" if "ipopt" in comparison["hexagon"] else "single", "ipopt")
+                mine = reps("hexagon", "rti_batched")
+            else:
+                ref, mine = reps("single", "ipopt"), reps("single", "rti")
+            if ref.size and ref.size == mine.size:
+                spread = ref / mine
+        elif tid.startswith("sqp_speed_"):
+            case = tid.removeprefix("sqp_speed_")
+            a, b = reps(case, "full_sqp"), reps(case, "ipopt")
+            if a.size and a.size == b.size:
+                spread = a / b
+        elif tid.startswith("p95_"):
+            case, key = tid.removeprefix("p95_").split("_", 1)
+            a, b = reps(case, key, "p95"), reps(case, key)
+            if a.size and a.size == b.size:
+                spread = a / b
+        if spread is not None:
+            t["spread"] = [float(spread.min()), float(spread.max())]
+        out.append(t)
+    return out
+
+
 # --------------------------------------------------------------------------------------------------
 # everything
 
@@ -199,7 +240,7 @@ def bench_all(quick: bool = False, figures_dir: str | Path | None = None, repeat
 
         out["casadi_version"] = casadi.__version__
     out["solver_comparison"] = solver_comparison(quick=quick, repeats=repeats)
-    out["targets"] = evaluate_targets(out["solver_comparison"])
+    out["targets"] = with_spread(evaluate_targets(out["solver_comparison"]), out["solver_comparison"])
     out["horizon_scaling"] = horizon_scaling(HORIZONS[:2] if quick else HORIZONS, quick=quick)
     out["reciprocal_modes"] = reciprocal_modes(quick=quick)
     out["profile"] = profile_single(quick=quick)

@@ -226,3 +226,27 @@ def test_probe_path_from_the_environment_wins(tmp_path, monkeypatch):
     monkeypatch.setenv(bench.PROBE_ENV, str(tmp_path / "elsewhere.py"))
     r = bench.run_probe(tmp_path)
     assert "median_ms" not in r and str(tmp_path / "elsewhere.py") in r["note"]
+
+
+def test_suite_targets_carry_the_spread_of_the_interleaved_repeats():
+    comp = _comparison()
+    comp["single"]["rti"] |= {"repeat_median_ms": [0.2, 0.4], "repeat_p95_ms": [0.5, 1.6]}
+    comp["single"]["ipopt"] |= {"repeat_median_ms": [3.0, 3.2], "repeat_p95_ms": [5.0, 5.0]}
+    comp["hexagon"]["rti_batched"] |= {"repeat_median_ms": [0.1, 0.2], "repeat_p95_ms": [0.4, 0.4]}
+    comp["hexagon"]["ipopt"] |= {"repeat_median_ms": [3.0, 3.0], "repeat_p95_ms": [6.0, 6.0]}
+    rows = {t["id"]: t for t in bench_suite.with_spread(targets.evaluate_targets(comp), comp)}
+    assert rows["rti_speedup"]["spread"] == pytest.approx([15.0, 30.0])
+    assert rows["rti_speedup_single"]["spread"] == pytest.approx([8.0, 15.0])
+    assert rows["p95_single_rti"]["spread"] == pytest.approx([2.5, 4.0])
+    assert "spread" not in rows["sqp_cost_single"]
+    md = report.render_markdown_sections({"targets": list(rows.values())})
+    assert "15.00–30.00" in md and "2.5–4.0" in md
+
+
+def test_the_figures_target_says_no_when_slow_and_nothing_when_runs_were_reused():
+    def md(wall, reused):
+        return report.render_markdown_sections({"pipeline": {"measured": True, "wall_time_s": wall, "source": "f",
+                                                             "runs_simulated": 6 - reused, "runs_reused": reused}})
+    assert "| 28.0 s | <= 30 s | yes |" in md(28.0, 0)
+    assert "| 31.0 s | <= 30 s | **no** |" in md(31.0, 0)
+    assert "some runs were reused" in md(20.0, 2)
