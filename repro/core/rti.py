@@ -297,11 +297,13 @@ class RTIController:
         times = np.zeros(B)
         fallback = np.zeros(B, dtype=bool)
         n_iter = self.solver.sqp_max_iter if self.solver.mode == "sqp" else 1
-        if n_iter == 1 and self.condensed:  # every member's row is its condensed solution (or failed: finish)
-            w_sol = w_qp = np.zeros((B, lay.n_var))
-        else:
-            w_sol = lay.join(x_lin, u_lin)
-            w_qp = w_sol.copy()  # each member's latest QP solution
+        if n_iter == 1 and self.condensed:  # RTI by an active-set solver: the whole batch in arrays
+            vals, q, lo, hi = linearise_coo(lay, data, x_lin, u_lin, self.params, self.h, out=self._qp_buffers)
+            w_sol = self._rti_condensed(vals, q, lo, hi, u_lin.reshape(B, -1), status, iters, sqp_iters, times)
+            return self.finish(origin, w_sol, shifted, status, rec_active, iterations=iters,
+                               sqp_iterations=sqp_iters, solve_time_s=times, fallback=fallback)
+        w_sol = lay.join(x_lin, u_lin)
+        w_qp = w_sol.copy()  # each member's latest QP solution
         rolled = np.zeros(B, dtype=bool)  # the iterate's states are the roll-out of its inputs (SQP)
         active = np.ones(B, dtype=bool)  # still iterating (SQP) and not failed
         for sqp_k in range(n_iter):
@@ -387,12 +389,35 @@ class RTIController:
         members = np.asarray(members, dtype=np.int64)
         if members.size == 0:
             return []
-        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
         out = []
-        for i in range(0, members.size, CONDENSE_CHUNK):  # (chunks keep the dense arrays in cache)
-            out += self._condense_and_solve(members[i : i + CONDENSE_CHUNK], vals, q, lo, hi, u_guess, shift,
-                                            solvers[i : i + CONDENSE_CHUNK])
+        for chunk, w, res in self._condensed_chunks(members, vals, q, lo, hi, u_guess, shift, solvers):
+            out += [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
+                    for k, (b, st, it) in enumerate(zip(chunk.tolist(), res.status, res.iterations.tolist(),
+                                                        strict=True))]
         return out
+
+    def _condensed_chunks(self, members, vals, q, lo, hi, u_guess, shift: bool, solvers=None):
+        """:meth:`_solve_condensed`'s work, chunk by chunk: yields ``(members of the chunk, w (K, n_var), DenseBatch)``."""
+        solvers = solvers if solvers is not None else [self.backends[b] for b in members]
+        for i in range(0, members.size, CONDENSE_CHUNK):  # (chunks keep the dense arrays in cache)
+            chunk = members[i : i + CONDENSE_CHUNK]
+            w, res = self._condense_and_solve(chunk, vals, q, lo, hi, u_guess, shift, solvers[i : i + CONDENSE_CHUNK])
+            yield chunk, w, res
+
+    def _rti_condensed(self, vals, q, lo, hi, u_guess, status, iters, sqp_iters, times) -> np.ndarray:
+        """The RTI step of a condensed backend for the whole batch, written into the step's arrays (no per-member
+        objects: at n = 1000 they cost more than the bookkeeping they carry). Returns w (B, n_var); the rows
+        of members whose QP failed are replaced by :meth:`finish`."""
+        w_sol = np.empty((self.B, self.layout.n_var))
+        for chunk, w, res in self._condensed_chunks(np.arange(self.B, dtype=np.int64), vals, q, lo, hi, u_guess,
+                                                    True):
+            m0, m1 = int(chunk[0]), int(chunk[-1]) + 1
+            w_sol[m0:m1] = w
+            status[m0:m1] = res.status
+            iters[m0:m1] += res.iterations
+            sqp_iters[m0:m1] += 1
+            times[m0:m1] += res.solve_time_s
+        return w_sol
 
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
@@ -418,10 +443,7 @@ class RTIController:
         else:
             u = np.array(usable)[:, None]
             self._act_bounds[sel], self._act_rows[sel] = np.where(u, res.bounds, 0), np.where(u, res.flags, 0)
-        w = expand(cl, cqp, res.z)
-        return [(b, QPSolution(x=w[k], y=None, status=st, iterations=int(it), solve_time_s=res.solve_time_s))
-                for k, (b, st, it) in enumerate(zip(members.tolist(), res.status, res.iterations.tolist(),
-                                                    strict=True))]
+        return expand(cl, cqp, res.z), res
 
 
 def _members(data: QPData, members: np.ndarray) -> QPData:
