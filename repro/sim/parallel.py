@@ -44,14 +44,13 @@ def slices(n: int, workers: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
 
-def _serve(conn, s: Scenario, backend_factory, members: tuple[int, int]) -> None:
-    """Worker process: build the slice's :class:`Swarm`, then answer step messages until told to stop."""
+def _serve(conn, swarm_type, s: Scenario, backend_factory, members: tuple[int, int]) -> None:
+    """Worker process: build the slice's swarm (``swarm_type``), then answer step messages until told to stop."""
     try:
         from repro.sim import kernels
-        from repro.sim.simulate import Swarm
 
         kernels.warm()
-        swarm = Swarm(s, backend_factory, batched=True, members=members)
+        swarm = swarm_type(s, backend_factory, batched=True, members=members)
         conn.send(("ready", None))
     except Exception:  # noqa: BLE001  reported to the parent, which raises it
         conn.send(("error", traceback.format_exc()))
@@ -85,17 +84,18 @@ class ParallelSwarm:
         workers build their own backends with it.
     workers : int
         Processes in all, this one included (>= 2; at most one per UAV).
+    swarm_type : type
+        The on-board logic of a slice, :class:`repro.sim.simulate.Swarm` (handed in, as the backend factory is,
+        so that this module does not import the loop that uses it); must be importable by name.
     """
 
-    def __init__(self, s: Scenario, backend_factory, workers: int):
-        from repro.sim.simulate import Swarm
-
+    def __init__(self, s: Scenario, backend_factory, workers: int, swarm_type):
         if s.faults.drop_probability > 0:
             raise ConfigError("simulate: workers > 1 does not support faults.drop_probability > 0 (each UAV's view "
                               "of the others is an (n, n) array held in one process); run with one worker")
         n = s.n_agents
         self.slices = slices(n, workers)
-        self.local = Swarm(s, backend_factory, batched=True, members=self.slices[0])
+        self.local = swarm_type(s, backend_factory, batched=True, members=self.slices[0])
         self.params = self.local.params
         self.batched = True
         ctx = multiprocessing.get_context("spawn")
@@ -103,7 +103,7 @@ class ParallelSwarm:
         try:
             for members in self.slices[1:]:
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(child, s, backend_factory, members), daemon=True,
+                proc = ctx.Process(target=_serve, args=(child, swarm_type, s, backend_factory, members), daemon=True,
                                    name=f"repro-swarm-{members[0]}-{members[1]}")
                 proc.start()
                 child.close()

@@ -342,7 +342,7 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
     if workers > 1 and (s.sim.batched if batched is None else batched) and n > 1:
         from repro.sim.parallel import ParallelSwarm
 
-        swarm = ParallelSwarm(s, backend_factory, workers)
+        swarm = ParallelSwarm(s, backend_factory, workers, Swarm)
     else:
         swarm = Swarm(s, backend_factory, batched)
 
