@@ -70,7 +70,9 @@ def nmpc_benchmark(quick: bool = False, rounds: int | None = None, say=None) -> 
     bench.warm_kernels()  # compiled or loaded before the first round (never inside a timed median)
     with bench.single_steps(quick):
         res = probe_rounds(fns, bench.run_probe, rounds, progress=say)
-    out = {"probe": res["probe"], "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
+    compile_time = {"note": "the kernels' compile time is not measured in a quick run"} if quick \
+        else bench.kernel_compile_time()
+    out = {"probe": res["probe"], "kernel_compile": compile_time, "single": {}, "hexagon": {}}
     for (case, path), r in res["paths"].items():
         out[case][path] = r
     out["targets"] = nmpc_targets(out)

@@ -105,3 +105,19 @@ def test_swarm_targets_say_no_when_slow_superlinear_or_different():
     assert not t["inputs of the two-process runs identical to the one-process runs"]["met"]
     md = "\n".join(report._swarm_section(out | {"one": {"rows": _swarm_rows([(100, 9.0), (1000, 90.0)], "b")}}))
     assert "| 1000 | 90.0 |" in md and "**no**" in md
+
+
+@pytest.mark.slow
+def test_the_nmpc_benchmark_runs_end_to_end_in_quick_mode(monkeypatch):
+    """A smoke test of the benchmark itself (not a measurement): rounds, targets and the report from real runs."""
+    from repro.benchmarks import nmpc as bench
+    from repro.cli import bench as cmd
+
+    probes = iter([0.5, 0.7])
+    monkeypatch.setattr(bench, "run_probe", lambda: {"median_ms": next(probes), "p95_ms": 1.0, "script": "fake.py"})
+    out = cmd.nmpc_benchmark(quick=True)
+    assert out["probe"]["round_median_ms"] == [0.5, 0.7] and out["probe"]["noisy"]  # 40 % drift
+    r = out["single"]["per_uav_daqp"]
+    assert len(r["round_ratio"]) == 2 and r["ratio_spread"][0] <= r["ratio_to_probe"] <= r["ratio_spread"][1]
+    md = "\n".join(report._nmpc_section(out))
+    assert "**Noisy run**" in md and "| single | per_uav_daqp |" in md and "spread over rounds" in md
