@@ -37,10 +37,19 @@ __all__ = ["ParallelSwarm", "slices"]
 START_TIMEOUT_S = 300.0
 
 
-def slices(n: int, workers: int) -> list[tuple[int, int]]:
-    """``workers`` contiguous slices ``(lo, hi)`` of ``range(n)``, as equal as possible (none empty)."""
+#: how much smaller this process's slice is than a worker's: besides its UAVs it runs the plant, the measurements
+#: and the statistics (measured at n = 1000 with two processes: ~12 of this process's ~51 ms CPU per step, the
+#: worker's slice alone ~39 ms; a slice of 0.42 n instead of 0.5 n evens them)
+FIRST_SLICE_DISCOUNT = 0.3
+
+
+def slices(n: int, workers: int, first_discount: float = 0.0) -> list[tuple[int, int]]:
+    """``workers`` contiguous slices ``(lo, hi)`` of ``range(n)`` (none empty): equal, except the first, which is
+    smaller by the fraction ``first_discount`` of a slice."""
     w = max(1, min(int(workers), n))
-    cuts = np.linspace(0, n, w + 1).round().astype(int)
+    weights = np.array([1.0 - first_discount] + [1.0] * (w - 1))
+    cuts = np.concatenate([[0.0], np.cumsum(weights) / weights.sum() * n]).round().astype(int)
+    cuts = np.maximum(cuts, np.arange(w + 1)) if n >= w else cuts  # (no empty slice)
     return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
 
@@ -94,7 +103,7 @@ class ParallelSwarm:
             raise ConfigError("simulate: workers > 1 does not support faults.drop_probability > 0 (each UAV's view "
                               "of the others is an (n, n) array held in one process); run with one worker")
         n = s.n_agents
-        self.slices = slices(n, workers)
+        self.slices = slices(n, workers, FIRST_SLICE_DISCOUNT)
         self.local = swarm_type(s, backend_factory, batched=True, members=self.slices[0])
         self.params = self.local.params
         self.batched = True
