@@ -96,7 +96,7 @@ def prepare(say: Callable[[str], None] | None = None) -> float:
         return 0.0
     compiling = cold()
     if compiling and say is not None:
-        say("compiling the numba kernels (once per machine, about 20-30 s; later runs load them in about 1 s) ...")
+        say("compiling the numba kernels (once per machine, 15-45 s; later runs load them in about 1 s) ...")
     t0 = time.perf_counter()
     warm()
     dt = time.perf_counter() - t0
