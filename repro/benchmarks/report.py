@@ -10,9 +10,13 @@ significant digits for huge and tiny values) for the suite's.
 from __future__ import annotations
 
 from repro.benchmarks.profile import PROFILE_CATEGORIES
+from repro.benchmarks.rounds import NOISY_DRIFT, spread_text
 from repro.io.tables import fmt, table
 
-__all__ = ["render_markdown", "render_markdown_sections", "LABELS"]
+__all__ = ["render_markdown", "render_markdown_sections", "LABELS", "FIGURES_TARGET_S"]
+
+#: the target of ``make figures`` with every run simulated [s]
+FIGURES_TARGET_S = 30.0
 
 LABELS = {"rti": "ours RTI (per UAV, OSQP)", "rti_daqp": "ours RTI (per UAV, condensed DAQP)",
           "rti_batched": "ours RTI batched (OSQP)", "rti_batched_daqp": "ours RTI batched (condensed DAQP)",
@@ -48,6 +52,8 @@ def render_markdown(result: dict) -> str:
         lines += _nmpc_section(result["nmpc"])
     if "suite" in result:
         lines.append(render_markdown_sections(result["suite"]))
+    if "swarm" in result:
+        lines += _swarm_section(result["swarm"])
     for key in ("scale", "scale_osqp"):
         if key in result:
             lines += _scale_section(result[key], plot=key == "scale")
@@ -70,28 +76,43 @@ def _nmpc_section(nm: dict) -> list[str]:
              "use `solver.backend = \"daqp\"` (the input-condensed QP by DAQP), the others OSQP.", ""]
     if probe.get("median_ms"):
         lines += [f"Yardstick probe (`{probe['script']}`, an external script run in this benchmark run): median "
-                  f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms. `× probe` is the "
-                  "path's median over the probe's.", ""]
+                  f"{probe['median_ms']:.3f} ms per step, p95 {probe['p95_ms']:.3f} ms."]
+        if probe.get("round_median_ms"):
+            rm = ", ".join("failed" if m is None else f"{m:.3f}" for m in probe["round_median_ms"])
+            lines[-1] += (f" The probe and every path ran interleaved in {probe['rounds']} rounds (probe, then each "
+                          f"path, again); `× probe` is the median over the rounds of the path's per-round ratio "
+                          f"(its median over that round's probe median), `spread` their smallest and largest, "
+                          f"median ms and p95 ms the medians over the rounds. Probe medians per round: {rm} ms; "
+                          f"drift {100 * probe['drift']:.0f} % (largest minus smallest over smallest).")
+        lines.append("")
+        if probe.get("noisy"):
+            lines += [f"**Noisy run**: the probe moved by {100 * probe['drift']:.0f} % between rounds (more than "
+                      f"{100 * NOISY_DRIFT:.0f} %): the machine's load changed during the benchmark; read the ratios "
+                      "with their spread, and measure again on a quiet machine.", ""]
+        if probe.get("note"):
+            lines += [f"Note: {probe['note']}.", ""]
     elif probe.get("note"):
         lines += [f"Note: {probe['note']}.", ""]
     rows = []
     for case in ("single", "hexagon"):
         for path, r in nm.get(case, {}).items():
-            ratio = r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None
-            rows.append([case, path, _fixed(r["median_ms"]), _fixed(ratio, 2), _fixed(r["p95_ms"]),
-                         _fixed(r["p95_ms"] / r["median_ms"], 1), _fixed(r["max_ms"]),
-                         _fixed(r["median_iterations"], 0), _fixed(r["cost"], 1), _fixed(r["failed_solves"]),
-                         _fixed(r["max_slack"], 4), _fixed(r["min_clearance_m"], 4), _fixed(r["min_dij"], 4)])
-    lines.append(table(["case", "path", "median ms", "× probe", "p95 ms", "p95/median", "max ms", "median it",
-                        "cost", "failed", "max slack", "min clearance m", "min d_ij"], rows))
+            ratio = r.get("ratio_to_probe", r["median_ms"] / probe["median_ms"] if probe.get("median_ms") else None)
+            rows.append([case, path, _fixed(r["median_ms"]), _fixed(ratio, 2), spread_text(r.get("ratio_spread")),
+                         _fixed(r["p95_ms"]), _fixed(r.get("p95_over_median", r["p95_ms"] / r["median_ms"]), 1),
+                         _fixed(r["max_ms"]), _fixed(r["median_iterations"], 0), _fixed(r["cost"], 1),
+                         _fixed(r["failed_solves"]), _fixed(r["max_slack"], 4), _fixed(r["min_clearance_m"], 4),
+                         _fixed(r["min_dij"], 4)])
+    lines.append(table(["case", "path", "median ms", "× probe", "spread", "p95 ms", "p95/median", "max ms",
+                        "median it", "cost", "failed", "max slack", "min clearance m", "min d_ij"], rows))
     single = nm["single"]
     if "per_uav" in single and "full_sqp" in single:
         rti, sqp = single["per_uav"]["cost"], single["full_sqp"]["cost"]
         lines += ["", f"RTI closed-loop cost on *single* is {100 * (rti / sqp - 1):+.2f} % against our full "
                   "SQP (iterated to convergence) in the same run."]
     if nm.get("targets"):
-        lines += ["", table(["target", "measured", "goal", "met"],
-                            [[t["what"], t["by"], t["goal"], _met(t["met"])] for t in nm["targets"]])]
+        lines += ["", table(["target", "measured", "spread over rounds", "goal", "met"],
+                            [[t["what"], t["by"], spread_text(t.get("spread"), 2 if "probe" in t["what"] else 1),
+                              t["goal"], _met(t["met"])] for t in nm["targets"]])]
         if any(not t["met"] for t in nm["targets"]):
             lines += ["", "Missed targets: see the profiles below for where the time goes (linearisation, "
                       "condensing and the active-set glue are compiled kernels; what remains is the "
@@ -115,7 +136,8 @@ def _scale_section(sc: dict, plot: bool) -> list[str]:
     if rows:
         order = ("n", "median_ms_per_step", "p95_ms_per_step", "max_ms_per_step", "median_ms_per_uav",
                  "median_nmpc_ms_per_step", "realtime_factor")
-        keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order)
+        keys = [k for k in order if k in rows[0]] + sorted(k for k in rows[0] if k not in order
+                                                          and not k.endswith("_sha256"))
         lines.append(table(keys, [[_fixed(r[k]) for k in keys] for r in rows]))
         big = max(rows, key=lambda r: r["n"])
         if "realtime_factor" in big:
@@ -126,6 +148,42 @@ def _scale_section(sc: dict, plot: bool) -> list[str]:
                       f"{_fixed(sc.get('loglog_slope'), 2)} (1 = linear)."
                       + (" Plot: `figures/bench_scale.png`." if plot else "")]
     lines.append("")
+    return lines
+
+
+def _swarm_section(sw: dict) -> list[str]:
+    """The large-swarm rows (:mod:`repro.benchmarks.swarm`)."""
+    w = sw["workers"]
+    lines = [f"## Large swarms: 1 process against {w} (`repro bench swarm`, backend daqp)", "",
+             "The scale benchmark's closed loop (grid formation in a cylinder field; measurement, perception, "
+             "formation law, NMPC and plant in every step) for each n, with one process and with "
+             f"{w} (the UAVs cut into {w} slices stepped at once, `simulate(..., workers={w})`), interleaved, the "
+             "yardstick probe run before each size. ms per step: the whole control step, median over the "
+             "measured steps.", ""]
+    rows = []
+    for a, b in zip(sw["one"]["rows"], sw["parallel"]["rows"], strict=True):
+        rows.append([str(a["n"]), _fixed(a["median_ms_per_step"], 1), _fixed(a["median_nmpc_ms_per_step"], 1),
+                     _fixed(b["median_ms_per_step"], 1), _fixed(b["p95_ms_per_step"], 1),
+                     _fixed(b["median_nmpc_ms_per_step"], 1), _fixed(a["median_ms_per_step"] / b["median_ms_per_step"], 2),
+                     _fixed(b["realtime_factor"], 2), "yes" if a["inputs_sha256"] == b["inputs_sha256"] else "**no**",
+                     str(a["failed_solves"] + b["failed_solves"])])
+    lines.append(table(["n", "1 process: ms per step", "NMPC ms", f"{w} processes: ms per step", "p95 ms", "NMPC ms",
+                        "speed-up", "real-time factor", "same inputs", "failed QPs"], rows))
+    pr = sw.get("probe", {})
+    if pr.get("median_ms"):
+        pm = ", ".join("failed" if m is None else f"{m:.3f}" for m in pr["round_median_ms"])
+        lines += ["", f"Probe medians before each size: {pm} ms (drift {100 * pr['drift']:.0f} %)."
+                  + (f" **Noisy run**: the probe moved by more than {100 * NOISY_DRIFT:.0f} % between sizes."
+                     if pr.get("noisy") else "")]
+    for key, label in (("one", "1 process"), ("parallel", f"{w} processes")):
+        if "loglog_slope" in sw[key]:
+            fit = sw[key]["linear_fit_ms"]
+            lines += ["", f"Growth with n, {label}: log-log slope {sw[key]['loglog_slope']:.2f} (1 = linear), "
+                      f"{fit['per_uav']:.3f} ms per UAV + {fit['intercept']:.1f} ms."]
+    if sw.get("targets"):
+        lines += ["", table(["target", "measured", "goal", "met"],
+                            [[t["what"], t["by"], t["goal"], _met(t["met"])] for t in sw["targets"]])]
+    lines += ["", "Plot: `figures/bench_swarm.png`.", ""]
     return lines
 
 
@@ -142,8 +200,10 @@ def render_markdown_sections(result: dict) -> str:
     tg = result.get("targets")
     if tg:
         L += ["### Targets (ratios from this run)", "",
-              table(["target", "measured", "goal", "met"], [[t["what"], t["by"], t["target"], _met(t["met"])]
-                                                              for t in tg]), ""]
+              "`spread over repeats`: the smallest and largest ratio of the interleaved repeats.", "",
+              table(["target", "measured", "spread over repeats", "goal", "met"],
+                    [[t["what"], t["by"], spread_text(t.get("spread"), 1 if t.get("id", "").startswith("p95") else 2),
+                      t["target"], _met(t["met"])] for t in tg]), ""]
     for prof in (p for p in (result.get("profile"), result.get("profile_daqp")) if p):
         L += _profile_section(prof)
     ip = result.get("ipopt_profile")
@@ -173,9 +233,16 @@ def render_markdown_sections(result: dict) -> str:
                      "OSQP it (median)", "min d_ij", "max slack", "failed", "fallbacks"], rows), ""]
     pl = result.get("pipeline")
     if pl:
-        L += ["## Whole pipeline (`make figures`)", "",
-              f"Wall time: {pl['wall_time_s']:.1f} s (from `{pl['source']}`)." if pl.get("measured")
-              else f"Wall time: {pl['note']}.", ""]
+        L += ["## Whole pipeline (`make figures`)", ""]
+        if pl.get("measured"):
+            wall, goal = pl["wall_time_s"], FIGURES_TARGET_S
+            L += [f"Wall time: {pl['wall_time_s']:.1f} s (from `{pl['source']}`; runs simulated in that run: "
+                  f"{pl.get('runs_simulated', '?')}, reused: {pl.get('runs_reused', '?')}).", "",
+                  table(["target", "measured", "goal", "met"],
+                        [["`make figures` wall time with every run simulated", f"{wall:.1f} s", f"<= {goal:.0f} s",
+                          _met(wall <= goal) if pl.get("runs_reused") == 0 else "– (some runs were reused)"]]), ""]
+        else:
+            L += [f"Wall time: {pl['note']}.", ""]
     veh = result.get("vehicle")
     if veh:
         L += _vehicle_section(veh)

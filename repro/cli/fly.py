@@ -74,6 +74,9 @@ def run(args) -> int:
         raise ConfigError("--out: expected the flight directory to write the log to")
     if args.link == "sim" and not args.fast:
         _check_real_time(s, args.sim_vehicle)
+    from repro.io.paths import output_dir
+
+    output_dir(args.out, "--out")  # --dry-run flies the same path: zero thrust is its only difference
     res = fly(s, args.out, opts)
     print(f"{res.message}; log in {res.out_dir}")
     if not res.completed:
