@@ -312,7 +312,7 @@ def test_emergency_stop_watchdog_expires_after_a_second(vehicle):
     DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT (1 s), or the motors stop until reboot."""
     fw, link = vehicle
     cf = link.cfs[0]
-    for k in range(6):  # renewed every 0.5 s: fine
+    for _ in range(6):  # renewed every 0.5 s: fine
         cf.supervisor.send_emergency_stop_watchdog()
         fw.advance_to(fw.t + 0.5)
     assert not fw.locked_until_reboot
@@ -342,7 +342,7 @@ def test_hover_trim_holds_on_either_vehicle(vehicle_kind):
     fw = emulator.EmulatedCrazyflie(f"emu://v{vehicle_kind}", PARAMS, H, x0, vehicle=vehicle_kind)
     fw.commander.rpyt(0.0, 0.0, 0.0, 0.0, 0)
     g = PARAMS.g
-    for k in range(100):  # 1 s with a PD on z through the thrust command
+    for _ in range(100):  # 1 s with a PD on z through the thrust command
         u = float(fw.thrust_map.command(g - 4.0 * (fw.x[2] - 1.0) - 3.0 * fw.x[5], g))
         fw.commander.rpyt(fw.t, 0.0, 0.0, 0.0, int(round(u)))
         fw.advance_to(fw.t + 0.01)

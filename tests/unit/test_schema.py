@@ -116,7 +116,8 @@ KINDS = {
     "robots file": (ROBOTS, lambda p, tmp: ["fly", str(TRIANGLE), "--robots", str(p), "--mocap", "vicon", "--link",
                                             "radio", "--out", str(tmp / "o")], {
         "unknown key": (lambda t: t + '\ncolour = "red"\n',
-                        "robot[2]: unknown key 'colour'; allowed: hover_trim, land_battery_v, mass_kg, min_battery_v, name, "
+                        "robot[2]: unknown key 'colour'; allowed: hover_trim, land_battery_v, mass_kg, min_battery_v, "
+                        "name, "
                         "thrust_coeffs, uav, uri, yaw_rate_sign"),
         "wrong type": (lambda t: _replace(t, "uav = 2", 'uav = "two"'),
                        "robot[1].uav: expected an integer >= 1, got 'two'"),
