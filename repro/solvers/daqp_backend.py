@@ -25,6 +25,7 @@ import numpy as np
 
 from repro.core.status import QPStatus
 from repro.solvers import daqp_kernels as kernels
+from repro.solvers import daqp_native
 
 ACTIVE, LOWER = kernels.ACTIVE, kernels.LOWER
 #: a bound beyond this is infinite for DAQP
@@ -36,7 +37,7 @@ _MAX_SCREEN_ROUNDS = 4
 _PRIMAL_TOL = 1e-6
 _FROM_DAQP = {1: QPStatus.SOLVED, 2: QPStatus.SOLVED, -1: QPStatus.INFEASIBLE, -4: QPStatus.MAX_ITER}
 #: exit flags meaning "this working set was unusable": solve again without it (cycling, overdetermined start)
-_RETRY_COLD = (-2, -6)
+_RETRY_COLD = daqp_native.RETRY_COLD
 
 
 @dataclass
@@ -70,12 +71,19 @@ class DAQPBackend:
     ----------
     settings : repro.core.scenario.SolverConfig
         ``daqp_iter_limit`` if present; DAQP's own tolerances otherwise.
+    native : bool, optional
+        Call DAQP's C routine from compiled code (:mod:`repro.solvers.daqp_native`; the same routine, data
+        and settings as ``daqp.solve``, bit-identical and without its Python wrapper). Default: where
+        :data:`repro.solvers.daqp_native.AVAILABLE` (the installed DAQP's struct layout is the verified
+        one); otherwise, or with ``False``, every QP goes through ``daqp.solve``.
     """
 
     condensed = True
 
-    def __init__(self, settings=None):
+    def __init__(self, settings=None, native: bool | None = None):
         self._kw = {"iter_limit": int(getattr(settings, "daqp_iter_limit", 1000))}
+        self.native = daqp_native.AVAILABLE if native is None else bool(native) and daqp_native.AVAILABLE
+        self._settings_block = daqp_native.settings_block(self._kw["iter_limit"]) if self.native else None
 
     def solve(self, *args, **kwargs):  # the sparse interface: this backend only takes condensed QPs
         raise TypeError("DAQPBackend solves condensed QPs (solve_dense); the controller condenses for it")
@@ -137,6 +145,11 @@ class DAQPBackend:
         flags = np.zeros((K, R), dtype=np.int32)
         exit_flag = np.zeros(K, dtype=np.int64)
         iters = np.zeros(K, dtype=np.int64)
+        if self.native:  # the rounds below, in one compiled call
+            daqp_native.solve_rounds(H, f, z_lo, z_hi, C, lo, hi, keep, cols, full, finite, warm_bounds, warm_rows,
+                                     have_warm, _INF, _PRIMAL_TOL, _LAM_THRESHOLD, _MAX_SCREEN_ROUNDS,
+                                     self._settings_block, z, bounds, flags, exit_flag, iters)
+            return self._batch(z, bounds, flags, exit_flag, iters, t0)
         todo = np.arange(K, dtype=np.int64)
         for rnd in range(_MAX_SCREEN_ROUNDS + 1):
             if rnd == _MAX_SCREEN_ROUNDS:  # last resort: everything
@@ -160,9 +173,14 @@ class DAQPBackend:
             todo = todo[added > 0]
             if not todo.size:
                 break
+        return self._batch(z, bounds, flags, exit_flag, iters, t0)
+
+    @staticmethod
+    def _batch(z, bounds, flags, exit_flag, iters, t0) -> DenseBatch:
+        """The batch's result from its arrays (``t0`` the perf_counter at its start)."""
         status = [_FROM_DAQP.get(e, QPStatus.FAILED) for e in exit_flag.tolist()]
         return DenseBatch(z=z, bounds=bounds, flags=flags, status=status, iterations=iters,
-                          solve_time_s=(time.perf_counter() - t0) / K)
+                          solve_time_s=(time.perf_counter() - t0) / z.shape[0])
 
     def _daqp(self, Hr, fr, A, bu, bl, sense, warm: bool):
         """One DAQP call (again cold if the warm working set was unusable): ``(x, exit flag, iterations, λ)``."""
