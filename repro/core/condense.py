@@ -174,7 +174,7 @@ class CondensedQP:
         return self.a + np.einsum("blkm,bm->blk", self.G, u)
 
 
-def _workspace(cl: CondensedLayout, K: int) -> dict:
+def workspace(cl: CondensedLayout, K: int) -> dict:
     """The output arrays of a condensing of K QPs, reused from call to call (one set per K).
 
     Why: these arrays are 0.1-0.5 MB each for a batch, above glibc's mmap threshold, so fresh ones
@@ -201,7 +201,7 @@ def condense(cl: CondensedLayout, vals: np.ndarray, q: np.ndarray, lo: np.ndarra
     exploit their structure are in :func:`repro.core.condense_kernel.condense_into` (compiled).
     """
     members = np.arange(vals.shape[0], dtype=np.int64) if members is None else np.asarray(members, np.int64)
-    ws = _workspace(cl, members.size)
+    ws = workspace(cl, members.size)
     condense_kernel.condense_into(ws["H"], ws["f"], ws["z_lo"], ws["z_hi"], ws["C"], ws["lo"], ws["hi"], ws["a"],
                                   ws["G"], members, vals, q, lo, hi, *cl.kernel_args)
     return CondensedQP(H=ws["H"], f=ws["f"], z_lo=ws["z_lo"], z_hi=ws["z_hi"], C=ws["C"], lo=ws["lo"], hi=ws["hi"],
@@ -222,7 +222,7 @@ def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: fl
     (:meth:`repro.solvers.daqp_backend.DAQPBackend.solve_dense`).
     """
     K = qp.f.shape[0]
-    ws = _workspace(cl, K)
+    ws = workspace(cl, K)
     if active_rows is None:
         active_rows, have_active = np.zeros((K, cl.n_rows), np.int32), np.zeros(K, np.bool_)
     elif have_active is None:
@@ -237,7 +237,7 @@ def screen(cl: CondensedLayout, qp: CondensedQP, z_guess: np.ndarray, margin: fl
 
 def finite_rows(cl: CondensedLayout, K: int) -> np.ndarray:
     """(K, R) bool: the rows with a finite bound, as found by the last :func:`screen` of K QPs."""
-    return _workspace(cl, K)["finite"]
+    return workspace(cl, K)["finite"]
 
 
 def expand(cl: CondensedLayout, qp: CondensedQP, z: np.ndarray) -> np.ndarray:

@@ -421,10 +421,16 @@ class RTIController:
 
     def _condense_and_solve(self, members, vals, q, lo, hi, u_guess, shift, solvers):
         cl = self.condensed_layout
-        cqp = condense(cl, vals, q, lo, hi, members)
         # a run of consecutive members (always, on the RTI path) is a slice: views instead of gathers
         m0, m1 = int(members[0]), int(members[-1]) + 1
         sel = slice(m0, m1) if m1 - m0 == members.size else members
+        fused = getattr(solvers[0], "condense_and_solve", None)
+        if fused is not None and shift and isinstance(sel, slice):  # the steps below in one compiled call, if it can
+            out = fused(cl, vals, q, lo, hi, members, u_guess[sel], self._act_bounds[sel], self._act_rows[sel],
+                        self._act_have[sel], SCREEN_MARGIN)
+            if out is not None:
+                return out
+        cqp = condense(cl, vals, q, lo, hi, members)
         have = self._act_have[sel]
         wb, wr = self._act_bounds[sel], self._act_rows[sel]
         if shift:  # the plan moved one stage: so does its active set

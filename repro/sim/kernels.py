@@ -23,7 +23,7 @@ __all__ = ["KERNEL_MODULES", "dispatchers", "cold", "warm", "prepare"]
 
 #: the modules holding the compiled kernels
 KERNEL_MODULES = ("repro.core.dynamics_kernel", "repro.core.linearise_kernel", "repro.core.condense_kernel",
-                  "repro.core.step_kernel", "repro.solvers.daqp_kernels")
+                  "repro.core.step_kernel", "repro.solvers.daqp_kernels", "repro.solvers.daqp_native")
 
 _WARM = False
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 
+from repro.core import condense
+from repro.core.qp import NU
 from repro.core.status import QPStatus
 from repro.solvers import daqp_kernels as kernels
 from repro.solvers import daqp_native
@@ -174,6 +176,30 @@ class DAQPBackend:
             if not todo.size:
                 break
         return self._batch(z, bounds, flags, exit_flag, iters, t0)
+
+    def condense_and_solve(self, cl, vals, q, lo, hi, members, u_guess, act_bounds, act_rows, act_have,
+                           margin: float):
+        """The RTI step's first QP of the consecutive ``members`` (K,), from the sparse QPs to the solutions, in
+        one compiled call (:func:`repro.solvers.daqp_native.condense_and_solve`): ``(w (K, n_var), DenseBatch)``,
+        the previous active sets ``act_bounds`` (K, nz), ``act_rows`` (K, R), ``act_have`` (K,) (views of the
+        controller's, unshifted) replaced by the new ones. None where the native call is unavailable (the
+        controller then takes the step by step path, which gives the same numbers). ``solve_time_s`` here
+        includes the condensing and the screening.
+        """
+        if not self.native:
+            return None
+        t0 = time.perf_counter()
+        K = members.size
+        ws = condense.workspace(cl, K)
+        w = np.empty((K, cl.layout.n_var))
+        exit_flag, iters = np.zeros(K, np.int64), np.zeros(K, np.int64)
+        z, bounds, flags = daqp_native.condense_and_solve(
+            ws["H"], ws["f"], ws["z_lo"], ws["z_hi"], ws["C"], ws["lo"], ws["hi"], ws["a"], ws["G"], ws["keep"],
+            ws["cols"], ws["finite"], members, vals, q, lo, hi, cl.kernel_args, u_guess, act_bounds, act_rows,
+            act_have, cl.shift_vars, cl.shift_rows, float(margin), cl.row_stage, cl.row_slack, NU * cl.layout.N,
+            cl.layout.n_x, cl.layout.s0, _INF, _PRIMAL_TOL, _LAM_THRESHOLD, _MAX_SCREEN_ROUNDS,
+            self._settings_block, w, exit_flag, iters)
+        return w, self._batch(z, bounds, flags, exit_flag, iters, t0)
 
     @staticmethod
     def _batch(z, bounds, flags, exit_flag, iters, t0) -> DenseBatch:

@@ -33,6 +33,7 @@ import daqp
 import numpy as np
 from numba import njit, types
 
+from repro.core import condense_kernel
 from repro.solvers import daqp_kernels as kernels
 
 #: the DAQP release whose struct layouts were read from its wrapper's call
@@ -160,3 +161,49 @@ if AVAILABLE:
             todo = todo[added > 0]
             if todo.size == 0:
                 break
+
+    @njit(cache=True, error_model="numpy")
+    def condense_and_solve(ws_H, ws_f, ws_zlo, ws_zhi, ws_C, ws_lo, ws_hi, ws_a, ws_G, ws_keep, ws_cols, ws_finite,
+                           members, vals, q, lo, hi, layout_args, u_guess, act_bounds, act_rows, act_have, shift_vars,
+                           shift_rows, margin, row_stage, row_slack, nu, n_x, s0, inf, tol, threshold, max_rounds,
+                           settings, w, exit_flag, iters):  # pragma: no cover (compiled)
+        """One RTI chunk of K members from their sparse QPs to their solutions, in one compiled call.
+
+        The steps of :meth:`repro.core.rti.RTIController._condense_and_solve` on its first QP of a step, in its
+        order and on the same kernels: condense (:func:`repro.core.condense_kernel.condense_into` into the
+        layout's workspace ``ws_*``), shift the previous active sets ``act_bounds`` (K, nz) / ``act_rows``
+        (K, R) by one stage (``shift_vars``, ``shift_rows``), screen at the linearisation point ``u_guess``
+        (K, 4N) (:func:`~repro.core.condense_kernel.screen_into`), solve (:func:`solve_rounds`), store the
+        next active sets in place (zero where DAQP did not solve, exit flag not 1 or 2; ``act_have`` (K,)
+        says which), and expand to ``w`` (K, n_var) (:func:`~repro.core.condense_kernel.expand_into`).
+        Writes ``exit_flag`` and ``iters`` (K,); returns the solutions ``z`` (K, nz) and their active-set flags
+        ``bounds`` (K, nz), ``flags`` (K, R).
+        """
+        condense_kernel.condense_into(ws_H, ws_f, ws_zlo, ws_zhi, ws_C, ws_lo, ws_hi, ws_a, ws_G, members, vals, q,
+                                      lo, hi, *layout_args)
+        K, nz = ws_f.shape
+        R = ws_lo.shape[1]
+        wb = act_bounds[:, shift_vars]  # (copies: the active sets are overwritten below)
+        wr = act_rows[:, shift_rows]
+        have = act_have.copy()
+        guess = np.zeros((K, nz))
+        guess[:, : u_guess.shape[1]] = u_guess
+        condense_kernel.screen_into(ws_keep, ws_cols, ws_finite, ws_C, ws_lo, ws_hi, guess, margin, wr, have,
+                                    row_stage, row_slack, nu)
+        keep = ws_keep.copy()
+        cols = ws_cols.copy()
+        full = np.zeros(K, np.bool_)
+        z = np.zeros((K, nz))
+        bounds = np.zeros((K, nz), np.int32)
+        flags = np.zeros((K, R), np.int32)
+        solve_rounds(ws_H, ws_f, ws_zlo, ws_zhi, ws_C, ws_lo, ws_hi, keep, cols, full, ws_finite, wb, wr, have,
+                     inf, tol, threshold, max_rounds, settings, z, bounds, flags, exit_flag, iters)
+        for k in range(K):
+            ok = exit_flag[k] == 1 or exit_flag[k] == 2
+            act_have[k] = ok
+            for c in range(nz):
+                act_bounds[k, c] = bounds[k, c] if ok else 0
+            for r in range(R):
+                act_rows[k, r] = flags[k, r] if ok else 0
+        condense_kernel.expand_into(w, ws_a, ws_G, z, n_x, s0)
+        return z, bounds, flags

@@ -12,7 +12,11 @@ def test_warm_covers_every_kernel_signature_a_run_uses():
 
     kernels.warm()
     before = {d.__name__: len(d.signatures) for d in kernels.dispatchers()}
-    assert before["linearise_into"] and before["condense_into"] and before["reduced_problems"]  # used by it
+    from repro.solvers import daqp_native
+
+    # used by it (the DAQP path's condensing and reduced problems from compiled code, where DAQP is called so)
+    used = ("condense_and_solve",) if daqp_native.AVAILABLE else ("condense_into", "reduced_problems")
+    assert before["linearise_into"] and all(before[k] for k in used)
     for over in ([], ['solver.backend="daqp"'], ["sim.batched=false"]):
         simulate(load_scenario("configs/scenarios/hexagon.toml", overrides=over), steps=3)
     after = {d.__name__: len(d.signatures) for d in kernels.dispatchers()}
