@@ -39,8 +39,8 @@ class _Timed:
         return timed
 
 
-PROFILE_CATEGORIES = ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "clarabel",
-                      "backend_glue", "controller_other")
+PROFILE_CATEGORIES = ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "daqp_compiled",
+                      "clarabel", "backend_glue", "controller_other")
 
 
 def profile_single(quick: bool = False, solver: SolverConfig | None = None,
@@ -50,7 +50,9 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
     Categories: ``linearise`` (:func:`repro.core.qp.linearise_coo`), ``condense`` (:func:`repro.core.condense.condense`
     and ``expand``: the condensed path and OSQP's DAQP fallback), ``osqp_update`` (OSQP ``update`` +
     ``warm_start``: new numbers, rescaling, re-factorisation), ``osqp_solve`` (ADMM iterations),
-    ``daqp_solve`` (the compiled DAQP call, its set-up included), ``clarabel`` (the interior-point
+    ``daqp_solve`` (the ``daqp.solve`` wrapper's calls, DAQP's set-up included), ``daqp_compiled`` (the DAQP
+    backend's one compiled call from the sparse QPs to their solutions, where DAQP's C routine is called from
+    compiled code: condensing, screening, DAQP and expanding together, :mod:`repro.solvers.daqp_native`), ``clarabel`` (the interior-point
     fallback), ``backend_glue`` (the rest of the backends' calls: copies, row selection, status and
     active-set mapping) and ``controller_other`` (shift, collision check, local frame, bookkeeping:
     the step's wall time minus the rest). Warm-up steps are excluded. ``solver`` (default
@@ -82,7 +84,8 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
                                        "setup": "osqp_setup", "_solver": ext}, sink)
         if getattr(b, "dense_fallback", None) is not None:
             b.dense_fallback = _Timed(b.dense_fallback, {"solve_dense_arrays": "backend_total"}, sink)
-        return _Timed(b, {"solve": "backend_total", "solve_dense_arrays": "backend_total"}, sink)
+        return _Timed(b, {"solve": "backend_total", "solve_dense_arrays": "backend_total",
+                          "condense_and_solve": "daqp_compiled"}, sink)
 
     class TimedController(rti.RTIController):
         def step(self, inp):
@@ -120,12 +123,12 @@ def profile_single(quick: bool = False, solver: SolverConfig | None = None,
     total = np.array([r["step_total"] for r in rows])
     iters = np.array([r["iterations"] for r in rows])
     for k, r in enumerate(rows):
-        for c in ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "clarabel"):
+        for c in ("linearise", "condense", "osqp_update", "osqp_solve", "daqp_solve", "daqp_compiled", "clarabel"):
             per[c][k] = r.get(c, 0.0)
         inner = per["osqp_update"][k] + per["osqp_solve"][k] + per["daqp_solve"][k] + per["clarabel"][k]
         per["backend_glue"][k] = max(r.get("backend_total", 0.0) - inner, 0.0)
         per["controller_other"][k] = max(total[k] - r.get("backend_total", 0.0) - per["linearise"][k]
-                                         - per["condense"][k], 0.0)
+                                         - per["condense"][k] - per["daqp_compiled"][k], 0.0)
     slow = total >= np.percentile(total, 90)
     osqp_s = per["osqp_solve"]
     it_pos = (iters > 0) & (osqp_s > 0)

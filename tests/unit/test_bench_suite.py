@@ -126,6 +126,10 @@ def test_plots_are_written(tmp_path):
 
 @pytest.mark.parametrize("backend, solve", [("osqp", "osqp_solve"), ("daqp", "daqp_solve")])
 def test_profile_partitions_the_step_time(backend, solve):
+    from repro.solvers import daqp_native
+
+    native = backend == "daqp" and daqp_native.AVAILABLE  # condensing and DAQP in one compiled call
+    solve = "daqp_compiled" if native else solve
     prof = profile.profile_single(quick=True, solver=SolverConfig(backend=backend))
     assert prof["samples"] == 25 and prof["backend"] == backend
     # controller_other is the step time minus the timed parts, so the shares add up to 1 unless a timed
@@ -133,7 +137,7 @@ def test_profile_partitions_the_step_time(backend, solve):
     assert sum(prof["fractions"].values()) == pytest.approx(1.0, abs=1e-9)
     assert prof["fractions"][solve] > 0.0 and prof["fractions"]["linearise"] > 0.0
     if backend == "daqp":
-        assert prof["fractions"]["condense"] > 0.0 and prof["fractions"]["osqp_solve"] == 0.0
+        assert (prof["fractions"]["condense"] > 0.0) is not native and prof["fractions"]["osqp_solve"] == 0.0
     assert prof["median_iterations"] >= (1 if backend == "osqp" else 0)
 
 
