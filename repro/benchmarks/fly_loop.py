@@ -5,7 +5,7 @@ flight stack -- controller, mapper, cflib's packet code, the emulated firmwares,
 the streaming log -- and the loop's own record (``ticks.csv``) gives the numbers: the period between
 tick starts and its deviation from h (jitter), the controller time per tick, and the missed deadlines
 (ticks whose commands left after the next tick should have started). Only the formation ticks
-count (take-off and landing use the cheap hover hold). Measured, never asserted.
+count (take-off and landing fly on board). Measured, never asserted.
 """
 
 from __future__ import annotations
@@ -28,17 +28,24 @@ def fly_benchmark(quick: bool = False, config: str = HARDWARE) -> dict:
     """Fly ``config`` emulated on the wall clock; timing statistics of its formation ticks [ms]."""
     import pandas as pd
 
-    from repro.fly.flight import Emulation, FlightOptions, fly
+    from repro.fly.flight import FlightOptions, fly
     from repro.io.config import load_scenario
 
     duration = 2.0 if quick else 15.0
     s = load_scenario(config, overrides=[f"sim.duration={duration}", "scenario.snapshot_times=[0.0]"])
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "flight"
-        res = fly(s, out, FlightOptions(takeoff_s=0.0, emulation=Emulation(on_ground=False)))
+        res = fly(s, out, FlightOptions(takeoff_s=2.0))  # the on-board take-off from the floor first
         ticks = pd.read_csv(out / "ticks.csv")
         events = pd.read_csv(out / "events.csv")
-    start = int(events[events.kind == "formation_start"].detail.iloc[0].split()[-1])
+    started = events[events.kind == "formation_start"]
+    if started.empty:  # the flight ended before its formation (the machine too loaded to keep the streamer up?)
+        from repro.errors import ReproError
+
+        last = events.iloc[-2] if len(events) > 1 else events.iloc[-1]
+        raise ReproError(f"bench fly: the flight never reached its formation ({res.message}; last event: "
+                         f"{last.kind} {last.detail})")
+    start = int(started.detail.iloc[0].split()[-1])
     K = int(round(duration / s.nmpc.h))
     t = ticks.iloc[start:start + K]
     period = t.period_s.to_numpy()
