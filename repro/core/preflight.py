@@ -12,7 +12,9 @@ Three classes of problem are refused here, each with a one-line reason:
 - **size**: the memory and work of the run are estimated from n, N, duration / h and the plant
   sub-steps before anything is allocated (:func:`estimate`), and refused beyond
   :data:`MEMORY_LIMIT_BYTES`, :data:`WORK_LIMIT_S` or :data:`MAX_STEPS` with the estimate and what
-  to change.
+  to change. The controller's compute rate is not a constant of this module: the caller passes the one
+  ``repro bench scale`` measured (:func:`repro.io.bench_rates.seconds_per_uav_step`), and without a
+  measurement the work is not estimated (nor judged).
 
 Pure: numpy and scipy only; no files, no prints. Errors are :class:`~repro.errors.ConfigError`.
 """
@@ -33,7 +35,6 @@ __all__ = [
     "MAX_STEPS",
     "MEMORY_LIMIT_BYTES",
     "WORK_LIMIT_S",
-    "SECONDS_PER_UAV_STEP",
     "SizeEstimate",
     "estimate",
     "require_feasible_size",
@@ -50,12 +51,6 @@ MEMORY_LIMIT_BYTES = 8 * 2**30
 
 WORK_LIMIT_S = 24 * 3600.0
 """Largest estimated compute of one run on one core, 24 h."""
-
-SECONDS_PER_UAV_STEP = 0.34e-3
-"""Controller time per UAV and control step at horizon N = 10 [s]: the median measured by ``repro bench
-scale`` for n = 100 (34 ms per step). The estimate scales it linearly in n and in N (the QP has 13 N
-variables and OSQP's work per iteration is linear in its nonzeros); it is an order of magnitude, not a
-promise."""
 
 COLD_START_S_PER_UAV = 0.04
 """Extra controller time per UAV of the first control steps at N = 10 [s]: OSQP starts cold (770 iterations on
@@ -88,8 +83,8 @@ class SizeEstimate:
         Recorded arrays + controllers + the dense n x n graph matrices that remain (one per phase) +
         the per-UAV neighbour views when measurement drops are on.
     work_s : float
-        Compute on one core [s] (:data:`COLD_START_S_PER_UAV`, :data:`SECONDS_PER_UAV_STEP`,
-        :data:`SECONDS_PER_PLANT_SUBSTEP`).
+        Compute on one core [s] (:data:`COLD_START_S_PER_UAV`, the measured controller time per UAV-step,
+        :data:`SECONDS_PER_PLANT_SUBSTEP`); NaN when no controller rate was measured.
     """
 
     steps: float
@@ -97,13 +92,18 @@ class SizeEstimate:
     work_s: float
 
     def describe(self) -> str:
-        return (f"{_count(self.steps)} control steps, about {_bytes(self.memory_bytes)} of memory and "
-                f"{_duration(self.work_s)} of compute on one core")
+        work = ("compute not estimated (no `repro bench scale` measurement)" if math.isnan(self.work_s)
+                else f"{_duration(self.work_s)} of compute on one core")
+        return f"{_count(self.steps)} control steps, about {_bytes(self.memory_bytes)} of memory and {work}"
 
 
 def estimate(n: int, horizon: int, duration: float, h: float, substeps: int, n_phases: int = 1,
-             drops: bool = False) -> SizeEstimate:
+             drops: bool = False, seconds_per_uav_step: float | None = None) -> SizeEstimate:
     """Memory and work of a run of ``n`` UAVs, horizon ``N``, ``duration / h`` steps, ``substeps`` RK4 sub-steps.
+
+    work = n (c_cold N/10 + steps (s_uav N/10 + s_plant substeps)), with ``s_uav`` the measured controller time
+    per UAV-step at N = 10, scaled linearly in N (the QP has 13 N variables and the solvers' work per
+    iteration is linear in its nonzeros): an order of magnitude, not a promise.
 
     Parameters
     ----------
@@ -114,6 +114,8 @@ def estimate(n: int, horizon: int, duration: float, h: float, substeps: int, n_p
         Formation phases (each keeps one dense (n, n) adjacency).
     drops : bool
         Measurement drops on: every UAV keeps a (n, 3) view of the others (two (n, n, 3) arrays).
+    seconds_per_uav_step : float, optional
+        Measured controller time per UAV and control step at N = 10 [s]; None: the work is NaN (not estimated).
     """
     steps = float(duration) / float(h)
     nf, hf, sf = float(n), float(horizon), float(substeps)
@@ -122,19 +124,22 @@ def estimate(n: int, horizon: int, duration: float, h: float, substeps: int, n_p
         dense += 8.0 * nf * nf * 3 * 3  # p, v views and the view distances
     memory = _BYTES_BASE + (steps + 1.0) * nf * _BYTES_PER_UAV_STEP + nf * hf * _BYTES_PER_UAV_STAGE + dense
     per_stage = max(hf, 1.0) / 10.0
-    work = nf * (COLD_START_S_PER_UAV * per_stage
-                 + steps * (SECONDS_PER_UAV_STEP * per_stage + SECONDS_PER_PLANT_SUBSTEP * sf))
+    if seconds_per_uav_step is None:
+        work = math.nan
+    else:
+        work = nf * (COLD_START_S_PER_UAV * per_stage
+                     + steps * (float(seconds_per_uav_step) * per_stage + SECONDS_PER_PLANT_SUBSTEP * sf))
     return SizeEstimate(steps=steps, memory_bytes=memory, work_s=work)
 
 
-def require_feasible_size(s) -> SizeEstimate:
+def require_feasible_size(s, seconds_per_uav_step: float | None = None) -> SizeEstimate:
     """Raise :class:`ConfigError` when scenario ``s`` is beyond :data:`MAX_STEPS`, the memory or the work limit.
 
     The message gives the estimate and what to change (n_agents, nmpc.horizon, sim.duration, nmpc.h,
-    sim.substeps).
+    sim.substeps). ``seconds_per_uav_step`` as in :func:`estimate` (the work limit is judged only with it).
     """
     e = estimate(s.n_agents, s.nmpc.horizon, s.sim.duration, s.nmpc.h, s.sim.substeps, len(s.phases),
-                 s.faults.drop_probability > 0)
+                 s.faults.drop_probability > 0, seconds_per_uav_step)
     fix = ("reduce scenario.n_agents, nmpc.horizon, sim.duration or sim.substeps, or raise nmpc.h")
     if not e.steps <= MAX_STEPS:
         raise ConfigError(f"sim.duration / nmpc.h = {s.sim.duration:g} / {s.nmpc.h:g}: {e.describe()}; the "
@@ -142,7 +147,7 @@ def require_feasible_size(s) -> SizeEstimate:
                           f"nmpc.h")
     if not e.memory_bytes <= MEMORY_LIMIT_BYTES:
         raise ConfigError(f"run size: {e.describe()}; the memory limit is {_bytes(MEMORY_LIMIT_BYTES)}; {fix}")
-    if not e.work_s <= WORK_LIMIT_S:
+    if not math.isnan(e.work_s) and not e.work_s <= WORK_LIMIT_S:
         raise ConfigError(f"run size: {e.describe()}; the compute limit is {_duration(WORK_LIMIT_S)}; {fix}")
     return e
 

@@ -9,6 +9,7 @@ their demonstrations, and the flight claims on a third-party vehicle model, rend
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from repro.experiments.claims import ClaimResult
 from repro.experiments.errata import ErratumResult
 from repro.io.tables import table
 
-__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "render_report", "render_vehicle_table", "write_report"]
+__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "outcome_sentence", "render_report", "render_vehicle_table", "write_report"]
 
 VEHICLE_CLAIMS = ("C6", "C7", "C8", "C9", "C10", "C11", "C15")
 """Claims evaluated a second time on flights of a third-party vehicle model (saved runs under
@@ -52,6 +53,33 @@ def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _errata_of(r: ClaimResult) -> list[str]:
+    """The errata a claim's location cites (``where = "... erratum E5 ..."``): there the paper is known wrong."""
+    return re.findall(r"\berratum (E\d+)", r.where)
+
+
+def outcome_sentence(results: Iterable[ClaimResult]) -> str:
+    """Which "no" verdicts are expected (the claim cites an erratum: the paper is wrong there) and which are not,
+    from the verdicts themselves; also a cited erratum whose claim holds, which contradicts the erratum."""
+    results = list(results)
+    expected = [r for r in results if r.holds is False and _errata_of(r)]
+    unexpected = [r for r in results if r.holds is False and not _errata_of(r)]
+    contradicted = [r for r in results if r.holds is True and _errata_of(r)]
+    parts = []
+    if expected:
+        parts.append("\"holds = **no**\" on " + ", ".join(
+            f"{r.id} (erratum {', '.join(_errata_of(r))})" for r in expected)
+            + (" is the expected outcome: the paper's statement there is wrong." if len(expected) == 1
+               else " are expected outcomes: the paper's statements there are wrong."))
+    if unexpected:
+        parts.append(f"{', '.join(r.id for r in unexpected)} {'does' if len(unexpected) == 1 else 'do'} not hold "
+                     "on this code and no erratum explains it: see the rows.")
+    if contradicted:
+        parts.append(f"{', '.join(r.id for r in contradicted)} {'holds' if len(contradicted) == 1 else 'hold'} "
+                     "although the cited erratum says the paper is wrong there: check the erratum's demonstration.")
+    return " ".join(parts)
+
+
 def render_report(results: Iterable[ClaimResult], errata_results: Iterable[ErratumResult]) -> str:
     """Markdown: the claims table (claim / where / paper says / code gives / holds), then the errata table."""
     results, errata_results = list(results), list(errata_results)
@@ -61,8 +89,7 @@ def render_report(results: Iterable[ClaimResult], errata_results: Iterable[Errat
         "# Paper check: what the paper says and what the code gives",
         "",
         f"{len(results)} claims (docs/claims.md), {n_eval} evaluated: {sum(r.holds is True for r in results)} hold, "
-        f"{n_false} {'does' if n_false == 1 else 'do'} not. \"holds = **no**\" on C17 is the expected "
-        "outcome: the paper's law as printed is wrong (erratum E5).",
+        f"{n_false} {'does' if n_false == 1 else 'do'} not. " + outcome_sentence(results),
         "",
         table(_CLAIM_HEADERS, _claim_rows(results), escape=True),
         "", "## Errata (docs/errata.md)", "",

@@ -146,69 +146,161 @@ def _c11(ctx):
     return _result(ctx, "C11", "area, speed and input constraints hold (eqs. 15-17)", "; ".join(parts), ok)
 
 
+def _c12_row(s, res, m) -> dict:
+    """What C12 compares for one mode: constraints, solver work (a count, not a clock), success, safety."""
+    solves = int(res.failed.size)
+    return dict(mean=float(res.n_reciprocal.mean()), max=int(res.n_reciprocal.max()), n_agents=s.n_agents,
+                median_iters=float(np.median(res.iterations)), mean_iters=float(res.iterations.mean()),
+                fallbacks=int(res.fallback.sum()), failed=int(res.failed.sum()), solves=solves,
+                success=1.0 - int(res.failed.sum()) / max(solves, 1),
+                med_ms=float(1e3 * np.median(res.step_time_s)), p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
+                min_dij=float(m.min_dij.min()), safe=bool(m.min_dij.min() > 1.0 and int(res.failed.sum()) == 0))
+
+
 @claim("C12")
 def _c12(ctx):
     names = ("crossing_first", "crossing_all")
     if (miss := _missing(ctx, "C12", names)) is not None:
         return miss
-    rows = {}
-    for n in names:
-        s, res, m = _load(ctx, n)
-        rows[n] = dict(mean=float(res.n_reciprocal.mean()), max=int(res.n_reciprocal.max()),
-                       med_ms=float(1e3 * np.median(res.step_time_s)),
-                       p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
-                       min_dij=float(m.min_dij.min()), failed=int(res.failed.sum()),
-                       iters=float(res.iterations.mean()), fallbacks=int(res.fallback.sum()))
+    rows = {n: _c12_row(*_load(ctx, n)) for n in names}
     fi, al = rows["crossing_first"], rows["crossing_all"]
-    fewer = fi["mean"] < al["mean"]
-    # compute is judged by solver work (mean OSQP iterations per QP and fallback solves): deterministic,
-    # unlike wall time, which is reported but would let machine noise flip the verdict
-    cheaper = fi["iters"] <= al["iters"] and fi["fallbacks"] <= al["fallbacks"]
+    fewer = fi["mean"] < al["mean"] and fi["max"] <= fi["n_agents"] - 1
+    # the computation as a count that does not depend on the clock: the median solver iterations per QP (each
+    # iteration of the "first" QP is no dearer, it has no more rows) and the extra QPs of fallback solves.
+    # Wall time is one run per mode on a shared machine, reported but not judged.
+    cheaper = fi["median_iters"] <= al["median_iters"] and fi["fallbacks"] <= al["fallbacks"]
+    as_reliable = fi["success"] >= al["success"]
+    holds = fewer and cheaper and as_reliable and fi["safe"]
+    parts = [("fewer constraints", fewer), ("no more solver work", cheaper), ("as many QPs solved", as_reliable),
+             ("collision-free", fi["safe"])]
+    failed_parts = [w for w, ok in parts if not ok]
     text = ("crossing swap (docs/scenarios.md#crossing), first vs all: reciprocal constraints per QP mean "
-            f"{fi['mean']:.3f} vs {al['mean']:.3f} (max {fi['max']} vs {al['max']}); OSQP iterations per QP "
-            f"{fi['iters']:.1f} vs {al['iters']:.1f}, fallback solves {fi['fallbacks']} vs {al['fallbacks']}; "
-            "median/p95 step "
-            f"{fi['med_ms']:.3f}/{fi['p95_ms']:.3f} vs {al['med_ms']:.3f}/{al['p95_ms']:.3f} ms per UAV; "
-            f"min d_ij {fi['min_dij']:.3f} vs {al['min_dij']:.3f}"
-            + (" — the paper's mode COLLIDES here" if fi["min_dij"] <= 1.0 else "")
-            + f"; failed QPs {fi['failed']} vs {al['failed']}")
+            f"{fi['mean']:.3f} vs {al['mean']:.3f} (max {fi['max']} vs {al['max']}, n - 1 = {fi['n_agents'] - 1}); "
+            f"solver iterations per QP (a count, not a clock) median {fi['median_iters']:g} vs {al['median_iters']:g}"
+            f", mean {fi['mean_iters']:.1f} vs {al['mean_iters']:.1f}; fallback solves {fi['fallbacks']} vs "
+            f"{al['fallbacks']}; QPs solved {100 * fi['success']:.2f} % vs {100 * al['success']:.2f} % "
+            f"({fi['failed']} vs {al['failed']} failed of {fi['solves']}); min d_ij {fi['min_dij']:.3f} vs "
+            f"{al['min_dij']:.3f} ({'safe' if fi['safe'] else 'COLLIDES'} vs {'safe' if al['safe'] else 'COLLIDES'})"
+            f"; wall time median/p95 {fi['med_ms']:.3f}/{fi['p95_ms']:.3f} vs {al['med_ms']:.3f}/{al['p95_ms']:.3f} "
+            "ms per UAV-step (one run each, not judged)"
+            + (f" — does not hold as claimed: the first-collision check is not {' and not '.join(failed_parts)}"
+               if failed_parts else ""))
     return _result(ctx, "C12", "the collision check reduces the number of constraints and the computation",
-                   text, fewer and cheaper, **rows)
+                   text, holds, **rows)
+
+
+#: control steps of the crossing swap flown before C13's check: by then the UAVs head at each other and the
+#: collision check constrains some QP (the state the prediction of eq. 14 is about)
+C13_STEPS = 30
+
+
+def locality_check(s, steps: int = C13_STEPS) -> dict:
+    """C13 by behaviour: what UAV i's control depends on, among everything the swarm knows about UAV j.
+
+    Flies ``steps`` steps of scenario ``s`` (the crossing swap), then, at the last state, picks a UAV i whose QP
+    holds a reciprocal constraint and compares i's control from fresh per-UAV controllers (``batched=False``)
+    when, for each other UAV j,
+
+    - everything about j *except* p_j[k], v_j[k] changes: its attitude, its reference state z_j, z_v^j and its
+      controller's own previous plan (warm started elsewhere) -> i's control must be bit-identical;
+    - p_j[k] moves by 1 cm, or v_j[k] by 0.1 m/s -> i's control must change for some j (the prediction
+      p_j + l h v_j of eq. 14 uses both).
+
+    Returns the counts (``identical`` of ``checked`` j, ``p_matters``, ``v_matters``), ``uav`` (1-based i) and
+    ``changed_j`` (j's own control changed: the perturbation reached j's controller).
+    """
+    from repro.sim.simulate import Swarm, simulate
+    from repro.solvers import make_backend
+
+    res = simulate(s, make_backend, steps=steps, batched=False)
+    k = len(res.t) - 1
+    x, z, z_v, ph = res.x[k].copy(), res.z[k].copy(), res.z_v[k].copy(), int(res.phase[k])
+    with_rec = np.flatnonzero(res.n_reciprocal[-1] > 0)
+    i = int(with_rec[0]) if with_rec.size else 0
+
+    def u_after(x_m, z_m, z_v_m, warm_j=None):
+        sw = Swarm(s, make_backend, batched=False)
+        if warm_j is not None:  # j's controller carries a different previous plan (its "trajectory")
+            other = Swarm(s, make_backend, batched=False)
+            other.step(k, ph, x_m + 0.05, z_m, z_v_m)
+            sw.controllers[warm_j] = other.controllers[warm_j]
+        return sw.step(k, ph, x_m, z_m, z_v_m)[0]
+
+    base = u_after(x, z, z_v)
+    identical = p_matters = v_matters = changed_j = 0
+    others = [j for j in range(s.n_agents) if j != i]
+    for j in others:
+        xa, za, zva = x.copy(), z.copy(), z_v.copy()
+        xa[j, 6:9] += (0.05, -0.05, 0.3)
+        za[j] += 0.5
+        zva[j] -= 0.3
+        u = u_after(xa, za, zva, warm_j=j)
+        identical += bool(np.array_equal(u[i], base[i]))
+        changed_j += bool(not np.array_equal(u[j], base[j]))
+        xp = x.copy()
+        xp[j, :3] += (0.01, -0.01, 0.0)
+        p_matters += bool(not np.array_equal(u_after(xp, z, z_v)[i], base[i]))
+        xv = x.copy()
+        xv[j, 3:6] += (0.1, -0.1, 0.0)
+        v_matters += bool(not np.array_equal(u_after(xv, z, z_v)[i], base[i]))
+    return {"uav": i + 1, "at_s": float(res.t[k]), "reciprocal_in_qp": int(res.n_reciprocal[-1][i]),
+            "checked": len(others), "identical": identical, "changed_j": changed_j,
+            "p_matters": p_matters, "v_matters": v_matters}
 
 
 @claim("C13")
 def _c13(ctx):
-    import dataclasses
+    from repro.io.config import load_scenario
 
-    from repro.core.agent import Observation
-    from repro.core.rti import ControllerInput
+    s = load_scenario(Path(ctx.config_root) / "scenarios" / "crossing.toml")
+    r = locality_check(s)
+    ok = (r["identical"] == r["checked"] and r["changed_j"] == r["checked"] and r["p_matters"] > 0
+          and r["v_matters"] > 0 and r["reciprocal_in_qp"] > 0)
+    return _result(
+        ctx, "C13", "the prediction uses only p_j[k], v_j[k] (no trajectory communication)",
+        f"by behaviour on the crossing swap at t = {r['at_s']:g} s, UAV {r['uav']} ({r['reciprocal_in_qp']} "
+        f"reciprocal constraints in its QP): changing everything about UAV j but p_j[k], v_j[k] (attitude, z_j, "
+        f"z_v^j, j's previous plan) left its control bit-identical for {r['identical']}/{r['checked']} j (and "
+        f"changed j's own control for {r['changed_j']}/{r['checked']}); moving p_j[k] by 1 cm changed it for "
+        f"{r['p_matters']}/{r['checked']} j, changing v_j[k] by 0.1 m/s for {r['v_matters']}/{r['checked']} j",
+        ok, **r)
 
-    fields = {f.name for f in dataclasses.fields(ControllerInput)}
-    others = sorted(x for x in fields if x.startswith("others"))
-    obs = {f.name for f in dataclasses.fields(Observation)}
-    ok = set(others) == {"others_p", "others_v", "others_used"} and not any("traj" in x or "plan" in x for x in obs)
-    return _result(ctx, "C13", "the prediction uses only p_j[k], v_j[k] (no trajectory communication)",
-                   f"ControllerInput carries about other UAVs only {others}; Observation fields {sorted(obs)}; "
-                   "predictions are p_j + l h v_j (repro.core.rti.RTIController.step)", ok)
+
+def ellipsoid_inputs(ctx: ClaimContext) -> tuple[np.ndarray, np.ndarray]:
+    """``(Theta, r_hats)`` of the paper scenario's config (hexagon): the collision ellipsoid ``nmpc.theta`` [m] and
+    the distinct nonzero radii of the prediction-error ball over the horizon, ``r_hat[l]`` for l = 0..N
+    (:func:`repro.core.ellipsoid.error_ball_radius` with the model's ``thrust_max``, ``nmpc.h`` and ``nmpc.m_r``)."""
+    key = ("ellipsoid_inputs",)
+    if key not in ctx._cache:
+        from repro.io.config import load_scenario
+
+        s = load_scenario(Path(ctx.config_root) / "scenarios" / "hexagon.toml")
+        r = ellipsoid.error_ball_radius(np.arange(s.nmpc.horizon + 1), s.nmpc.h, s.model.params().thrust_max,
+                                        s.nmpc.m_r)
+        ctx._cache[key] = (np.asarray(s.nmpc.theta, float), np.unique(r[r > 0]))
+    return ctx._cache[key]
 
 
 @claim("C14")
 def _c14(ctx):
-    theta = np.array([0.6, 0.6, 0.72])
+    theta, radii = ellipsoid_inputs(ctx)
     rng = ctx.rng(14)
     d = rng.normal(size=(20000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    margins = {}
-    for r in (0.01875, 0.075):
-        outer = ellipsoid.outer_semi_axes(theta, r)
-        margins[r] = float(ellipsoid.support_margin(outer, theta, r, d).min())
+    margins = {float(r): float(ellipsoid.support_margin(ellipsoid.outer_semi_axes(theta, r), theta, r, d).min())
+               for r in radii}
     t0 = ellipsoid.outer_semi_axes(theta, 0.0)
-    t1 = ellipsoid.outer_semi_axes(theta, 0.075)
-    ok = all(v >= -1e-12 for v in margins.values()) and np.array_equal(t0, theta) and t1[0] == t1[1] < t1[2]
+    axes = {r: ellipsoid.outer_semi_axes(theta, r) for r in margins}
+    # theta~_a = theta~_b < theta~_c: the paper's Theta has theta_a = theta_b < theta_c, the inflation keeps that order
+    ordered = all(t[0] == t[1] < t[2] for t in axes.values())
+    ok = all(v >= -1e-12 for v in margins.values()) and np.array_equal(t0, theta) and ordered
+    r_max = max(margins)
     return _result(ctx, "C14", "Theta~ contains C (+) B and theta~_a = theta~_b < theta~_c (eq. 13)",
-                   f"min support margin {margins[0.01875]:.2e} (r=0.01875), {margins[0.075]:.2e} (r=0.075) over "
-                   f"{len(d)} directions; Theta~(0) = Theta: {np.array_equal(t0, theta)}; Theta~(0.075) = "
-                   f"{np.round(t1, 4).tolist()} (trace-optimal form, erratum E15)", ok)
+                   f"Theta = {theta.tolist()} and r_hat in {[round(r, 6) for r in margins]} m from the hexagon config: "
+                   "min support margin " + ", ".join(f"{v:.2e} (r={r:g})" for r, v in margins.items())
+                   + f" over {len(d)} directions; Theta~(0) = Theta: {np.array_equal(t0, theta)}; Theta~({r_max:g}) = "
+                   f"{np.round(axes[r_max], 4).tolist()} (trace-optimal form, erratum E15)", ok,
+                   margins=margins, ordered=ordered)
 
 
 @claim("C15")
@@ -261,8 +353,8 @@ def _c20(ctx):
 
 @erratum_demo("E15")
 def _e15(ctx) -> str:
-    theta = np.array([0.6, 0.6, 0.72])
-    r = 0.075
+    theta, radii = ellipsoid_inputs(ctx)
+    r = float(radii.max())
     parts = []
     for name in ("hexagon", "M", "A", "S"):
         c = ctx.case(name)
@@ -272,5 +364,6 @@ def _e15(ctx) -> str:
         printed = float(np.min(np.linalg.norm(d / ellipsoid.printed_semi_axes(theta, r), axis=-1)))
         optimal = float(np.min(np.linalg.norm(d / ellipsoid.outer_semi_axes(theta, r), axis=-1)))
         parts.append(f"{name} {printed:.2f} vs {optimal:.2f}")
-    return ("min_ij ||Theta~^-1 d*_ij|| at r = 0.075 with the printed vs trace-optimal formula: "
-            + ", ".join(parts) + " (< 1: the formation itself would violate the avoidance constraint)")
+    return (f"min_ij ||Theta~^-1 d*_ij|| at r = {r:g} (the largest r_hat of the config) with the printed vs "
+            "trace-optimal formula: " + ", ".join(parts)
+            + " (< 1: the formation itself would violate the avoidance constraint)")

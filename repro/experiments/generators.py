@@ -23,6 +23,7 @@ from repro.errors import ConfigError
 from repro.experiments.formations import assign_slots, formation_graph, formation_shape
 from repro.experiments.placement import box_positions, check_count, check_positive, line_positions, obstacle_field
 from repro.io import schema
+from repro.io.bench_rates import seconds_per_uav_step
 
 __all__ = ["random_scenario"]
 
@@ -99,7 +100,8 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
     n_new = base.n_agents if n is None else check_count(n, f"{where}: n")
     # refuse an impossible size before generating n positions and a graph (n = 1e6 would hang here)
     preflight.require_feasible_size(dataclasses.replace(base, scenario=dataclasses.replace(base.scenario,
-                                                                                            n_agents=n_new)))
+                                                                                            n_agents=n_new)),
+                                    seconds_per_uav_step(base.solver.backend))
     theta = np.asarray(base.nmpc.theta, dtype=float)
     pos = _settings(positions, "line", f"{where}: positions")
     form = _settings(formation, None, f"{where}: formation")

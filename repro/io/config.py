@@ -151,8 +151,9 @@ def validate(s: Scenario) -> None:
         raise ConfigError(f"sim.duration: expected at least one control period ({s.nmpc.h} s), got {s.sim.duration}")
     _stable_drag(s)
     from repro.core import preflight
+    from repro.io.bench_rates import seconds_per_uav_step
 
-    preflight.require_feasible_size(s)
+    preflight.require_feasible_size(s, seconds_per_uav_step(s.solver.backend))
     if s.phases[0].t_start != 0.0:
         raise schema.expected("phases[0].t_start", "0 (the first phase must start at 0)", s.phases[0].t_start)
     for k, ph in enumerate(s.phases):

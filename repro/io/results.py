@@ -87,6 +87,9 @@ def versions() -> dict[str, str]:
 #: (edges such as plotting and the CLI do not); a whole package, so that a module added to it is never missed
 _CORE_PACKAGES = ("core", "solvers", "sim")
 _CORE_FILES = ("io/config.py",)
+#: the libraries whose builds the flight's numbers depend on (solver iterates, JIT kernels, the RotorPy plant);
+#: plotting and table libraries do not fly anything
+FLIGHT_LIBRARIES = ("python", "numpy", "scipy", "osqp", "daqp", "clarabel", "numba", "rotorpy")
 
 
 def _core_sources(root: Path) -> list[Path]:
@@ -96,14 +99,18 @@ def _core_sources(root: Path) -> list[Path]:
 
 @functools.cache
 def code_digest() -> str:
-    """Hash of the numerical core's source: a run is reused only if its config *and* this are unchanged.
+    """Hash of what flies a run: the numerical core's source and the versions of :data:`FLIGHT_LIBRARIES`.
 
-    Computed once per process (a sweep asks for every run; the source does not change under it).
+    A run is reused only if its config *and* this are unchanged. Computed once per process (a sweep asks for
+    every run; neither the source nor the installed libraries change under it).
     """
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for path in _core_sources(root):
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    v = versions()
+    for name in FLIGHT_LIBRARIES:
+        h.update(f"{name}=={v[name]}\0".encode())
     return h.hexdigest()[:16]
 
 

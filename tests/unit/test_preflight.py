@@ -181,17 +181,38 @@ def test_impossible_sizes_and_settings_fail_in_one_line(override, fragment, caps
 
 
 def test_estimate_is_linear_in_steps_and_uavs():
-    base = preflight.estimate(10, 10, 10.0, 0.05, 5)
-    twice = preflight.estimate(10, 10, 20.0, 0.05, 5)
+    rate = 0.3e-3  # a controller rate handed in (the caller reads the measured one)
+    base = preflight.estimate(10, 10, 10.0, 0.05, 5, seconds_per_uav_step=rate)
+    twice = preflight.estimate(10, 10, 20.0, 0.05, 5, seconds_per_uav_step=rate)
     assert twice.steps == 2 * base.steps == 400
     # work at N = 10: a cold start per UAV, then the measured controller time plus 5 plant sub-steps per step
-    per_step = 10 * (preflight.SECONDS_PER_UAV_STEP + 5 * preflight.SECONDS_PER_PLANT_SUBSTEP)
+    per_step = 10 * (rate + 5 * preflight.SECONDS_PER_PLANT_SUBSTEP)
     assert twice.work_s - base.work_s == pytest.approx(200 * per_step, rel=1e-12)
     assert base.work_s == pytest.approx(10 * preflight.COLD_START_S_PER_UAV + 200 * per_step, rel=1e-12)
+    unknown = preflight.estimate(10, 10, 10.0, 0.05, 5)
+    assert math.isnan(unknown.work_s) and "compute not estimated" in unknown.describe()
+    assert unknown.memory_bytes == base.memory_bytes
+
+
+def test_the_compute_rate_is_the_one_make_bench_measured(tmp_path):
+    from repro.io import bench_rates
+
+    f = tmp_path / "benchmarks.json"
+    f.write_text('{"scale": {"rows": [{"n": 7, "median_ms_per_uav": 0.5}, {"n": 100, "median_ms_per_uav": 0.25}]}}')
+    assert bench_rates.seconds_per_uav_step("daqp", f) == pytest.approx(0.25e-3, rel=1e-15)  # the largest n
+    assert bench_rates.seconds_per_uav_step("osqp", f) is None  # no OSQP section: no made-up number
+    assert bench_rates.seconds_per_uav_step("daqp", tmp_path / "absent.json") is None
+    # the shipped file's number, if it has one, is the one its own rows give
+    import json
+
+    if (rate := bench_rates.seconds_per_uav_step("daqp")) is not None:
+        rows = json.loads(bench_rates.BENCHMARKS_JSON.read_text())["scale"]["rows"]
+        assert rate == pytest.approx(1e-3 * max(rows, key=lambda r: r["n"])["median_ms_per_uav"], rel=1e-15)
 
 
 def test_large_swarms_are_estimated_and_refused_beyond_the_limit():
-    e3k = preflight.estimate(3000, 10, 40.0, 0.05, 5)
+    rate = 0.4e-3  # the slowest measured rate of the bench (OSQP at n = 100)
+    e3k = preflight.estimate(3000, 10, 40.0, 0.05, 5, seconds_per_uav_step=rate)
     assert e3k.memory_bytes < preflight.MEMORY_LIMIT_BYTES and e3k.work_s < preflight.WORK_LIMIT_S
     e30k = preflight.estimate(30000, 10, 40.0, 0.05, 5)
     assert e30k.memory_bytes > preflight.MEMORY_LIMIT_BYTES
