@@ -86,7 +86,7 @@ def _c2(ctx: ClaimContext) -> ClaimResult:
         r = theory.check(c.graph, c.gamma, c.h)
         lim = convergence.xi_limit_error(c.graph, c.gamma, c.h, m=4000)
         w = convergence.xi_left_eigenvector(c.graph, c.gamma, c.h)
-        roots = np.asarray(r.digraph_roots)
+        roots = np.asarray(r.digraph_roots, dtype=int)  # empty without a spanning tree
         on_root = np.zeros(w.size, dtype=bool)
         on_root[np.concatenate([2 * roots, 2 * roots + 1])] = True
         w_off_root = float(np.abs(w[~on_root]).max()) if (~on_root).any() else 0.0
