@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv figures test test-all check bench vehicle clean-results
+.PHONY: all venv figures test test-slow test-all check bench vehicle data mutation clean-results
 
 all: figures
 
@@ -23,6 +23,10 @@ figures: $(STAMP)
 ## test: the default test run (fast tiers; the slow paper scenarios are `make test-all`)
 test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" -q
+
+## test-slow: the slow tier only (the full-length paper runs and their regression; .ci/run runs it after `make test`)
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow -q
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q

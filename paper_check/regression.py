@@ -34,10 +34,25 @@ TOLERANCES: dict[str, tuple[float, str]] = {
     "final_max_track_p": (0.005, "10 % of the 0.05 m threshold of C15 [m]"),
     "final_max_track_v": (0.005, "10 % of the 0.05 m/s threshold of C15 [m/s]"),
     "max_speed": (0.02, "the speed margin the QP keeps below v_max [m/s]"),
+    "box_violation_m": (0.001, "the 1 mm the verdict tolerates (repro.core.verdict.BOX_TOL_M) [m]"),
+    "input_box_violation": (0.0, "applied inputs inside their box exactly (C11)"),
+    "max_slack": (0.01, "1 cm of slack: a constraint the plan gave up on is a change of behaviour [m or m/s]"),
     "collisions_uav": (0, "a count: any new collision sample is a regression"),
     "collisions_obstacle": (0, "a count: any new obstacle contact is a regression"),
     "failed_solves": (0, "a count: every failed QP is a regression"),
 }
+
+#: runs that are *meant* to collide (the paper's first-collision check on the crossing swap and the letters, C6
+#: and C12): how deep they collide moves with any benign change of rounding, so they are held to what matters:
+#: whether they collide (yes/no) and how deep, within a band, instead of the sample counts and 1 % of d_ij
+COLLIDING_TOLERANCES: dict[str, tuple[float, str]] = {
+    "min_dij": (0.05, "a band of 5 % of the threshold around the stored depth of the collision"),
+    "collisions_uav": (None, "collides yes/no (the number of samples in contact is not judged)"),
+}
+
+
+def _colliding(numbers: dict) -> bool:
+    return numbers.get("collisions_uav", 0) > 0
 
 
 def manifest_runs() -> dict:
@@ -68,24 +83,31 @@ def summary_numbers(run_dirs: dict[str, Path]) -> dict[str, dict[str, float]]:
 
 
 def compare(stored: dict[str, dict], now: dict[str, dict]) -> list[str]:
-    """One line per number that moved beyond its tolerance (or run that appeared or vanished); [] if none."""
+    """One line per number that moved beyond its tolerance (or run that appeared or vanished); [] if none.
+
+    A run stored as colliding is held to :data:`COLLIDING_TOLERANCES` where they differ from :data:`TOLERANCES`.
+    """
     moved = [f"run {name!r} is {'new' if name in now else 'gone'}: regenerate with --write"
              for name in sorted(set(stored) ^ set(now))]
     for name in sorted(set(stored) & set(now)):
-        for key, (tol, why) in TOLERANCES.items():
+        tolerances = TOLERANCES | (COLLIDING_TOLERANCES if _colliding(stored[name]) else {})
+        for key, (tol, why) in tolerances.items():
             was, is_ = stored[name].get(key), now[name].get(key)
             if was is None or is_ is None:
                 if was != is_:
                     moved.append(f"{name}.{key}: stored {was}, now {is_}")
+            elif tol is None:
+                if (was > 0) != (is_ > 0):
+                    moved.append(f"{name}.{key}: stored {was}, now {is_} ({why})")
             elif abs(is_ - was) > tol:
                 moved.append(f"{name}.{key}: stored {was}, now {is_} (tolerance {tol}: {why})")
     return moved
 
 
 def provenance() -> dict:
-    from repro.io.results import git_revision, versions
+    from repro.io.results import code_digest, git_revision, versions
 
-    return {"git_revision": git_revision(ROOT), "versions": versions(),
+    return {"git_revision": git_revision(ROOT), "versions": versions(), "code_digest": code_digest(),
             "command": "python paper_check/regression.py --results RESULTS --write"}
 
 
@@ -96,10 +118,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from repro.errors import ReproError
     from repro.io.atomic import atomic_write_text
+    from repro.io.results import git_revision
 
     existing = next(p for p in (args.results, *args.results.parents) if p.exists())
     if not existing.is_dir():  # checked before minutes of simulation, not after
         print(f"regression: error: --results {args.results}: {existing} is not a directory", file=sys.stderr)
+        return 2
+    rev = git_revision(ROOT)
+    if args.write and (rev.endswith("+dirty") or rev == "unknown"):  # checked before minutes of simulation
+        print(f"regression: error: --write needs a clean tree (the stored numbers name the commit that made them); "
+              f"the git revision is {rev}: commit first", file=sys.stderr)
         return 2
     try:
         numbers = summary_numbers(simulate_runs(args.results))

@@ -29,6 +29,8 @@ pytestmark = pytest.mark.slow
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 PAPER_RUNS = ("hexagon", "letters")
+MEANT_TO_COLLIDE = ("letters_first", "crossing_first")
+"""The runs flown with the paper's own first-collision check where it collides (C6's ablation, C12)."""
 
 
 def _regression_module():
@@ -53,13 +55,16 @@ def ctx(run_dirs) -> claims.ClaimContext:
     return claims.ClaimContext(config_root=ROOT / "configs", claims_path=HERE / "claims.toml", results_root=root)
 
 
+ALL_RUNS = tuple(regression.manifest_runs())
+
+
 @pytest.fixture(scope="module")
 def runs(run_dirs):
-    """name -> (Scenario from the run's own meta.json, SimResult)."""
+    """name -> (Scenario from the run's own meta.json, SimResult), every run of configs/figures.toml."""
     from repro.io.config import scenario_from_dict
 
     out = {}
-    for name in PAPER_RUNS:
+    for name in ALL_RUNS:
         res, meta = results.load_run(run_dirs[name])
         out[name] = (scenario_from_dict(meta["config"], source=name), res)
     return out
@@ -85,22 +90,32 @@ def _end_errors(s, res, k):
     return eps_f / len(ph.edges), pair, eps_v, track_p, track_v
 
 
-@pytest.mark.parametrize("name", PAPER_RUNS)
+def test_every_run_is_checked():
+    assert set(MEANT_TO_COLLIDE) < set(ALL_RUNS) and set(PAPER_RUNS) < set(ALL_RUNS)
+
+
+@pytest.mark.parametrize("name", ALL_RUNS)
 def test_safety_and_constraints_from_the_arrays(runs, name):
     s, res = runs[name]
     p = res.x[..., :3]
     theta = np.asarray(s.nmpc.theta, float)
-    assert min(pdist(pk / theta).min() for pk in p) > 1.0  # C6: every pair, every sample
-    obs = np.asarray(s.scenario.obstacles, float)
-    d_im = np.linalg.norm(p[:, :, None, :2] - obs[None, None, :, :2], axis=-1) - (obs[:, 2] + s.scenario.r_uav)
-    assert d_im.min() > 0.0  # C7: outside every cylinder inflated by the UAV radius
+    d_ij = min(pdist(pk / theta).min() for pk in p)
+    if name in MEANT_TO_COLLIDE:  # the paper's check misses a collision here (C6, C12): it must still show
+        assert d_ij < 1.0
+    else:
+        assert d_ij > 1.0  # C6: every pair, every sample
+    obs = np.asarray(s.scenario.obstacles, float).reshape(-1, 3)
+    if obs.size:
+        d_im = np.linalg.norm(p[:, :, None, :2] - obs[None, None, :, :2], axis=-1) - (obs[:, 2] + s.scenario.r_uav)
+        assert d_im.min() > 0.0  # C7: outside every cylinder inflated by the UAV radius
+    assert not res.failed.any()  # C16
     prm = s.model.params()
     assert (res.u >= np.asarray(prm.u_min)).all() and (res.u <= np.asarray(prm.u_max)).all()  # C11: inputs exact
     assert np.linalg.norm(res.x[..., 3:6], axis=-1).max() <= s.scenario.v_max + 1e-3  # C11's speed tolerance
     assert (p >= np.asarray(s.scenario.p_min)).all() and (p <= np.asarray(s.scenario.p_max)).all()
 
 
-@pytest.mark.parametrize("name", PAPER_RUNS)
+@pytest.mark.parametrize("name", ALL_RUNS)
 def test_convergence_from_the_arrays(runs, name):
     s, res = runs[name]
     eps_f, pair, eps_v, track_p, track_v = _end_errors(s, res, -1)
@@ -108,7 +123,7 @@ def test_convergence_from_the_arrays(runs, name):
     assert pair < 0.1  # C10 [m]
     assert eps_v < 0.05  # C9 [m/s]
     assert track_p < 0.05 and track_v < 0.05  # C15 [m], [m/s]
-    if name == "letters":  # C8 per phase: the last sample before each switch, looser (the phases are short)
+    if len(s.phases) > 1:  # C8 per phase: the last sample before each switch, looser (the phases are short)
         for ph in s.phases[1:]:
             k = int(np.searchsorted(res.t, ph.t_start - 1e-9)) - 1
             assert _end_errors(s, res, k)[0] < 0.15, ph.name

@@ -46,3 +46,38 @@ def test_the_command_fails_in_one_line_on_a_bad_results_path(tmp_path, capsys):
     code = regression.main(["--results", str(blocker / "sub")])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("regression: error:") and err.count("\n") == 1
+
+
+def test_runs_meant_to_collide_are_held_to_collides_and_a_band():
+    stored = {"crossing_first": {"min_dij": 0.40, "collisions_uav": 32}, "hexagon": {"min_dij": 1.30,
+                                                                                    "collisions_uav": 0}}
+    # deeper or shallower by 3 % of the threshold, 40 samples instead of 32: still the same collision
+    assert regression.compare(stored, {"crossing_first": {"min_dij": 0.43, "collisions_uav": 40},
+                                       "hexagon": {"min_dij": 1.30, "collisions_uav": 0}}) == []
+    # out of the band, or no longer colliding, has moved
+    lines = regression.compare(stored, {"crossing_first": {"min_dij": 0.46, "collisions_uav": 0},
+                                        "hexagon": {"min_dij": 1.30, "collisions_uav": 1}})
+    assert [ln.split(":")[0] for ln in lines] == ["crossing_first.min_dij", "crossing_first.collisions_uav",
+                                                  "hexagon.collisions_uav"]
+    # a safe run keeps the strict tolerances: 2 % of d_ij is a move
+    assert regression.compare(stored, {**stored, "hexagon": {"min_dij": 1.28, "collisions_uav": 0}})
+
+
+def test_box_input_and_slack_are_guarded():
+    for key in ("box_violation_m", "input_box_violation", "max_slack"):
+        assert key in regression.TOLERANCES
+    base = {"r": {"box_violation_m": 0.0, "input_box_violation": 0.0, "max_slack": 0.0}}
+    assert regression.compare(base, {"r": {"box_violation_m": 0.002, "input_box_violation": 1e-9,
+                                           "max_slack": 0.02}}) != []
+    assert len(regression.compare(base, {"r": {"box_violation_m": 0.002, "input_box_violation": 1e-9,
+                                               "max_slack": 0.02}})) == 3
+
+
+def test_write_refuses_a_dirty_tree(tmp_path, capsys, monkeypatch):
+    import repro.io.results as res
+
+    monkeypatch.setattr(res, "git_revision", lambda root=None: "0" * 40 + "+dirty")
+    assert regression.main(["--results", str(tmp_path), "--write"]) == 2
+    err = capsys.readouterr().err
+    assert "clean tree" in err and err.count("\n") == 1
+    assert not any(tmp_path.iterdir())  # refused before simulating anything
