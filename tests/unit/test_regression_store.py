@@ -23,6 +23,8 @@ regression = _regression()
 def test_the_stored_file_covers_the_figure_runs_and_every_tolerance():
     data = json.loads(regression.EXPECTED.read_text(encoding="utf-8"))
     assert "paper_check/regression.py" in data["provenance"]["command"]
+    rev = data["provenance"]["git_revision"]
+    assert len(rev) == 40 and not rev.endswith("+dirty"), f"{regression.EXPECTED.name} was written from {rev}"
     assert set(data["runs"]) == set(regression.manifest_runs())
     for numbers in data["runs"].values():
         assert set(numbers) == set(regression.TOLERANCES)
