@@ -104,10 +104,10 @@ def compare(stored: dict[str, dict], now: dict[str, dict]) -> list[str]:
     return moved
 
 
-def provenance() -> dict:
+def provenance(rev: str | None = None) -> dict:
     from repro.io.results import code_digest, git_revision, versions
 
-    return {"git_revision": git_revision(ROOT), "versions": versions(), "code_digest": code_digest(),
+    return {"git_revision": git_revision(ROOT) if rev is None else rev, "versions": versions(), "code_digest": code_digest(),
             "command": "python paper_check/regression.py --results RESULTS --write"}
 
 
@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     except ReproError as exc:
         print(f"regression: error: {exc}", file=sys.stderr)
         return 2
-    text = json.dumps({"provenance": provenance(), "runs": numbers}, indent=2, sort_keys=True) + "\n"
+    text = json.dumps({"provenance": provenance(rev), "runs": numbers}, indent=2, sort_keys=True) + "\n"
     if args.write:
         atomic_write_text(EXPECTED, text)
         print(f"wrote {EXPECTED.relative_to(ROOT)}")
