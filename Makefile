@@ -51,5 +51,21 @@ vehicle: $(STAMP)
 	$(BIN)/repro identify results/vehicle/steptest --toml results/vehicle/identified.toml
 	for c in $(VEHICLE_CONFIGS); do $(BIN)/repro simulate configs/vehicle/$$c.toml --out results/vehicle/$$c --no-progress || exit 1; done
 
+## data: regenerate the shipped logs of data/ that the current code or configs would fly differently (data/logs.toml;
+## the others are kept: their data/*.json provenance matches). Under a minute: the RotorPy flight is the long one.
+data: $(STAMP)
+	$(BIN)/repro data
+
+## mutation: mutation testing of the claim evaluators, the verdict and the metrics (mutmut 3, [tool.mutmut] in
+## pyproject.toml; minutes of CPU, under nice) -> docs/mutation.md
+MUTATION_STAMP := $(VENV)/.installed-mutation
+$(MUTATION_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,fly,vehicle,mutation]'
+	touch $(MUTATION_STAMP)
+
+mutation: $(MUTATION_STAMP)
+	nice -n 10 $(BIN)/mutmut run --max-children 2 || true
+	$(BIN)/python .ci/mutation_report.py --out docs/mutation.md
+
 clean-results:
 	rm -rf results
