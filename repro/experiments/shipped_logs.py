@@ -134,7 +134,9 @@ def make_log(spec: LogSpec, results_root: str | Path) -> tuple[Path, str | None]
     meta = read_meta(run_dir)
     prov = {**expected_provenance(spec), "file": spec.file.name, "sha256": _sha256(spec.file),
             "bytes": spec.file.stat().st_size, "simulated": True, "scenario": s.name,
-            "config_file": spec.config.name, "config": s.to_dict(), "git_revision": git_revision(),
+            "config_file": spec.config.name, "config": s.to_dict(),
+            # the code's revision: the logs being rewritten in data/ do not make the code dirty
+            "git_revision": git_revision(ignore=(spec.file.parent.name,)),
             "run_git_revision": meta.get("git_revision"), "versions": versions(), "frames": info["frames"],
             "gaps": info["gaps"], "summary": {k: meta["summary"].get(k) for k in SUMMARY_KEYS},
             "command": "make data"}

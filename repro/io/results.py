@@ -56,13 +56,14 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
-def git_revision(root: str | Path | None = None) -> str:
-    """The git commit of the working tree (``+dirty`` if modified), or ``unknown``."""
+def git_revision(root: str | Path | None = None, ignore: tuple[str, ...] = ()) -> str:
+    """The git commit of the working tree (``+dirty`` if modified outside the folders ``ignore``), or ``unknown``."""
     root = Path(root or Path(__file__).resolve().parent.parent)
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                *(f":(exclude){p}" for p in ignore)], cwd=root,
                                capture_output=True, text=True, timeout=5).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
