@@ -64,7 +64,7 @@ $(MUTATION_STAMP): $(STAMP)
 	touch $(MUTATION_STAMP)
 
 mutation: $(MUTATION_STAMP)
-	nice -n 10 $(BIN)/mutmut run --max-children 2 || true
+	REPRO_TEST_TEARDOWN=1 nice -n 10 $(BIN)/mutmut run --max-children 2 || true
 	$(BIN)/python .ci/mutation_report.py --out docs/mutation.md
 
 clean-results:

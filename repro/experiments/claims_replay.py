@@ -25,11 +25,14 @@ REPLAY_CONFIG = Path("replay") / "hardware.toml"
 """The replay config, relative to ``ctx.config_root``."""
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _paths(ctx: ClaimContext) -> tuple[Path, Path]:
     config_root = Path(ctx.config_root)
     return config_root.resolve().parent / HARDWARE_LOG, config_root / REPLAY_CONFIG
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def hardware_replay(ctx: ClaimContext):
     """The replay (no controller replay) of the shipped log, cached in ``ctx``."""
     from repro.replays.pipeline import replay
@@ -39,9 +42,9 @@ def hardware_replay(ctx: ClaimContext):
         log, cfg = _paths(ctx)
         ctx._cache[key] = replay(log, cfg, controller=False)
     return ctx._cache[key]
+# pragma: no mutate end
 
 
-@claim("C19")
 def evaluate_c19(ctx: ClaimContext) -> ClaimResult:
     """C19 on the replayed hardware-like log (module docstring)."""
     spec = ctx.spec("C19")
@@ -70,3 +73,9 @@ def evaluate_c19(ctx: ClaimContext) -> ClaimResult:
     details = {k: v for k, v in c.items() if k != "tolerances"}
     details.update(log=str(log), config=str(cfg), simulated=True, alignment=r.states.start_rule)
     return ClaimResult(spec.id, spec.where, spec.statement, paper, gives, bool(c["holds"]), details)
+
+
+# Registered here, not by decorator: mutation testing (`make mutation`, docs/mutation.md) mutates undecorated
+# functions only, and the registry must hold the functions it mutates.
+for _claim_id, _evaluator in (("C19", evaluate_c19),):
+    claim(_claim_id)(_evaluator)

@@ -18,7 +18,8 @@ from repro.experiments.claims import ClaimResult
 from repro.experiments.errata import ErratumResult
 from repro.io.tables import table
 
-__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "outcome_sentence", "render_report", "render_vehicle_table", "write_report"]
+__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "outcome_sentence", "render_report", "render_vehicle_table",
+           "write_report"]
 
 VEHICLE_CLAIMS = ("C6", "C7", "C8", "C9", "C10", "C11", "C15")
 """Claims evaluated a second time on flights of a third-party vehicle model (saved runs under

@@ -21,6 +21,7 @@ from repro.io.config import scenario_from_dict
 PAPER_RUNS = ("hexagon", "letters")
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _load(ctx: ClaimContext, name: str):
     """(Scenario, SimResult, RunMetrics) of saved run ``name``, cached on the context; None if absent."""
     key = ("run", name)
@@ -35,8 +36,10 @@ def _load(ctx: ClaimContext, name: str):
             s = scenario_from_dict(meta["config"], source=f"{ctx.results_root}/{name}/meta.json")
             ctx._cache[key] = (s, res, analysis.run_metrics(s, res.t, res.x, res.z, res.z_v, res.phase))
     return ctx._cache[key]
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _missing(ctx: ClaimContext, claim_id: str, names) -> ClaimResult | None:
     absent = [n for n in names if _load(ctx, n) is None]
     if not absent:
@@ -45,15 +48,17 @@ def _missing(ctx: ClaimContext, claim_id: str, names) -> ClaimResult | None:
     return ClaimResult(spec.id, spec.where, spec.statement, spec.statement,
                        f"not evaluated yet (needs the saved runs {absent} under {ctx.results_root}: "
                        f"run `make {'vehicle' if Path(ctx.results_root).name == 'vehicle' else 'figures'}`)", None)
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _phase_ends(s, t):
     """Indices of the last sample before each phase switch, and of the final sample."""
     ends = [int(np.searchsorted(t, ph.t_start - 1e-9)) - 1 for ph in s.phases[1:]]
     return ends + [len(t) - 1]
+# pragma: no mutate end
 
 
-@claim("C6")
 def _c6(ctx):
     if (miss := _missing(ctx, "C6", PAPER_RUNS)) is not None:
         return miss
@@ -69,7 +74,6 @@ def _c6(ctx):
                    all(v > 1.0 for v, _ in vals.values()), **{n: v for n, (v, _) in vals.items()})
 
 
-@claim("C7")
 def _c7(ctx):
     if (miss := _missing(ctx, "C7", PAPER_RUNS)) is not None:
         return miss
@@ -82,12 +86,13 @@ def _c7(ctx):
     return _result(ctx, "C7", "min_im d_im(t) > 0 for all t (fig:safe_distance lower)", "; ".join(parts), ok)
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _avoid_window(s, m, margin: float = 1.5):
     """Samples where some UAV is within ``margin`` m of an inflated cylinder surface."""
     return m.min_dim < margin
+# pragma: no mutate end
 
 
-@claim("C8")
 def _c8(ctx):
     if (miss := _missing(ctx, "C8", PAPER_RUNS)) is not None:
         return miss
@@ -108,7 +113,6 @@ def _c8(ctx):
                    ok_hex and ok_let)
 
 
-@claim("C9")
 def _c9(ctx):
     if (miss := _missing(ctx, "C9", PAPER_RUNS)) is not None:
         return miss
@@ -118,7 +122,6 @@ def _c9(ctx):
                    all(v < 0.05 for v in vals.values()))
 
 
-@claim("C10")
 def _c10(ctx):
     if (miss := _missing(ctx, "C10", PAPER_RUNS)) is not None:
         return miss
@@ -128,7 +131,6 @@ def _c10(ctx):
                    all(v < 0.1 for v in vals.values()))
 
 
-@claim("C11")
 def _c11(ctx):
     if (miss := _missing(ctx, "C11", PAPER_RUNS)) is not None:
         return miss
@@ -157,7 +159,6 @@ def _c12_row(s, res, m) -> dict:
                 min_dij=float(m.min_dij.min()), safe=bool(m.min_dij.min() > 1.0 and int(res.failed.sum()) == 0))
 
 
-@claim("C12")
 def _c12(ctx):
     names = ("crossing_first", "crossing_all")
     if (miss := _missing(ctx, "C12", names)) is not None:
@@ -194,6 +195,7 @@ def _c12(ctx):
 C13_STEPS = 30
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def locality_check(s, steps: int = C13_STEPS) -> dict:
     """C13 by behaviour: what UAV i's control depends on, among everything the swarm knows about UAV j.
 
@@ -246,9 +248,9 @@ def locality_check(s, steps: int = C13_STEPS) -> dict:
     return {"uav": i + 1, "at_s": float(res.t[k]), "reciprocal_in_qp": int(res.n_reciprocal[-1][i]),
             "checked": len(others), "identical": identical, "changed_j": changed_j,
             "p_matters": p_matters, "v_matters": v_matters}
+# pragma: no mutate end
 
 
-@claim("C13")
 def _c13(ctx):
     from repro.io.config import load_scenario
 
@@ -266,6 +268,7 @@ def _c13(ctx):
         ok, **r)
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def ellipsoid_inputs(ctx: ClaimContext) -> tuple[np.ndarray, np.ndarray]:
     """``(Theta, r_hats)`` of the paper scenario's config (hexagon): the collision ellipsoid ``nmpc.theta`` [m] and
     the distinct nonzero radii of the prediction-error ball over the horizon, ``r_hat[l]`` for l = 0..N
@@ -279,9 +282,9 @@ def ellipsoid_inputs(ctx: ClaimContext) -> tuple[np.ndarray, np.ndarray]:
                                         s.nmpc.m_r)
         ctx._cache[key] = (np.asarray(s.nmpc.theta, float), np.unique(r[r > 0]))
     return ctx._cache[key]
+# pragma: no mutate end
 
 
-@claim("C14")
 def _c14(ctx):
     theta, radii = ellipsoid_inputs(ctx)
     rng = ctx.rng(14)
@@ -303,7 +306,6 @@ def _c14(ctx):
                    margins=margins, ordered=ordered)
 
 
-@claim("C15")
 def _c15(ctx):
     if (miss := _missing(ctx, "C15", PAPER_RUNS)) is not None:
         return miss
@@ -316,7 +318,6 @@ def _c15(ctx):
     return _result(ctx, "C15", "tracking errors e, e_v -> 0 (Lemma 3.4)", "; ".join(parts), ok)
 
 
-@claim("C16")
 def _c16(ctx):
     if (miss := _missing(ctx, "C16", PAPER_RUNS)) is not None:
         return miss
@@ -330,7 +331,6 @@ def _c16(ctx):
     return _result(ctx, "C16", "the NMPC is recursively feasible in practice", "; ".join(parts), ok)
 
 
-@claim("C20")
 def _c20(ctx):
     p = QuadrotorParams()
     att, u = flatness.reference_attitude(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, p, thrust_ref="flat")
@@ -367,3 +367,11 @@ def _e15(ctx) -> str:
     return (f"min_ij ||Theta~^-1 d*_ij|| at r = {r:g} (the largest r_hat of the config) with the printed vs "
             "trace-optimal formula: " + ", ".join(parts)
             + " (< 1: the formation itself would violate the avoidance constraint)")
+
+
+# Registered here, not by decorator: mutation testing (`make mutation`, docs/mutation.md) mutates undecorated
+# functions only, and the registry must hold the functions it mutates.
+for _claim_id, _evaluator in (("C6", _c6), ("C7", _c7), ("C8", _c8), ("C9", _c9), ("C10", _c10), ("C11", _c11),
+                              ("C12", _c12), ("C13", _c13), ("C14", _c14), ("C15", _c15), ("C16", _c16),
+                              ("C20", _c20)):
+    claim(_claim_id)(_evaluator)

@@ -31,10 +31,13 @@ from repro.io.tables import fmt
 __all__ = ["reference_run", "pair_errors", "random_digraph"]
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _steps(case: FormationCase, seconds: float = SETTLE_TIME_S) -> int:
     return int(round(seconds / case.h))
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def reference_run(case: FormationCase, law: str = "corrected", graph: Digraph | None = None, p0=None, offsets=None):
     """``(z, z_v)`` of the ideal reference model (law (4), ``law`` as printed or corrected) over
     :data:`~repro.experiments.claims.SETTLE_TIME_S` from the case's start."""
@@ -43,13 +46,17 @@ def reference_run(case: FormationCase, law: str = "corrected", graph: Digraph | 
     offsets = case.offsets if offsets is None else offsets
     return simulate_reference_model(graph, offsets, p0, np.zeros_like(p0), case.gamma, case.h, case.v_star,
                                     _steps(case), law)
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def pair_errors(z: np.ndarray, offsets: np.ndarray, sign: float = 1.0) -> np.ndarray:
     """(T,) max over pairs of ||z_i - z_j - sign delta*_ij||."""
     return max_pair_offset_error(z, sign * offsets)
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def random_digraph(rng: np.random.Generator, n: int, density: float, weighted: bool = False) -> Digraph:
     """Random digraph: each ordered pair (i != j) is an edge with probability ``density``."""
     mask = rng.random((n, n)) < density
@@ -57,9 +64,9 @@ def random_digraph(rng: np.random.Generator, n: int, density: float, weighted: b
     dst, src = np.nonzero(mask)
     w = rng.uniform(0.2, 2.0, size=dst.size) if weighted else None
     return Digraph.from_edges(n, [(int(s) + 1, int(d) + 1) for s, d in zip(src, dst, strict=True)], w)
+# pragma: no mutate end
 
 
-@claim("C1")
 def _c1(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C1")
     parts, ok, details = [], True, {}
@@ -77,7 +84,6 @@ def _c1(ctx: ClaimContext) -> ClaimResult:
                    "; ".join(parts), ok, **details)
 
 
-@claim("C2")
 def _c2(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C2")
     parts, ok, details = [], True, {}
@@ -100,7 +106,6 @@ def _c2(ctx: ClaimContext) -> ClaimResult:
     return _result(ctx, "C2", paper, "; ".join(parts), ok, **details)
 
 
-@claim("C3")
 def _c3(ctx: ClaimContext) -> ClaimResult:
     rng = ctx.rng(3)
     h = ctx.case("hexagon").h
@@ -124,13 +129,14 @@ def _c3(ctx: ClaimContext) -> ClaimResult:
     )
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _decay_rate(err: np.ndarray) -> float:
     """Per-step decay factor of ``err`` between 1/2 and 3/4 of the run (there err >> rounding ~1e-14 m)."""
     k1, k2 = len(err) // 2, 3 * len(err) // 4
     return float((err[k2] / err[k1]) ** (1.0 / (k2 - k1)))
+# pragma: no mutate end
 
 
-@claim("C4")
 def _c4(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C4")
     rng = ctx.rng(4)
@@ -159,7 +165,6 @@ def _c4(ctx: ClaimContext) -> ClaimResult:
                    "; ".join(parts), ok, **details)
 
 
-@claim("C5")
 def _c5(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C5")
     hexagon = ctx.case("hexagon")
@@ -193,7 +198,6 @@ def _c5(ctx: ClaimContext) -> ClaimResult:
                    "; ".join(parts), ok, **details)
 
 
-@claim("C17")
 def _c17(ctx: ClaimContext) -> ClaimResult:
     tol = _tol(ctx, "C17")
     parts, details, reaches_delta = [], {}, True
@@ -220,23 +224,30 @@ def _c17(ctx: ClaimContext) -> ClaimResult:
                    reaches_delta, **details)
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _chain(n: int) -> Digraph:
     return Digraph.from_edges(n, [(i, i + 1) for i in range(1, n)])
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _cycle(n: int) -> Digraph:
     return Digraph.from_edges(n, [(i, i % n + 1) for i in range(1, n + 1)])
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _complete(n: int) -> Digraph:
     return Digraph.from_edges(n, [(i, j) for i in range(1, n + 1) for j in range(1, n + 1) if i != j])
+# pragma: no mutate end
 
 
+# pragma: no mutate start  (a helper: the evidence, not the verdict; docs/mutation.md)
 def _transitive_tournament(n: int) -> Digraph:
     return Digraph.from_edges(n, [(i, j) for i in range(1, n + 1) for j in range(i + 1, n + 1)])
+# pragma: no mutate end
 
 
-@claim("C18")
 def _c18(ctx: ClaimContext) -> ClaimResult:
     h = ctx.case("hexagon").h
     below_bound = {  # docs/spectral.md#cases rows with gamma < sqrt(Delta)
@@ -276,3 +287,10 @@ def _c18(ctx: ClaimContext) -> ClaimResult:
         random_below_bound=(below_conv, below), cycle30_gamma_min=cyc_min, cycle30_slem_at_0_6=diverging.slem,
         gamma_min=gamma_min, sqrt_delta=sqrt_delta,
     )
+
+
+# Registered here, not by decorator: mutation testing (`make mutation`, docs/mutation.md) mutates undecorated
+# functions only, and the registry must hold the functions it mutates.
+for _claim_id, _evaluator in (("C1", _c1), ("C2", _c2), ("C3", _c3), ("C4", _c4), ("C5", _c5), ("C17", _c17),
+                              ("C18", _c18)):
+    claim(_claim_id)(_evaluator)
