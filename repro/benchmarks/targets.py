@@ -42,7 +42,7 @@ def evaluate_targets(comparison: dict) -> list[dict]:
                 if "ipopt" in rows:
                     d = _rel(rows[key]["cost"], rows["ipopt"]["cost"])
                     out.append({"id": f"rti_cost_{case}", "what": f"RTI closed-loop cost vs IPOPT ({case})",
-                                "value": d, "target": "reported (exact RTI ~ +5.6 % on single)", "met": None,
+                                "value": d, "target": "reported (one QP per step: the RTI is not converged by design)", "met": None,
                                 "by": f"{100 * d:+.2f} %"})
             for case, rows in (("single", s), ("hexagon", hx)):
                 if "ipopt" in rows:

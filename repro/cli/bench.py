@@ -51,6 +51,7 @@ def nmpc_benchmark(quick: bool = False) -> dict:
     sqp = dataclasses.replace(SolverConfig(), mode="sqp")
     out = {"probe": bench.run_probe(), "kernel_compile": bench.kernel_compile_time(), "single": {}, "hexagon": {}}
     out["single"]["per_uav"] = bench.run_single(nmpc=single_nmpc)
+    out["single_exact_rti"] = exact_rti(bench, single_nmpc)
     out["single"]["per_uav_daqp"] = bench.run_single(solver=daqp, nmpc=single_nmpc)
     out["single"]["full_sqp"] = bench.run_single(solver=sqp, nmpc=single_nmpc)
     out["single"]["full_sqp_daqp"] = bench.run_single(solver=bench.with_backend(sqp, "daqp"), nmpc=single_nmpc)
@@ -73,8 +74,19 @@ def nmpc_benchmark(quick: bool = False) -> dict:
 #: (case, path, max ratio of the median to the probe, max p95 / median): the fast path and the OSQP default
 NMPC_TARGETS = (("single", "per_uav_daqp", 0.35, 2.0), ("hexagon", "batched_daqp", 0.25, None),
                 ("single", "per_uav", 1.0, 3.0), ("hexagon", "batched", 0.5, 3.0))
-#: the exact RTI's closed-loop cost on *single* and the accepted relative deviation
-SINGLE_EXACT_COST, COST_REL_TOL, VIOLATION_TOL_M = 8774.8, 1e-3, 1e-6
+#: accepted relative deviation of a backend's closed-loop cost from the exact RTI's (measured in the same run) and
+#: accepted cylinder violation [m]
+COST_REL_TOL, VIOLATION_TOL_M = 1e-3, 1e-6
+
+
+def exact_rti(bench, nmpc) -> dict:
+    """The *single* loop of the same RTI with every QP solved to 1e-10 by Clarabel (an independent interior-point
+    solver, :class:`repro.solvers.clarabel_backend.ExactBackend`): the reference cost of :func:`nmpc_targets`."""
+    from repro.core.scenario import SolverConfig
+    from repro.solvers.clarabel_backend import EXACT_TOL, make_exact_backend
+
+    r = bench.run_single(solver=SolverConfig(backend="osqp"), nmpc=nmpc, backend_factory=make_exact_backend)
+    return r | {"solver": f"clarabel, tol {EXACT_TOL:g}"}
 
 
 def nmpc_targets(out: dict) -> list[dict]:
@@ -94,14 +106,20 @@ def nmpc_targets(out: dict) -> list[dict]:
             x = r["p95_ms"] / r["median_ms"]
             rows.append({"what": f"{case} {path}: p95 / median", "value": x, "goal": f"<= {p95}",
                          "met": bool(x <= p95), "by": f"{x:.1f}" + ("" if x <= p95 else f" ({x / p95:.1f}x over)")})
+    exact = out.get("single_exact_rti", {}).get("cost")
     for path in ("per_uav", "per_uav_daqp"):
         r = out.get("single", {}).get(path)
         if r is None:
             continue
-        d = r["cost"] / SINGLE_EXACT_COST - 1.0
-        rows.append({"what": f"single {path}: closed-loop cost vs the exact RTI ({SINGLE_EXACT_COST})", "value": d,
-                     "goal": f"within {100 * COST_REL_TOL:.1f} %", "met": bool(abs(d) <= COST_REL_TOL),
-                     "by": f"{100 * d:+.4f} %"})
+        if exact is None:  # no reference measured in this run: nothing to compare against, no stored stand-in
+            rows.append({"what": f"single {path}: closed-loop cost vs the exact RTI", "value": None,
+                         "goal": f"within {100 * COST_REL_TOL:.1f} %", "met": None, "by": "exact RTI not run"})
+        else:
+            d = r["cost"] / exact - 1.0
+            rows.append({"what": f"single {path}: closed-loop cost vs the exact RTI ({exact:.1f}, same run)",
+                         "value": d,
+                         "goal": f"within {100 * COST_REL_TOL:.1f} %", "met": bool(abs(d) <= COST_REL_TOL),
+                         "by": f"{100 * d:+.4f} %"})
         v = max(-r["min_clearance_m"], 0.0)
         rows.append({"what": f"single {path}: cylinder constraint violation [m]", "value": v,
                      "goal": f"<= {VIOLATION_TOL_M:g}", "met": bool(v <= VIOLATION_TOL_M), "by": f"{v:.1e}"})

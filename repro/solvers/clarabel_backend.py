@@ -68,3 +68,34 @@ def solve_qp(P_triu: sp.csc_matrix, q, A: sp.csc_matrix, lo, hi, tol: float = 1e
     y[eq] = z[:n_eq]
     y[~eq] = z[n_eq : n_eq + n_in] - z[n_eq + n_in :]
     return np.array(sol.x), y, status, int(sol.iterations), time.perf_counter() - t0
+
+
+#: the tolerance of the exact backend (Clarabel's gap and feasibility tolerances): far below OSQP's 1e-6
+EXACT_TOL = 1e-10
+
+
+class ExactBackend:
+    """Every QP solved by Clarabel (interior point) to :data:`EXACT_TOL`: the "exact RTI" reference of ``make bench``.
+
+    The same RTI (one QP per step, same linearisation and shift), with each QP solved by a solver independent of
+    OSQP and DAQP to 1e-10 instead of 1e-6: the closed-loop cost it gives is the one the RTI's iterates would
+    reach with exact QP solves, so the production backends' costs are compared with it, not with a stored number.
+    """
+
+    def __init__(self, P: sp.csc_matrix, A: sp.csc_matrix, settings=None, tol: float = EXACT_TOL):
+        self._P = sp.triu(P, format="csc")
+        self._indices, self._indptr, self._shape = A.indices.copy(), A.indptr.copy(), A.shape
+        self._tol = tol
+        self._cache: dict = {}
+
+    def solve(self, q, lo, hi, Ax, warm_x=None, warm_y=None):
+        from repro.core.status import QPSolution
+
+        A = sp.csc_matrix((np.asarray(Ax, float), self._indices, self._indptr), shape=self._shape)
+        x, y, status, iterations, seconds = solve_qp(self._P, q, A, lo, hi, tol=self._tol, cache=self._cache)
+        return QPSolution(x=x, y=y, status=status, iterations=iterations, solve_time_s=seconds)
+
+
+def make_exact_backend(P, A, settings) -> ExactBackend:
+    """Backend factory of :class:`ExactBackend` for :class:`repro.core.rti.RTIController`."""
+    return ExactBackend(P, A, settings)

@@ -63,7 +63,13 @@ def test_two_uavs_at_known_positions():
     assert m.min_dim[1] == pytest.approx(1.2)
     # ε_f = a_21 ||p_2 - p_1 - (δ_2 - δ_1)||: 0, then ||(0, 1.2) - (0, -2)|| ... by hand
     np.testing.assert_allclose(m.eps_f, [0.0, 0.8, np.hypot(2.0, 0.36)], atol=1e-14)
-    np.testing.assert_allclose(m.eps_f_per_edge, m.eps_f / 1, rtol=0)
+    # per edge: with both directions listening (edges (1, 2) and (2, 1)) eps_f counts the same error twice, the
+    # per-edge error stays that error
+    both = scenario_from_dict({**two_uav_scenario().to_dict(),
+                               "phases": [dict(name="pair", offsets=[[0, 0, 0], [0, -2, 0]], edges=[[1, 2], [2, 1]])]})
+    m2 = run_metrics(both, [0.0, 0.05, 0.1], states(p, v), z, z_v, [0, 0, 0])
+    np.testing.assert_allclose(m2.eps_f, 2 * np.array([0.0, 0.8, np.hypot(2.0, 0.36)]), atol=1e-14)
+    np.testing.assert_allclose(m2.eps_f_per_edge, [0.0, 0.8, np.hypot(2.0, 0.36)], atol=1e-14)
     np.testing.assert_allclose(m.max_pair_offset_error, m.eps_f, atol=1e-14)  # one pair: the same number
     # ε_v^i = ||v_i - v*||, v* = (1, 0, 0)
     np.testing.assert_allclose(m.eps_v, [[0, 0], [1, 3], [np.hypot(3, 3), 0]], atol=1e-14)

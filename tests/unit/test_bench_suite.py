@@ -128,9 +128,10 @@ def test_plots_are_written(tmp_path):
 def test_profile_partitions_the_step_time(backend, solve):
     prof = profile.profile_single(quick=True, solver=SolverConfig(backend=backend))
     assert prof["samples"] == 25 and prof["backend"] == backend
-    # controller_other is the step time minus the timed parts, so the shares add up to 1 unless a timed
-    # part exceeded the step (clipped at 0, impossible for nested timers): exact up to rounding
-    assert sum(prof["fractions"].values()) == pytest.approx(1.0, abs=1e-9)
+    # the timed parts are nested inside the step: together they take at most the whole step, and the untimed
+    # rest (shift, collision check, bookkeeping) is some of it (controller_other is the remainder, not a check)
+    timed = sum(v for k, v in prof["fractions"].items() if k != "controller_other")
+    assert 0.0 < timed <= 1.0 + 1e-9 and prof["fractions"]["controller_other"] > 0.0
     assert prof["fractions"][solve] > 0.0 and prof["fractions"]["linearise"] > 0.0
     if backend == "daqp":
         assert prof["fractions"]["condense"] > 0.0 and prof["fractions"]["osqp_solve"] == 0.0
@@ -167,6 +168,7 @@ def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
     out = {"probe": {"median_ms": 0.6, "p95_ms": 0.7, "script": "probe.py"},
            "single": {"per_uav": _nmpc_row(0.6, 1.2), "per_uav_daqp": _nmpc_row(0.3, 0.9, cost=8800.0,
                                                                                  clearance=-2e-6)},
+           "single_exact_rti": _nmpc_row(9.0, 9.5),  # the reference cost measured in the same run
            "hexagon": {"batched": _nmpc_row(0.36, 0.5), "batched_daqp": _nmpc_row(0.12, 0.2)}}
     rows = {t["what"]: t for t in cmd.nmpc_targets(out)}
     fast = rows["single per_uav_daqp: median per UAV-step / probe"]
@@ -181,6 +183,42 @@ def test_nmpc_targets_are_ratios_to_the_probe_and_say_by_how_much():
     md = report.render_markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "git_revision": "g", "versions": {}},
                               "nmpc": out | {"targets": list(rows.values())}})
     assert "| single | per_uav_daqp | 0.300 | 0.50 |" in md and "Missed targets" in md
+    # without the exact RTI in the run there is no reference: reported as not run, never a stored number
+    del out["single_exact_rti"]
+    rows = {t["what"]: t for t in cmd.nmpc_targets(out)}
+    assert rows["single per_uav: closed-loop cost vs the exact RTI"]["met"] is None
+    assert rows["single per_uav: closed-loop cost vs the exact RTI"]["by"] == "exact RTI not run"
+
+
+def test_the_exact_backend_solves_the_rti_qp_to_its_kkt_conditions():
+    """Clarabel at 1e-10 on a QP of the *single* case: stationarity and complementarity by hand, and OSQP at its
+    default 1e-6 lands within 1e-4 of it (the exact RTI is the same RTI, only the QP solves are exact)."""
+    from repro.benchmarks import nmpc as bench
+    from repro.core.scenario import SolverConfig
+    from repro.solvers import clarabel_backend as cb
+
+    quick = {"warmup": 0, "steps": 3}
+    ex = bench.run_single(solver=SolverConfig(backend="osqp"), nmpc=bench.single_nmpc(),
+                          backend_factory=cb.make_exact_backend, **quick)
+    ref = bench.run_single(solver=SolverConfig(backend="osqp"), nmpc=bench.single_nmpc(), **quick)
+    assert ex["failed_solves"] == 0 and abs(ex["cost"] / ref["cost"] - 1.0) < 1e-3
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(0)
+    n, m = 6, 4
+    M = rng.normal(size=(n, n))
+    P = sp.csc_matrix(M @ M.T + np.eye(n))
+    A = sp.csc_matrix(np.vstack([rng.normal(size=(m, n)), np.eye(n)]))
+    q = rng.normal(size=n)
+    lo = np.concatenate([np.full(m, -np.inf), -0.1 * np.ones(n)])
+    hi = np.concatenate([0.1 * np.ones(m), 0.1 * np.ones(n)])
+    sol = cb.ExactBackend(P, A).solve(q, lo, hi, A.data)
+    x, y = sol.x, sol.y
+    Ax = A @ x
+    assert np.abs(P @ x + q + A.T @ y).max() < 1e-8  # stationarity (OSQP's sign convention)
+    assert (Ax <= hi + 1e-9).all() and (Ax >= lo - 1e-9).all()
+    active = (y > 1e-8) & ~np.isclose(Ax, hi, atol=1e-7) | (y < -1e-8) & ~np.isclose(Ax, lo, atol=1e-7)
+    assert not active.any()  # complementarity: a multiplier only on an active bound
 
 
 def test_probe_is_skipped_with_a_note_when_absent(tmp_path):
