@@ -107,7 +107,8 @@ def compare(stored: dict[str, dict], now: dict[str, dict]) -> list[str]:
 def provenance(rev: str | None = None) -> dict:
     from repro.io.results import code_digest, git_revision, versions
 
-    return {"git_revision": git_revision(ROOT) if rev is None else rev, "versions": versions(), "code_digest": code_digest(),
+    return {"git_revision": git_revision(ROOT) if rev is None else rev, "versions": versions(),
+            "code_digest": code_digest(),
             "command": "python paper_check/regression.py --results RESULTS --write"}
 
 

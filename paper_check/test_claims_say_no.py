@@ -399,7 +399,10 @@ def test_c2_the_power_limit_is_judged(paper_cases, monkeypatch):
 
 def test_c3_a_wrong_xi_graph_breaks_it(paper_cases, monkeypatch):
     assert _one(_with(paper_cases), "C3").holds is True
-    monkeypatch.setattr(claims_theory.theory, "xi_graph", lambda a, gamma, h: Digraph.from_edges(2 * np.shape(getattr(a, "adjacency", a))[0], []))
+    def no_edges(a, gamma, h):  # a G-bar without a single edge: no spanning tree, whatever G is
+        return Digraph.from_edges(2 * np.shape(getattr(a, "adjacency", a))[0], [])
+
+    monkeypatch.setattr(claims_theory.theory, "xi_graph", no_edges)
     assert _one(_with(paper_cases), "C3").holds is False
 
 

@@ -53,6 +53,25 @@ def test_verdict_labels_and_exit_codes(change, label):
     assert v.line().startswith(f"verdict: {label}; collisions: ")
 
 
+def test_the_verdict_reports_every_count_of_the_summary():
+    """Each count reaches the line, the problems and the sweep columns as the summary gave it (distinct values,
+    so a field read from the wrong key or dropped shows)."""
+    summary = {"collisions_uav": 11, "collisions_obstacle": 13, "n_collision_pairs": 2, "n_collision_obstacles": 3,
+               "failed_solves": 5, "fallback_solves": 7, "solves": 97, "slack_steps": 17, "max_slack": 0.25,
+               "box_violation_m": 0.125, "aborted": False}
+    v = verdict(summary)
+    assert v.problems() == ["5 failed QPs", "2 colliding UAV pairs (d_ij <= 1)",
+                            "3 UAV-cylinder collisions (d_im <= 0)", "box violation 0.125 m"]
+    assert v.line() == ("verdict: UNSAFE; collisions: 2 pairs, 3 UAV-cylinder; failed QPs: 5/97; fallback QPs: 7; "
+                        "slack: 17 steps (max 0.25); box violation: 0.125 m; aborted: no")
+    assert v.columns() == {"verdict": "UNSAFE", "aborted": False, "all_qps_failed": False, "collision_pairs": 2,
+                           "collision_obstacles": 3, "box_violation_m": 0.125}
+    aborted = verdict(summary | {"aborted": True, "abort_reason": "UAV 2 left the box"})
+    assert aborted.line().endswith("aborted: yes (UAV 2 left the box)")
+    assert aborted.problems()[0] == "aborted: UAV 2 left the box"
+    assert verdict({k: v for k, v in summary.items() if not k.startswith("n_")}).collision_pairs == 0  # older summaries
+
+
 def test_blow_up_definition():
     lo, hi = [0.0, 0.0, 0.0], [3.0, 4.0, 0.0]  # diagonal 5 m, so "far" is FAR_OUTSIDE_MIN_M
     x = np.zeros((2, 9))
