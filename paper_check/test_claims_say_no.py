@@ -271,6 +271,7 @@ def _crossing(first: dict, all_: dict):
     ({"rec": 1, "iters": 21}, {"rec": 3, "iters": 20}, False),  # more solver iterations
     ({"rec": 1, "fallbacks": 2}, {"rec": 3, "fallbacks": 1}, False),  # more fallback QPs
     ({"rec": 1, "failed": 1}, {"rec": 3}, False),  # a lower success rate
+    ({"rec": 1, "failed": 1}, {"rec": 3, "failed": 2}, True),  # fewer failures than 'all': as reliable
     ({"rec": 1, "collide": True}, {"rec": 3}, False),  # the paper's mode collides: no safe reduction
     ({"rec": 1}, {"rec": 3, "collide": True}, True),  # only 'all' collides: the claim is about 'first'
 ])
@@ -279,6 +280,11 @@ def test_c12_fewer_constraints_no_more_work_as_reliable_and_safe(tmp_path, first
         _write(tmp_path, name, s, res)
     (r,) = claims.evaluate(["C12"], _ctx(tmp_path))
     assert r.holds is holds, r.code_gives
+    for name, spec in (("crossing_first", first), ("crossing_all", all_)):  # the counts it judged, as written
+        d = r.details[name]
+        assert (d["failed"], d["fallbacks"], d["solves"]) == (spec.get("failed", 0), spec.get("fallbacks", 0),
+                                                              res.failed.size)
+        assert d["success"] == pytest.approx(1.0 - spec.get("failed", 0) / res.failed.size, rel=1e-15)
     assert ("does not hold as claimed" in r.code_gives) is (not holds)
     assert "(one run each, not judged)" in r.code_gives  # the wall clock is reported, never the judge
 

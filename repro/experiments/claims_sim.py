@@ -156,7 +156,7 @@ def _c12_row(s, res, m) -> dict:
                 fallbacks=int(res.fallback.sum()), failed=int(res.failed.sum()), solves=solves,
                 success=1.0 - int(res.failed.sum()) / max(solves, 1),
                 med_ms=float(1e3 * np.median(res.step_time_s)), p95_ms=float(1e3 * np.percentile(res.step_time_s, 95)),
-                min_dij=float(m.min_dij.min()), safe=bool(m.min_dij.min() > 1.0 and int(res.failed.sum()) == 0))
+                min_dij=float(m.min_dij.min()), safe=bool(m.min_dij.min() > 1.0))
 
 
 def _c12(ctx):
@@ -166,6 +166,7 @@ def _c12(ctx):
     rows = {n: _c12_row(*_load(ctx, n)) for n in names}
     fi, al = rows["crossing_first"], rows["crossing_all"]
     fewer = fi["mean"] < al["mean"] and fi["max"] <= fi["n_agents"] - 1
+    # collision-free is the safety of the mode; its failed QPs count in the success rate.
     # the computation as a count that does not depend on the clock: the median solver iterations per QP (each
     # iteration of the "first" QP is no dearer, it has no more rows) and the extra QPs of fallback solves.
     # Wall time is one run per mode on a shared machine, reported but not judged.
