@@ -572,3 +572,21 @@ def test_c19_says_no_on_a_log_that_breaks_it(tmp_path, what):
 
     r = _one(_edited_log(tmp_path, edit), "C19")
     assert r.holds is False, r.code_gives
+
+
+# --------------------------------------------------------------------------------------------------
+# The report shows each verdict as it was given
+
+
+def test_the_report_rows_and_counts_follow_the_verdicts():
+    def result(cid, holds):
+        return claims.ClaimResult(cid, "somewhere", f"statement {cid}", "paper", "code", holds)
+
+    rows = [result("C1", True), result("C2", False), result("C3", None), result("C4", True)]
+    text = claims_report.render_report(rows, [])
+    assert "4 claims (docs/claims.md), 3 evaluated: 2 hold, 1 does not." in text
+    cells = {line.split("|")[1].strip(): line.split("|")[-2].strip() for line in text.splitlines()
+             if line.startswith("| C")}
+    assert cells == {"C1": "yes", "C2": "**no**", "C3": "not evaluated", "C4": "yes"}
+    two = claims_report.render_report([result("C1", False), result("C2", False)], [])
+    assert "2 evaluated: 0 hold, 2 do not." in two

@@ -69,7 +69,14 @@ def test_the_verdict_reports_every_count_of_the_summary():
     aborted = verdict(summary | {"aborted": True, "abort_reason": "UAV 2 left the box"})
     assert aborted.line().endswith("aborted: yes (UAV 2 left the box)")
     assert aborted.problems()[0] == "aborted: UAV 2 left the box"
-    assert verdict({k: v for k, v in summary.items() if not k.startswith("n_")}).collision_pairs == 0  # older summaries
+    older = verdict({k: v for k, v in summary.items() if not k.startswith("n_") and k != "aborted"})  # older summaries
+    assert (older.collision_pairs, older.collision_obstacles, older.aborted) == (0, 0, False)
+
+
+def test_a_box_violation_of_exactly_the_tolerance_is_not_judged():
+    v = verdict(SAFE | {"box_violation_m": BOX_TOL_M})
+    assert v.label == "safe" and v.problems() == []
+    assert verdict(SAFE | {"box_violation_m": BOX_TOL_M * (1 + 1e-12)}).problems() == [f"box violation {BOX_TOL_M:.3g} m"]
 
 
 def test_blow_up_definition():
