@@ -39,8 +39,8 @@ RUN_CLAIMS = ("C6", "C7", "C8", "C9", "C10", "C11", "C15", "C16")
 # Synthetic flights: exactly in formation at v*, zero tracking error, inputs at the centre of their box
 
 
-HEXAGON = dict(config="hexagon.toml", over={"sim.duration": 20.0, "scenario.obstacles": [[13.0, 3.0, 0.4]],
-                                             "scenario.snapshot_times": [0.0]})
+HEXAGON = dict(config="hexagon.toml", over={"sim.duration": 20.0, "scenario.obstacles": [[13.0, 3.0, 0.5]],
+                                             "scenario.r_uav": 0.25, "scenario.snapshot_times": [0.0]})
 LETTERS = dict(config="letters.toml", over={"scenario.obstacles": [], "scenario.snapshot_times": [0.0]})
 CROSSING = dict(config="crossing.toml", over={"sim.duration": 5.0, "scenario.snapshot_times": [0.0]})
 
@@ -140,25 +140,30 @@ def _at(name, fn):
 
 
 @pytest.mark.parametrize("name", ["hexagon", "letters"])
-@pytest.mark.parametrize("d_ij, holds", [(0.99, False), (1.01, True), (0.4, False)])
+@pytest.mark.parametrize("d_ij, holds", [(0.99, False), (1.01, True), (0.4, False), (1.0, False)])
 def test_c6_a_pair_inside_the_ellipsoid_breaks_it(tmp_path, flights, name, d_ij, holds):
     def edit(s, res):
         k = len(res.t) // 3
         theta = np.asarray(s.nmpc.theta, float)
         # UAV 2 put at d_ij from UAV 1 along z (the other UAVs are >= 1.5 m away in the plane)
         res.x[k, 1, :3] = res.x[k, 0, :3] + np.array([0.0, 0.0, d_ij * theta[2]])
-        res.z[k, 1] = res.x[k, 1, :3]
+        if d_ij == 1.0:  # exactly on the ellipsoid: z = theta_c and 2 theta_c, whose difference is exact (Sterbenz)
+            res.x[k, 0, 2], res.x[k, 1, :3] = theta[2], (*res.x[k, 0, :2], 2 * theta[2])
+            assert np.linalg.norm((res.x[k, 1, :3] - res.x[k, 0, :3]) / theta) == 1.0
+        res.z[k, :2] = res.x[k, :2, :3]
 
     v = _verdicts(tmp_path, flights, _at(name, edit), ids=("C6",))
     assert v["C6"] is holds
 
 
-@pytest.mark.parametrize("d_im, holds", [(-0.01, False), (0.01, True)])
+@pytest.mark.parametrize("d_im, holds", [(-0.01, False), (0.01, True), (0.0, False)])
 def test_c7_a_uav_in_a_cylinder_breaks_it(tmp_path, flights, d_im, holds):
     def edit(s, res):
         k = len(res.t) // 4  # away from the avoidance window
         cx, cy, rad = s.obstacles_array()[0]
         res.x[k, 6, :2] = (cx, cy - rad - s.scenario.r_uav - d_im)  # UAV 7 beside the cylinder, d_im from it
+        if d_im == 0.0:  # on the inflated surface exactly: 3 - (0.5 + 0.25) and back are exact in binary
+            assert np.hypot(*(res.x[k, 6, :2] - (cx, cy))) - (rad + s.scenario.r_uav) == 0.0
         res.z[k, 6] = res.x[k, 6, :3]
 
     v = _verdicts(tmp_path, flights, _at("hexagon", edit), ids=("C7",))
