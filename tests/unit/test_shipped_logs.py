@@ -109,6 +109,12 @@ def test_the_numbers_data_readme_states_about_a_log_are_its_provenance():
         rows = re.findall(r"\| (cf\d) \| ([\d.]+) \| ([\d.]+) \|", section)
         assert rows == [(g["subject"], f"{g['start_s']:.2f}", f"{g['duration_s']:.2f}") for g in prov["gaps"]]
         assert f"frames 1 … {prov['frames']}" in section
+        e = prov["export"]
+        if "What it holds" in section:  # the section that describes the export options states the recorded ones
+            for quoted in (f"at {e['rate_hz']:g} Hz", f"{e['lead_in_s']:g} s of hover", f"σ = {e['noise_mm']:g} mm",
+                           f"rounded to {e['resolution_mm']:g} mm", f"{e['gaps']} occlusions (seed {e['seed']})",
+                           f"then the {prov['config']['sim']['duration']:g} s run"):
+                assert quoted in section, quoted
         for quoted in re.findall(r"\b\d+\.\d{3,}\b", section):  # any other number with 3+ decimals is recorded
             assert quoted in json.dumps(prov) or quoted in _rounded(prov["summary"]), quoted
 
