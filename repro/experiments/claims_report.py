@@ -39,6 +39,7 @@ def _claim_rows(results: Iterable[ClaimResult]) -> list[list[str]]:
     return [[r.id, r.where, r.paper_says, r.code_gives, _holds(r.holds)] for r in results]
 
 
+# pragma: no mutate start  (rendering and file plumbing; the rows are _claim_rows; docs/mutation.md)
 def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
     """Markdown section: the flight claims on RotorPy's Crazyflie (a vehicle model this toolkit did not write)."""
     lines = ["", "## The same claims on a third-party vehicle model (RotorPy Crazyflie, simulated)", "",
@@ -52,6 +53,7 @@ def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
                   "steps at 0.01 s), then `make figures` again.", ""]
     lines.append(table(_CLAIM_HEADERS, _claim_rows(results), escape=True))
     return "\n".join(lines) + "\n"
+# pragma: no mutate end
 
 
 def _errata_of(r: ClaimResult) -> list[str]:
@@ -101,6 +103,7 @@ def render_report(results: Iterable[ClaimResult], errata_results: Iterable[Errat
     return "\n".join(lines) + "\n"
 
 
+# pragma: no mutate start  (rendering and file plumbing; the rows are _claim_rows; docs/mutation.md)
 def write_report(path: str | Path, runs: Mapping, *, config_root: str | Path, results_root: str | Path,
                  claims_path: str | Path) -> Path:
     """Evaluate every claim and erratum and write the Markdown report atomically; returns its path.
@@ -124,3 +127,4 @@ def write_report(path: str | Path, runs: Mapping, *, config_root: str | Path, re
     text += render_vehicle_table(claims.evaluate(VEHICLE_CLAIMS, vehicle))
     atomic_write_text(path, text)
     return Path(path)
+# pragma: no mutate end
