@@ -117,7 +117,10 @@ def _verdicts(tmp_path, flights, edit=None, ids=RUN_CLAIMS) -> dict[str, bool | 
         if edit is not None:
             edit(name, s, res)
         _write(tmp_path, name, s, res)
-    return {r.id: r.holds for r in claims.evaluate(ids, _ctx(tmp_path))}
+    out = claims.evaluate(ids, _ctx(tmp_path))
+    for r in out:
+        _readable(r)
+    return {r.id: r.holds for r in out}
 
 
 ALL_HOLD = dict.fromkeys(RUN_CLAIMS, True)
@@ -264,6 +267,10 @@ def _crossing(first: dict, all_: dict):
         res.failed[1, : spec.get("failed", 0)] = True
         if spec.get("collide"):
             res.x[k // 3, 1, :3] = res.x[k // 3, 0, :3] + np.array([0.0, 0.0, 0.5 * s.nmpc.theta[2]])
+        if "d_ij" in spec:  # UAV 2 stacked over UAV 1 at d_ij; at 1 exactly: z = theta_c and 2 theta_c (exact)
+            tz = s.nmpc.theta[2]
+            res.x[k // 3, 0, 2] = tz if spec["d_ij"] == 1.0 else res.x[k // 3, 0, 2]
+            res.x[k // 3, 1, :3] = (*res.x[k // 3, 0, :2], res.x[k // 3, 0, 2] + spec["d_ij"] * tz)
         out[name] = (s, res)
     return out
 
@@ -279,11 +286,14 @@ def _crossing(first: dict, all_: dict):
     ({"rec": 1, "failed": 1}, {"rec": 3, "failed": 2}, True),  # fewer failures than 'all': as reliable
     ({"rec": 1, "collide": True}, {"rec": 3}, False),  # the paper's mode collides: no safe reduction
     ({"rec": 1}, {"rec": 3, "collide": True}, True),  # only 'all' collides: the claim is about 'first'
+    ({"rec": 1, "d_ij": 1.0}, {"rec": 3}, False),  # touching (d_ij = 1 exactly) is a collision
+    ({"rec": 1, "d_ij": 1.2}, {"rec": 3}, True),  # close but clear: safe
 ])
 def test_c12_fewer_constraints_no_more_work_as_reliable_and_safe(tmp_path, first, all_, holds):
     for name, (s, res) in _crossing(first, all_).items():
         _write(tmp_path, name, s, res)
     (r,) = claims.evaluate(["C12"], _ctx(tmp_path))
+    _readable(r)
     assert r.holds is holds, r.code_gives
     for name, spec in (("crossing_first", first), ("crossing_all", all_)):  # the counts it judged, as written
         d = r.details[name]
@@ -354,7 +364,13 @@ def _with(paper_cases, **replace):
 
 def _one(ctx, cid):
     (r,) = claims.evaluate([cid], ctx)
+    _readable(r)
     return r
+
+
+def _readable(r) -> None:
+    """Every verdict comes with what the paper says and what the code gives, as text the report can print."""
+    assert isinstance(r.paper_says, str) and r.paper_says and isinstance(r.code_gives, str) and r.code_gives, r.id
 
 
 def _xi_by_hand(graph: Digraph, gamma: float, h: float) -> np.ndarray:
@@ -389,6 +405,14 @@ def test_c1_each_property_is_judged(paper_cases, monkeypatch, field, value):
 
 def _without_spokes(case):
     return Digraph.from_edges(case.graph.n, [e for e in case.graph.edges if e[0] != 4])
+
+
+def test_c1_a_row_sum_error_of_exactly_the_tolerance_holds(paper_cases, monkeypatch):
+    tol = claims.ClaimContext(claims_path=CLAIMS_TOML).spec("C1").tolerance
+    check = claims_theory.theory.check
+    monkeypatch.setattr(claims_theory.theory, "check",
+                        lambda *a, **k: dataclasses.replace(check(*a, **k), xi_row_sum_error=tol))
+    assert _one(_with(paper_cases), "C1").holds is True
 
 
 def test_c2_c4_a_graph_without_spanning_tree_breaks_them(paper_cases):
