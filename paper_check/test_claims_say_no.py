@@ -487,6 +487,13 @@ def test_c17_says_yes_where_the_printed_law_is_right(paper_cases):
     assert "C12 does not hold on this code and no erratum explains it" in claims_report.outcome_sentence([other])
 
 
+@pytest.mark.parametrize("right_on", ["hexagon", "M"])
+def test_c17_needs_the_printed_law_right_on_every_formation(paper_cases, right_on):
+    # the printed law reaches the formation only where all offsets are equal: on one formation it is not enough
+    n = len(paper_cases[right_on].offsets)
+    assert _one(_with(paper_cases, **{right_on: {"offsets": np.zeros((n, 3))}}), "C17").holds is False
+
+
 def test_c18_a_counterexample_to_sufficiency_or_a_tight_bound_breaks_it(paper_cases, monkeypatch):
     assert _one(_with(paper_cases), "C18").holds is True
     check = claims_theory.theory.check
