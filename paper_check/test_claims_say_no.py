@@ -328,21 +328,49 @@ def test_c13_a_controller_that_reads_a_neighbours_attitude_is_caught(monkeypatch
     assert bad.holds is False and bad.details["identical"] < bad.details["checked"]
 
 
-def test_c13_a_controller_that_ignores_the_neighbours_velocity_is_caught(monkeypatch):
+def _stale(which: int):
+    """A Swarm.step whose UAVs see the others' positions (which = 0) or velocities (1) as they were at the first
+    call of each step k: a controller that does not follow p_j[k] (or v_j[k])."""
     from repro.sim import simulate as sim
 
-    step = sim.Swarm.step
+    step, seen = sim.Swarm.step, {}
 
-    def blind(self, k, phase, x_meas, z, z_v, views=None, lead=0.0):  # others seen at rest
-        p = x_meas[:, :3]
-        v = np.zeros_like(p)
-        v_views = np.broadcast_to(v, (len(p),) + v.shape).copy()
-        v_views[np.arange(len(p)), np.arange(len(p))] = x_meas[:, 3:6]
-        return step(self, k, phase, x_meas, z, z_v, (np.broadcast_to(p, (len(p),) + p.shape), v_views), lead)
+    def stale(self, k, phase, x_meas, z, z_v, views=None, lead=0.0):
+        now = (x_meas[:, :3], x_meas[:, 3:6])
+        first = seen.setdefault(k, (now[0].copy(), now[1].copy()))
+        n = len(x_meas)
+        pv, vv = (np.broadcast_to(first[c] if c == which else now[c], (n, n, 3)).copy() for c in (0, 1))
+        pv[np.arange(n), np.arange(n)], vv[np.arange(n), np.arange(n)] = now  # its own state: current
+        return step(self, k, phase, x_meas, z, z_v, (pv, vv), lead)
 
-    monkeypatch.setattr(sim.Swarm, "step", blind)
+    return stale
+
+
+@pytest.mark.parametrize("which, count", [(0, "p_matters"), (1, "v_matters")])
+def test_c13_a_controller_that_does_not_follow_p_j_or_v_j_is_caught(monkeypatch, which, count):
+    from repro.sim import simulate as sim
+
+    monkeypatch.setattr(sim.Swarm, "step", _stale(which))
     (bad,) = claims.evaluate(["C13"], _ctx(ROOT / "results-unused"))
-    assert bad.holds is False and bad.details["v_matters"] == 0
+    assert bad.holds is False and bad.details[count] == 0
+    assert bad.details["identical"] == bad.details["checked"]  # nothing leaks: only the one input is ignored
+
+
+def test_c13_one_neighbour_is_enough(tmp_path, monkeypatch):
+    """Two UAVs swapping: UAV 2 is the only other one, and its p and v must matter (at 1.25 s, when the collision
+    check constrains UAV 1's QP)."""
+    root = tmp_path / "configs"
+    shutil.copytree(ROOT / "configs", root)
+    (root / "scenarios" / "crossing.toml").write_text(
+        f'extends = "{(ROOT / "configs" / "scenarios" / "crossing.toml").as_posix()}"\n'
+        "[scenario]\nn_agents = 2\ninitial_positions = [[2.5, 0.0, 1.5], [-2.5, 0.0, 1.5]]\n"
+        '[[phases]]\nname = "swap"\nt_start = 0.0\noffsets = [[-2.4620194, -0.4341204, 0], [2.4620194, 0.4341204, 0]]\n'
+        "edges = [[1, 2], [2, 1]]\npolylines = [[1, 2]]\n")
+    check = claims_sim.locality_check
+    monkeypatch.setattr(claims_sim, "locality_check", lambda s: check(s, steps=25))
+    r = _one(claims.ClaimContext(config_root=root, claims_path=CLAIMS_TOML), "C13")
+    assert r.details["checked"] == 1 and r.details["reciprocal_in_qp"] > 0
+    assert r.holds is True and r.details["p_matters"] == r.details["v_matters"] == 1
 
 
 # --------------------------------------------------------------------------------------------------
