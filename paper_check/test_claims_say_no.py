@@ -356,9 +356,11 @@ def test_c13_a_controller_that_does_not_follow_p_j_or_v_j_is_caught(monkeypatch,
     assert bad.details["identical"] == bad.details["checked"]  # nothing leaks: only the one input is ignored
 
 
-def test_c13_one_neighbour_is_enough(tmp_path, monkeypatch):
-    """Two UAVs swapping: UAV 2 is the only other one, and its p and v must matter (at 1.25 s, when the collision
-    check constrains UAV 1's QP)."""
+@pytest.mark.parametrize("steps, holds", [(25, True), (30, False)])
+def test_c13_one_neighbour_is_enough(tmp_path, monkeypatch, steps, holds):
+    """Two UAVs swapping: UAV 2 is the only other one, and its p and v must matter at 1.25 s, when the collision
+    check constrains UAV 1's QP. At 1.5 s no reciprocal constraint is in the QP: the check is not made there, and
+    C13 is not shown."""
     root = tmp_path / "configs"
     shutil.copytree(ROOT / "configs", root)
     (root / "scenarios" / "crossing.toml").write_text(
@@ -367,10 +369,10 @@ def test_c13_one_neighbour_is_enough(tmp_path, monkeypatch):
         '[[phases]]\nname = "swap"\nt_start = 0.0\noffsets = [[-2.4620194, -0.4341204, 0], [2.4620194, 0.4341204, 0]]\n'
         "edges = [[1, 2], [2, 1]]\npolylines = [[1, 2]]\n")
     check = claims_sim.locality_check
-    monkeypatch.setattr(claims_sim, "locality_check", lambda s: check(s, steps=25))
+    monkeypatch.setattr(claims_sim, "locality_check", lambda s: check(s, steps=steps))
     r = _one(claims.ClaimContext(config_root=root, claims_path=CLAIMS_TOML), "C13")
-    assert r.details["checked"] == 1 and r.details["reciprocal_in_qp"] > 0
-    assert r.holds is True and r.details["p_matters"] == r.details["v_matters"] == 1
+    assert r.details["checked"] == 1 and (r.details["reciprocal_in_qp"] > 0) is holds
+    assert r.holds is holds and r.details["p_matters"] == r.details["v_matters"] == 1
 
 
 # --------------------------------------------------------------------------------------------------
