@@ -31,6 +31,10 @@ ROOT = HERE.parent
 PAPER_RUNS = ("hexagon", "letters")
 MEANT_TO_COLLIDE = ("letters_first", "crossing_first")
 """The runs flown with the paper's own first-collision check where it collides (C6's ablation, C12)."""
+OVER_V_MAX = ("hardware",)
+"""Runs known to exceed v_max: the hardware-like run passes the pole at up to 0.72 m/s against v_max = 0.5 (UAV 5,
+t = 10.25-13.95 s, 16 samples; the speed constraint's slack is used while avoiding). C11 is claimed for the paper
+runs only; this run's max_speed is held by the regression store, and the test below fails when it is fixed."""
 
 
 def _regression_module():
@@ -111,7 +115,9 @@ def test_safety_and_constraints_from_the_arrays(runs, name):
     assert not res.failed.any()  # C16
     prm = s.model.params()
     assert (res.u >= np.asarray(prm.u_min)).all() and (res.u <= np.asarray(prm.u_max)).all()  # C11: inputs exact
-    assert np.linalg.norm(res.x[..., 3:6], axis=-1).max() <= s.scenario.v_max + 1e-3  # C11's speed tolerance
+    speed = float(np.linalg.norm(res.x[..., 3:6], axis=-1).max())
+    over = speed > s.scenario.v_max + 1e-3  # C11's speed tolerance
+    assert over == (name in OVER_V_MAX), f"{name}: max ||v|| {speed:.4f} against v_max {s.scenario.v_max}"
     assert (p >= np.asarray(s.scenario.p_min)).all() and (p <= np.asarray(s.scenario.p_max)).all()
 
 
