@@ -221,6 +221,30 @@ def test_c9_c10_c15_errors_at_the_end(tmp_path, flights, factor, broken):
     assert v == _only(*broken)
 
 
+@pytest.mark.parametrize("name", ["hexagon", "letters"])
+@pytest.mark.parametrize("what, cid", [("track_p", "C15"), ("track_v", "C15"), ("eps_v", "C9"), ("pair", "C10")])
+@pytest.mark.parametrize("amount, holds", [("at", False), ("above", False), ("below", True)])
+def test_each_end_error_alone_and_at_its_threshold(tmp_path, flights, name, what, cid, amount, holds):
+    """One error at T_end in one run, exactly at its threshold (values whose differences are exact in binary:
+    the claims are strict), 10 % above or below; the claim must say no at and above."""
+    thr = {"C15": 0.05, "C9": 0.05, "C10": 0.1}[cid]
+    a = {"at": thr, "above": 1.1 * thr, "below": 0.9 * thr}[amount]
+
+    def edit(s, res):
+        if what == "track_p":  # p_z - z_z = 2a - a = a exactly (Sterbenz)
+            res.x[-1, 2, 2], res.z[-1, 2, 2] = 2 * a, a
+        elif what == "track_v":  # v_y - z_v_y = a - 0
+            res.x[-1, 2, 4] = a
+        elif what == "eps_v":  # v_y - v*_y = a - 0, with z_v following (no tracking error)
+            res.x[-1, 2, 4] = res.z_v[-1, 2, 1] = a
+        else:  # every other UAV at z = a, UAV 3 at 2 a: p_i - p_j - delta*_ij = (0, 0, a) to rounding of 1e-16
+            res.x[-1, :, 2], res.x[-1, 2, 2] = a, 2 * a
+            res.z[-1, :, 2] = res.x[-1, :, 2]
+
+    v = _verdicts(tmp_path, flights, _at(name, edit), ids=(cid,))
+    assert v[cid] is holds
+
+
 @pytest.mark.parametrize("what, amount, holds", [
     ("box", 0.01, False), ("box", 0.0, True), ("speed", 2e-3, False), ("speed", 0.5e-3, True),
     ("input", 1e-6, False), ("input", 0.0, True),
