@@ -537,8 +537,11 @@ def test_c17_says_yes_where_the_printed_law_is_right(paper_cases):
     assert "expected" not in sentence and sentence.startswith("C17 holds although the cited erratum")
     assert claims_report.outcome_sentence([dataclasses.replace(r, holds=False)]).startswith(
         '"holds = **no**" on C17 (erratum E5) is the expected outcome')
+    assert "holds although" not in claims_report.outcome_sentence([dataclasses.replace(r, holds=False)])
     other = dataclasses.replace(r, id="C12", where="contribution 2", holds=False)
-    assert "C12 does not hold on this code and no erratum explains it" in claims_report.outcome_sentence([other])
+    assert claims_report.outcome_sentence([other]) == ("C12 does not hold on this code and no erratum explains it: "
+                                                       "see the rows.")
+    assert claims_report.outcome_sentence([dataclasses.replace(other, holds=True)]) == ""  # nothing to explain
 
 
 @pytest.mark.parametrize("right_on", ["hexagon", "M"])
