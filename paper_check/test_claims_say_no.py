@@ -504,6 +504,42 @@ def test_c4_the_decay_rate_is_the_slem(paper_cases, monkeypatch, slem_shift):
     assert _one(_with(paper_cases), "C4").holds is (slem_shift == 0.0)
 
 
+@pytest.mark.parametrize("shift, holds", [(2e-3, False), (-2e-3, True), (0.5e-3, True)])
+def test_c4_the_config_start_rate_is_bounded_by_slem(paper_cases, monkeypatch, shift, holds):
+    """The decay from the config's start may be slower than SLEM by at most 1e-3 (it can be faster: a symmetric
+    start need not excite the slowest mode); shifting that one rate, not the generic one, must decide."""
+    rate, calls = claims_theory._decay_rate, []
+
+    def shifted(err):
+        calls.append(1)
+        return rate(err) + (shift if len(calls) % 2 == 1 else 0.0)  # the first call per formation: config start
+
+    monkeypatch.setattr(claims_theory, "_decay_rate", shifted)
+    assert _one(_with(paper_cases), "C4").holds is holds
+
+
+@pytest.mark.parametrize("where, size, holds", [("v_all", 0.9e-6, True), ("v_last", 1.1e-6, False),
+                                                ("z_last", 1.1e-6, False)])
+def test_c4_end_errors_per_uav_at_the_last_sample(paper_cases, monkeypatch, where, size, holds):
+    """Every UAV's reference velocity 0.9e-6 m/s off along x at the end: each UAV is within 1e-6 (holds; their norm
+    over all UAVs or per axis would not be); 1.1e-6 at the last sample only, in velocity or position, fails."""
+    run = claims_theory.reference_run
+
+    def perturbed(case, *a, **k):
+        z, z_v = run(case, *a, **k)
+        z, z_v = z.copy(), z_v.copy()
+        if where == "v_all":
+            z_v[-1, :, 0] += size
+        elif where == "v_last":
+            z_v[-1, 0, 0] += size
+        else:
+            z[-1, 0, 0] += size
+        return z, z_v
+
+    monkeypatch.setattr(claims_theory, "reference_run", perturbed)
+    assert _one(_with(paper_cases), "C4").holds is holds
+
+
 def test_c4_a_slow_formation_is_not_formed_in_60_s(paper_cases):
     # a 30-UAV chain at gamma = 1 (sqrt(Delta)): the tail settles far slower than 60 s, error > 1e-6 m
     n = 30
