@@ -495,7 +495,7 @@ def test_c3_a_wrong_xi_graph_breaks_it(paper_cases, monkeypatch):
     assert _one(_with(paper_cases), "C3").holds is False
 
 
-@pytest.mark.parametrize("slem_shift", [-2e-3, 0.0])
+@pytest.mark.parametrize("slem_shift", [-2e-3, 2e-3, 0.0])
 def test_c4_the_decay_rate_is_the_slem(paper_cases, monkeypatch, slem_shift):
     """The measured decay must match SLEM within 1e-3: a report of a faster SLEM than the flight shows fails."""
     check = claims_theory.theory.check
