@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv figures test test-all check bench vehicle clean-results
+.PHONY: all venv figures test test-slow test-all check bench vehicle data mutation clean-results
 
 all: figures
 
@@ -23,6 +23,10 @@ figures: $(STAMP)
 ## test: the default test run (fast tiers; the slow paper scenarios are `make test-all`)
 test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" -q
+
+## test-slow: the slow tier only (the full-length paper runs and their regression; .ci/run runs it after `make test`)
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow -q
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -46,6 +50,22 @@ vehicle: $(STAMP)
 	$(BIN)/repro steptest configs/scenarios/hexagon.toml --set plant.kind=rotorpy --out results/vehicle/steptest
 	$(BIN)/repro identify results/vehicle/steptest --toml results/vehicle/identified.toml
 	for c in $(VEHICLE_CONFIGS); do $(BIN)/repro simulate configs/vehicle/$$c.toml --out results/vehicle/$$c --no-progress || exit 1; done
+
+## data: regenerate the shipped logs of data/ that the current code or configs would fly differently (data/logs.toml;
+## the others are kept: their data/*.json provenance matches). Under a minute: the RotorPy flight is the long one.
+data: $(STAMP)
+	$(BIN)/repro data
+
+## mutation: mutation testing of the claim evaluators, the verdict and the metrics (mutmut 3, [tool.mutmut] in
+## pyproject.toml; minutes of CPU, under nice) -> docs/mutation.md
+MUTATION_STAMP := $(VENV)/.installed-mutation
+$(MUTATION_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,fly,vehicle,mutation]'
+	touch $(MUTATION_STAMP)
+
+mutation: $(MUTATION_STAMP)
+	REPRO_TEST_TEARDOWN=1 nice -n 10 $(BIN)/mutmut run --max-children 2 || true
+	$(BIN)/python .ci/mutation_report.py --out docs/mutation.md
 
 clean-results:
 	rm -rf results

@@ -9,6 +9,7 @@ their demonstrations, and the flight claims on a third-party vehicle model, rend
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -17,7 +18,8 @@ from repro.experiments.claims import ClaimResult
 from repro.experiments.errata import ErratumResult
 from repro.io.tables import table
 
-__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "render_report", "render_vehicle_table", "write_report"]
+__all__ = ["VEHICLE_CLAIMS", "VEHICLE_RESULTS", "outcome_sentence", "render_report", "render_vehicle_table",
+           "write_report"]
 
 VEHICLE_CLAIMS = ("C6", "C7", "C8", "C9", "C10", "C11", "C15")
 """Claims evaluated a second time on flights of a third-party vehicle model (saved runs under
@@ -37,6 +39,7 @@ def _claim_rows(results: Iterable[ClaimResult]) -> list[list[str]]:
     return [[r.id, r.where, r.paper_says, r.code_gives, _holds(r.holds)] for r in results]
 
 
+# pragma: no mutate start  (rendering and file plumbing; the rows are _claim_rows; docs/mutation.md)
 def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
     """Markdown section: the flight claims on RotorPy's Crazyflie (a vehicle model this toolkit did not write)."""
     lines = ["", "## The same claims on a third-party vehicle model (RotorPy Crazyflie, simulated)", "",
@@ -50,6 +53,34 @@ def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
                   "steps at 0.01 s), then `make figures` again.", ""]
     lines.append(table(_CLAIM_HEADERS, _claim_rows(results), escape=True))
     return "\n".join(lines) + "\n"
+# pragma: no mutate end
+
+
+def _errata_of(r: ClaimResult) -> list[str]:
+    """The errata a claim's location cites (``where = "... erratum E5 ..."``): there the paper is known wrong."""
+    return re.findall(r"\berratum (E\d+)", r.where)
+
+
+def outcome_sentence(results: Iterable[ClaimResult]) -> str:
+    """Which "no" verdicts are expected (the claim cites an erratum: the paper is wrong there) and which are not,
+    from the verdicts themselves; also a cited erratum whose claim holds, which contradicts the erratum."""
+    results = list(results)
+    expected = [r for r in results if r.holds is False and _errata_of(r)]
+    unexpected = [r for r in results if r.holds is False and not _errata_of(r)]
+    contradicted = [r for r in results if r.holds is True and _errata_of(r)]
+    parts = []
+    if expected:
+        parts.append("\"holds = **no**\" on " + ", ".join(
+            f"{r.id} (erratum {', '.join(_errata_of(r))})" for r in expected)
+            + (" is the expected outcome: the paper's statement there is wrong." if len(expected) == 1
+               else " are expected outcomes: the paper's statements there are wrong."))
+    if unexpected:
+        parts.append(f"{', '.join(r.id for r in unexpected)} {'does' if len(unexpected) == 1 else 'do'} not hold "
+                     "on this code and no erratum explains it: see the rows.")
+    if contradicted:
+        parts.append(f"{', '.join(r.id for r in contradicted)} {'holds' if len(contradicted) == 1 else 'hold'} "
+                     "although the cited erratum says the paper is wrong there: check the erratum's demonstration.")
+    return " ".join(parts)
 
 
 def render_report(results: Iterable[ClaimResult], errata_results: Iterable[ErratumResult]) -> str:
@@ -61,8 +92,7 @@ def render_report(results: Iterable[ClaimResult], errata_results: Iterable[Errat
         "# Paper check: what the paper says and what the code gives",
         "",
         f"{len(results)} claims (docs/claims.md), {n_eval} evaluated: {sum(r.holds is True for r in results)} hold, "
-        f"{n_false} {'does' if n_false == 1 else 'do'} not. \"holds = **no**\" on C17 is the expected "
-        "outcome: the paper's law as printed is wrong (erratum E5).",
+        f"{n_false} {'does' if n_false == 1 else 'do'} not. " + outcome_sentence(results),
         "",
         table(_CLAIM_HEADERS, _claim_rows(results), escape=True),
         "", "## Errata (docs/errata.md)", "",
@@ -73,6 +103,7 @@ def render_report(results: Iterable[ClaimResult], errata_results: Iterable[Errat
     return "\n".join(lines) + "\n"
 
 
+# pragma: no mutate start  (rendering and file plumbing; the rows are _claim_rows; docs/mutation.md)
 def write_report(path: str | Path, runs: Mapping, *, config_root: str | Path, results_root: str | Path,
                  claims_path: str | Path) -> Path:
     """Evaluate every claim and erratum and write the Markdown report atomically; returns its path.
@@ -96,3 +127,4 @@ def write_report(path: str | Path, runs: Mapping, *, config_root: str | Path, re
     text += render_vehicle_table(claims.evaluate(VEHICLE_CLAIMS, vehicle))
     atomic_write_text(path, text)
     return Path(path)
+# pragma: no mutate end

@@ -56,13 +56,14 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
-def git_revision(root: str | Path | None = None) -> str:
-    """The git commit of the working tree (``+dirty`` if modified), or ``unknown``."""
+def git_revision(root: str | Path | None = None, ignore: tuple[str, ...] = ()) -> str:
+    """The git commit of the working tree (``+dirty`` if modified outside the folders ``ignore``), or ``unknown``."""
     root = Path(root or Path(__file__).resolve().parent.parent)
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                *(f":(exclude){p}" for p in ignore)], cwd=root,
                                capture_output=True, text=True, timeout=5).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -87,6 +88,9 @@ def versions() -> dict[str, str]:
 #: (edges such as plotting and the CLI do not); a whole package, so that a module added to it is never missed
 _CORE_PACKAGES = ("core", "solvers", "sim")
 _CORE_FILES = ("io/config.py",)
+#: the libraries whose builds the flight's numbers depend on (solver iterates, JIT kernels, the RotorPy plant);
+#: plotting and table libraries do not fly anything
+FLIGHT_LIBRARIES = ("python", "numpy", "scipy", "osqp", "daqp", "clarabel", "numba", "rotorpy")
 
 
 def _core_sources(root: Path) -> list[Path]:
@@ -96,14 +100,18 @@ def _core_sources(root: Path) -> list[Path]:
 
 @functools.cache
 def code_digest() -> str:
-    """Hash of the numerical core's source: a run is reused only if its config *and* this are unchanged.
+    """Hash of what flies a run: the numerical core's source and the versions of :data:`FLIGHT_LIBRARIES`.
 
-    Computed once per process (a sweep asks for every run; the source does not change under it).
+    A run is reused only if its config *and* this are unchanged. Computed once per process (a sweep asks for
+    every run; neither the source nor the installed libraries change under it).
     """
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for path in _core_sources(root):
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    v = versions()
+    for name in FLIGHT_LIBRARIES:
+        h.update(f"{name}=={v[name]}\0".encode())
     return h.hexdigest()[:16]
 
 
