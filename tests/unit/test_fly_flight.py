@@ -180,9 +180,9 @@ def _sigint_at(monkeypatch, tick_k):
     monkeypatch.setattr(plant.CrazyfliePlant, "_tick", tick)
 
 
-#: ticks (of 50 ms) in the pre-flight (~30 ticks), the staggered take-off, the formation, and the landing (the
+#: ticks (of 50 ms) in the pre-flight (to tick 44-45), the staggered take-off, the formation, and the landing (the
 #: formation starts at tick 104-112 as the motors are stronger or weaker, so it ends at 144-152; landed by ~200)
-SIGINT_TICKS = {"preflight": 10, "takeoff": 45, "formation": 110, "landing": 175}
+SIGINT_TICKS = {"preflight": 10, "takeoff": 70, "formation": 110, "landing": 175}
 
 
 @pytest.mark.parametrize("scale", [0.9, 1.1])
