@@ -37,6 +37,7 @@ COMMANDS = {
     "fly": "fly",
     "steptest": "steptest",
     "identify": "identify",
+    "trace": "trace",
 }
 
 

@@ -252,6 +252,12 @@ def velocity_prediction_error(t: np.ndarray, x: np.ndarray, u: np.ndarray, param
         ``max_j ||v_xy(t_j + window) - v_hat_xy||`` and ``max_j |v_z(t_j + window) - v_hat_z|`` over every
         vehicle of the record and every start whose window lies inside it.
     """
+    err = _window_error(t, x, u, params, dead_time, window)[:, 3:6]
+    return float(np.linalg.norm(err[:, :2], axis=1).max()), float(np.abs(err[:, 2]).max())
+
+
+def _window_error(t, x, u, params, dead_time: float, window: float) -> np.ndarray:
+    """Recorded minus predicted state ``window`` [s] after every start of the record, (starts x n, 9)."""
     t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
     dt = float(t[1] - t[0])
     K = u.shape[0]
@@ -270,8 +276,20 @@ def velocity_prediction_error(t: np.ndarray, x: np.ndarray, u: np.ndarray, param
     end = t[starts] + window
     i = np.clip(np.floor((end - t[0]) / dt + 1e-9).astype(int), 0, K - 1)
     w = ((end - t[i]) / dt)[:, None, None]
-    v_rec = ((1.0 - w) * x[i, :, 3:6] + w * x[i + 1, :, 3:6]).reshape(-1, 3)
-    err = v_rec - xs[:, 3:6]
+    x_rec = ((1.0 - w) * x[i] + w * x[i + 1]).reshape(-1, 9)
+    return x_rec - xs
+
+
+def position_prediction_error(t: np.ndarray, x: np.ndarray, u: np.ndarray, params: dynamics.QuadrotorParams,
+                              dead_time: float, window: float) -> tuple[float, float]:
+    """Worst error of the model's position predicted ``window`` [s] ahead over a record: (horizontal, vertical) [m].
+
+    The same prediction as :func:`velocity_prediction_error` (recorded state, recorded inputs delayed by
+    ``dead_time``), compared on the positions. With ``window = 2 h + dead_time`` it is how far the vehicle
+    can be from the plan at the first stage the QP constrains (stage 2: stage 1 is fixed by the measured
+    state), so it is the radius of the tube the obstacle and pair rows need (:func:`tube_margins`).
+    """
+    err = _window_error(t, x, u, params, dead_time, window)[:, :3]
     return float(np.linalg.norm(err[:, :2], axis=1).max()), float(np.abs(err[:, 2]).max())
 
 

@@ -31,6 +31,7 @@ __all__ = [
     "formation_input",
     "formation_input_local",
     "reference_step",
+    "leash",
     "horizon_reference",
     "simulate_reference_model",
 ]
@@ -163,6 +164,35 @@ def reference_step(z, z_v, u_f, h) -> tuple[np.ndarray, np.ndarray]:
     z = np.asarray(z, dtype=float)
     z_v = np.asarray(z_v, dtype=float)
     return z + h * z_v, z_v + h * np.asarray(u_f, dtype=float)
+
+
+def leash(z, z_v, p, v, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Anti-windup of the reference model (``law.leash``): each UAV's reference kept within reach of itself.
+
+    Eq. (3) integrates u_f, which is computed from the measured states; a UAV that cannot follow its
+    reference (held back by an obstacle constraint, or by its own actuators) leaves u_f non-zero, so z_v
+    grows without bound and z runs away from the vehicle (measured on RotorPy's hardware scenario: UAV 5,
+    held by the pole, had z 0.55 m ahead after 2 s and z_z at 10 m later). Where ``||z - p|| > radius`` the
+    reference is moved back onto the sphere of that radius around p, and the part of ``z_v - v`` that
+    points outward along ``d = (z - p) / ||z - p||`` is removed, ``z_v -= max(0, (z_v - v).d) d``: the
+    reference then waits for the vehicle at the radius and keeps its tangential motion. Inside the radius
+    nothing changes (eq. 3 exactly).
+
+    Parameters
+    ----------
+    z, z_v : (n, 3) reference position [m] and velocity [m/s]; p, v : (n, 3) each UAV's own measured position
+    and velocity (locality: UAV i uses only its own); radius : float > 0 [m].
+    """
+    z, z_v = np.array(z, dtype=float), np.array(z_v, dtype=float)
+    gap = z - np.asarray(p, float)
+    dist = np.linalg.norm(gap, axis=-1)
+    out = dist > radius
+    if np.any(out):
+        d = gap[out] / dist[out, None]
+        z[out] = np.asarray(p, float)[out] + radius * d
+        away = np.maximum(np.einsum("ij,ij->i", z_v[out] - np.asarray(v, float)[out], d), 0.0)
+        z_v[out] -= away[:, None] * d
+    return z, z_v
 
 
 def horizon_reference(z, z_v, u_f, horizon: int, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -83,6 +83,11 @@ class ControllerOutput:
     x_plan: np.ndarray  # (B, N+1, 9) predicted states (absolute frame)
     u_plan: np.ndarray  # (B, N, 4)
     stats: StepStats = field(repr=False)
+    trace: dict = field(default_factory=dict, repr=False)  # see RTIController.step_trace
+
+
+#: the per-step controller quantities :meth:`RTIController.step_trace` records (``sim.trace``)
+TRACE_FIELDS = ("obstacle_slack", "obstacle_dual", "p_lin1", "p_plan1")
 
 
 class RTIController:
@@ -111,11 +116,14 @@ class RTIController:
         Builds one backend per member. A backend with ``condensed = True`` (DAQP) is handed the
         input-condensed QP of :mod:`repro.core.condense`; any other gets the sparse QP, and if it has a
         ``dense_fallback`` the condensed QP of a member it leaves unsolved goes there.
+    trace : bool
+        Record :meth:`step_trace` in every :class:`ControllerOutput` (``sim.trace``).
     """
 
     def __init__(self, *, batch: int, params: QuadrotorParams, nmpc, solver, p_min, p_max, v_max: float,
-                 n_obstacles: int, n_neighbours: int, backend_factory: Callable):
+                 n_obstacles: int, n_neighbours: int, backend_factory: Callable, trace: bool = False):
         self.B = batch
+        self.trace = bool(trace)
         self.params = params
         self.nmpc = nmpc
         self.solver = solver
@@ -281,10 +289,27 @@ class RTIController:
         step_kernel.finish_into(u_apply, vmax, fam, n_rec, x_sol, u_sol, s_sol, _f(origin), rec_active,
                                 float(self.nmpc.slack_scale), NS, *self._u_box)  # (the box exactly)
         self._x_plan, self._u_plan = x_sol, u_sol
+        trace = self.step_trace(origin, shifted[0], x_sol, s_sol) if self.trace else {}
         stats = StepStats(status=status, iterations=iterations, sqp_iterations=sqp_iterations,
                           solve_time_s=solve_time_s, max_slack=vmax, slack_family=fam, n_reciprocal=n_rec,
                           failed=failed, fallback=fallback)
-        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats)
+        return ControllerOutput(u=u_apply, x_plan=x_sol, u_plan=u_sol, stats=stats, trace=trace)
+
+    def step_trace(self, origin, x_lin, x_sol, s_sol) -> dict[str, np.ndarray]:
+        """What explains an obstacle approach, per member (``sim.trace``; no effect on the control).
+
+        ``obstacle_slack`` (B,) the largest obstacle-row violation the slack absorbed [m];
+        ``obstacle_dual`` (B,) the largest obstacle-row multiplier |y| of the sparse solver (NaN when the
+        condensed fallback solved the step: it returns no multipliers); ``p_lin1`` (B, 3) the linearisation
+        point of stage 1 (the shifted previous plan) and ``p_plan1`` (B, 3) the solution's stage 1, both
+        absolute [m]: stage 1 is the prediction of the position ``input_delay + h`` after the measurement.
+        """
+        rows = self.layout.row_blocks["obstacle"]
+        dual = np.array([np.nan if y is None or rows.stop == rows.start else float(np.max(np.abs(y[rows])))
+                         for y in self._y])
+        slack = s_sol[:, :, 2].max(axis=1) / float(self.nmpc.slack_scale) if self.layout.M else np.zeros(self.B)
+        return {"obstacle_slack": np.maximum(slack, 0.0), "obstacle_dual": dual,
+                "p_lin1": x_lin[:, 1, :3] + origin, "p_plan1": x_sol[:, 1, :3].copy()}  # (x_sol: absolute already)
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
         """Solve one control step for the whole batch (RTI: one QP; ``mode = "sqp"``: to convergence)."""

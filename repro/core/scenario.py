@@ -60,6 +60,9 @@ class LawConfig:
     source: Literal["measured", "reference"] = _f(
         "measured", doc="A3: u_f from measured p, v (paper) or from the reference states z, z_v (ablation)"
     )
+    leash: float = _f(0.0, ge=0, le=1e6, doc="anti-windup of the reference model [m]: z_i is kept within this "
+                      "distance of UAV i's own measured position, and z_v stops running away from v_i along the "
+                      "gap (repro.core.reference.leash); 0 = off, eq. (3) as printed")
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,8 @@ class SimConfig:
     plant: Literal["rk4", "euler"] = _f("rk4", doc="RK4 with ZOH (default) or the paper's Euler model")
     substeps: int = _f(5, ge=1, le=1000, doc="RK4 sub-steps per control period")
     batched: bool = _f(True, doc="vectorised linearisation of all UAVs (same controls as per-UAV)")
+    trace: bool = _f(False, doc="record per step and UAV the controller's obstacle slack and multiplier and its "
+                                "linearisation point (run.npz trace_* arrays; no effect on the control)")
 
 
 @dataclass(frozen=True)

@@ -199,10 +199,13 @@ def load_run(run_dir: str | Path):
         raise DataFormatError(f"{path}: not a valid run archive ({exc})") from exc
     import dataclasses
 
-    names = {f.name for f in dataclasses.fields(SimResult)} - {"info"}
+    from repro.sim.simulate import TRACE_PREFIX
+
+    names = {f.name for f in dataclasses.fields(SimResult)} - {"info", "trace"}
     if missing := sorted(names - set(arrays)):
         raise DataFormatError(f"{path}: missing arrays {missing}; it was written by an older version, rerun it")
-    return SimResult(info=meta.get("info", {}), **{k: arrays[k] for k in names}), meta
+    trace = {k[len(TRACE_PREFIX):]: a for k, a in arrays.items() if k.startswith(TRACE_PREFIX)}
+    return SimResult(info=meta.get("info", {}), trace=trace, **{k: arrays[k] for k in names}), meta
 
 
 def is_complete(run_dir: str | Path, scenario) -> bool:

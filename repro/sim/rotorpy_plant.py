@@ -88,6 +88,9 @@ class RotorPyPlant:
         self.wind, self.gust = wind, gust
         self._vehicles = [multirotor(self.params, control_abstraction="cmd_ctatt", aero=aero)
                           for _ in range(self.n_agents)]
+        self.k_eta = float(self.params["k_eta"])
+        self.rotor_speed_range = (float(self.params["rotor_speed_min"]), float(self.params["rotor_speed_max"]))
+        self._last = {}
         self._states: list[dict] = []
         self._x = np.zeros((self.n_agents, 9))
         self._psi_cmd = np.zeros(self.n_agents)
@@ -107,6 +110,8 @@ class RotorPyPlant:
     def step(self, u: np.ndarray, t: float) -> np.ndarray:
         u = np.asarray(u, dtype=float)
         dt = self.dt
+        lo, hi = self.rotor_speed_range
+        clipped, thrust = np.zeros(self.n_agents), np.zeros(self.n_agents)
         for j in range(self.substeps):
             tj = t + j * dt
             self._psi_cmd = self._psi_cmd + u[:, 3] * dt
@@ -117,7 +122,13 @@ class RotorPyPlant:
                 if i in self._frozen:
                     continue
                 state["wind"] = air
-                state = vehicle.step(state, {"cmd_thrust": self.mass * u[i, 0], "cmd_q": q_cmd[i]}, dt)
+                control = {"cmd_thrust": self.mass * u[i, 0], "cmd_q": q_cmd[i]}
+                # RotorPy's own allocation (the same call its step makes): the rotor speeds its attitude
+                # loop asks for before they are clipped to [rotor_speed_min, rotor_speed_max]
+                asked = vehicle.get_cmd_motor_speeds(state, control)
+                clipped[i] += bool(np.any(asked > hi) or np.any(asked < lo))
+                state = vehicle.step(state, control, dt)
+                thrust[i] += self.k_eta * float(np.sum(state["rotor_speeds"] ** 2)) / self.mass
                 if kick is not None:
                     state["v"] = state["v"] + kick * dt
                     state["x"] = state["x"] + 0.5 * kick * dt * dt
@@ -130,7 +141,23 @@ class RotorPyPlant:
             bad = int(np.argmax(~np.all(np.isfinite(x), axis=1)))
             raise ReproError(f"RotorPy plant: UAV {bad + 1} left the finite state space at t = {t:.2f} s")
         self._x = x
+        self._last = {
+            "rotor_speed": np.array([st["rotor_speeds"] for st in self._states]),
+            "rotor_clipped": clipped / self.substeps,
+            "thrust_delivered": thrust / self.substeps,
+        }
         return x.copy()
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        """What the vehicle knew over the last :meth:`step` and the model does not (arrays, leading axis n):
+
+        ``rotor_speed`` (n, 4) rotor speeds at the end of the period [rad/s]; ``rotor_clipped`` (n,) the
+        fraction of native steps in which RotorPy's attitude loop asked for a rotor speed outside
+        ``[rotor_speed_min, rotor_speed_max]`` (so the moment or the collective thrust it asked for was
+        not delivered); ``thrust_delivered`` (n,) the rotors' thrust ``k_eta sum(omega^2) / mass``
+        averaged over the native steps [m/s^2], to set against the commanded ``T``.
+        """
+        return {k: v.copy() for k, v in self._last.items()}
 
     freeze = freeze_vehicle
 

@@ -57,7 +57,8 @@ class SimResult:
     statistics ``status`` (int codes of :class:`repro.solvers.QPStatus`), ``iterations``,
     ``sqp_iterations``, ``solve_time_s`` (OSQP), ``step_time_s`` (whole controller step divided
     evenly over the batch), ``max_slack``, ``slack_family``, ``n_reciprocal``, ``failed`` and
-    ``fallback`` (solved by the fallback solver after OSQP's max_iter). ``info["aborted"]`` says whether
+    ``fallback`` (solved by the fallback solver after OSQP's max_iter); ``trace`` optional per-step arrays
+    (:data:`TRACE_PREFIX`). ``info["aborted"]`` says whether
     the loop stopped early (:func:`blow_up`; ``info["abort_reason"]`` then names the UAV, time and cause,
     and the arrays hold the steps before it).
     """
@@ -80,9 +81,18 @@ class SimResult:
     failed: np.ndarray
     fallback: np.ndarray
     info: dict = field(default_factory=dict)
+    trace: dict = field(default_factory=dict)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "info"}
+        """Every array, the optional ``trace`` ones as ``trace_<name>`` (what run.npz holds)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("info", "trace")}
+        return out | {TRACE_PREFIX + k: v for k, v in self.trace.items()}
+
+
+TRACE_PREFIX = "trace_"
+"""Optional per-step arrays (K, n, ...) of a run: what the plant reports beyond the state
+(``Plant.telemetry``, e.g. RotorPy's rotor speeds) and, with ``sim.trace``, the controller's
+:meth:`repro.core.rti.RTIController.step_trace`."""
 
 
 def plant_params(s: Scenario) -> QuadrotorParams:
@@ -147,12 +157,13 @@ class Swarm:
         batched = s.sim.batched if batched is None else batched
         make = lambda b: RTIController(batch=b, params=self.params, nmpc=s.nmpc, solver=s.solver,  # noqa: E731
                                        p_min=info.p_min, p_max=info.p_max, v_max=info.v_max, n_obstacles=self.M,
-                                       n_neighbours=self.J, backend_factory=backend_factory)
+                                       n_neighbours=self.J, backend_factory=backend_factory, trace=s.sim.trace)
         self.controllers = [make(n)] if batched else [make(1) for _ in range(n)]
         self.batched = batched
         self._set_graphs([Digraph.from_edges(n, ph.edges) for ph in s.phases])
         self.offsets = [ph.offsets_array() for ph in s.phases]
         self.v_star = np.asarray(info.v_star, float)
+        self.trace: dict[str, np.ndarray] = {}  # the last step's controller trace (sim.trace), (n, ...) per name
 
     def _set_graphs(self, graphs: list[Digraph]) -> None:
         """The phases' graphs, and each UAV's N_i with its a_ij, found once from the edge lists (no (n, n) array)."""
@@ -199,6 +210,7 @@ class Swarm:
                     for i, c in enumerate(self.controllers)]
         wall = time.perf_counter() - t0
         u = np.concatenate([o.u for o in outs])
+        self.trace = {k: np.concatenate([o.trace[k] for o in outs]) for k in outs[0].trace}
         return u, u_f, [o.stats for o in outs], wall
 
 
@@ -320,12 +332,14 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         drops = faults.NeighbourEstimator(n, h, s.faults.drop_probability,
                                           np.random.default_rng([s.scenario.seed, faults.DROP_STREAM]))
     stop = faults.StopFault.from_scenario(s)
+    trace: dict[str, np.ndarray] = {}  # (K, n, ...) per name, filled by _loop
     x[0] = _plant_state(plant.reset(x[0]), n, "reset")
     hist = [x[0]]
     abort = None if (bad := blow_up(x[0], None, s.scenario.p_min, s.scenario.p_max)) is None else (0, *bad)
     try:
         if abort is None:
-            abort = _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress)
+            abort = _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist, progress,
+                          trace)
     finally:
         plant.close()
     info = {"batched": swarm.batched, "aborted": abort is not None}
@@ -338,15 +352,16 @@ def simulate(s: Scenario, backend_factory: Callable | None = None, *, steps: int
         x, z, z_v, t, phase = x[:k], z[:k], z_v[:k], t[:k], phase[:k]
         u, u_f = u[:k - 1], u_f[:k - 1]
         stat = {name: a[:k - 1] for name, a in stat.items()}
+        trace = {name: a[:k - 1] for name, a in trace.items()}
     if drops is not None:
         info.update(drops.info())
     if stop is not None:
         info.update(stopped_uav=stop.uav + 1, stop_step=stop.step, stop_mode=stop.mode)
-    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, **stat)
+    return SimResult(t=t, x=x, u=u, z=z, z_v=z_v, u_f=u_f, phase=phase, info=info, trace=trace, **stat)
 
 
 def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rng, hist,
-          progress) -> tuple[int, int, str] | None:
+          progress, trace) -> tuple[int, int, str] | None:
     """The K control steps of :func:`simulate`, writing into its preallocated arrays.
 
     Returns None, or ``(k, uav, cause)`` when the state of step k is the first bad one (:func:`blow_up`).
@@ -379,9 +394,16 @@ def _loop(s, K, plant, swarm, x, z, z_v, u, u_f, t, phase, stat, drops, stop, rn
             stat[name][k] = np.concatenate([getattr(sts, name) for sts in stats])
         stat["step_time_s"][k] = wall / n
         z[k + 1], z_v[k + 1] = reference.reference_step(z[k], z_v[k], u_f[k], h)  # eq. (3), own u_f only
+        if s.law.leash > 0:  # anti-windup: each reference within reach of its own UAV (own measurement only)
+            z[k + 1], z_v[k + 1] = reference.leash(z[k + 1], z_v[k + 1], xm[:, :3], xm[:, 3:6], s.law.leash)
         if hold is not None:
             _stopped_uav(stop, hold, k, xm, u, z, z_v, stat, swarm.params)
         x[k + 1] = _plant_state(plant.step(u[k], t[k]), n, "step")
+        telemetry = getattr(plant, "telemetry", None)
+        for name, a in (swarm.trace | ({} if telemetry is None else telemetry())).items():
+            if name not in trace:
+                trace[name] = np.full((K,) + np.shape(a), np.nan)
+            trace[name][k] = a
         if bad := blow_up(x[k + 1], u[k], s.scenario.p_min, s.scenario.p_max):
             return k + 1, *bad
         hist.append(x[k + 1])

@@ -210,9 +210,18 @@ def test_saved_npz_loads_without_pickle(saved):
 
 
 def test_result_dataclass_fields_are_all_saved(saved):
-    names = {f.name for f in dataclasses.fields(SimResult)} - {"info"}
+    names = {f.name for f in dataclasses.fields(SimResult)} - {"info", "trace"}
     with np.load(saved / RUN_FILE, allow_pickle=False) as z:
-        assert set(z.files) == names
+        assert set(z.files) == names  # a model-plant run without sim.trace has no trace arrays
+
+
+def test_trace_arrays_round_trip(scenario, result, tmp_path):
+    traced = dataclasses.replace(result, trace={"rotor_clipped": np.linspace(0.0, 1.0, result.u.shape[0] * 2)
+                                                .reshape(-1, 2)[:, :1].repeat(result.u.shape[1], axis=1)})
+    run_dir = save_run(tmp_path / "traced", traced, scenario)
+    back, _ = load_run(run_dir)
+    assert set(back.trace) == {"rotor_clipped"}
+    assert np.array_equal(back.trace["rotor_clipped"], traced.trace["rotor_clipped"])
 
 
 # --------------------------------------------------------------------------------------------------

@@ -98,3 +98,25 @@ def test_closed_loop_short_flight_on_rotorpy():
     r = simulate(s, make_backend)
     assert r.x.shape == (11, 7, 9) and np.all(np.isfinite(r.x)) and not r.failed.any()
     assert np.array_equal(r.x[-1, 1, :3], r.x[4, 1, :3])  # the dropped-out UAV stays where it failed
+
+
+def test_telemetry_reports_rotor_saturation_and_the_thrust_delivered():
+    """At hover nothing clips and the rotors deliver g; asked for more than the rotors can give (RotorPy's
+    Crazyflie: 4 x k_eta x 2500^2 / 0.03 kg = 19.2 m/s^2), every native step clips and the delivered thrust
+    stays at that physical limit, below the command."""
+    plant = RotorPyPlant(0.05, 1)
+    x0 = np.zeros((1, 9))
+    x0[0, 2] = 1.0
+    plant.reset(x0)
+    plant.step(np.array([[G, 0, 0, 0]]), 0.0)
+    tel = plant.telemetry()
+    assert tel["rotor_clipped"][0] == 0.0 and abs(tel["thrust_delivered"][0] - G) < 1e-3
+    assert tel["rotor_speed"].shape == (1, 4)
+    p = plant.params
+    limit = 4 * p["k_eta"] * p["rotor_speed_max"] ** 2 / p["mass"]
+    for k in range(10):
+        plant.step(np.array([[30.0, 0, 0, 0]]), 0.05 * (k + 1))
+    tel = plant.telemetry()
+    assert tel["rotor_clipped"][0] == 1.0
+    assert limit - 0.5 < tel["thrust_delivered"][0] <= limit + 1e-9 < 30.0
+    assert np.allclose(tel["rotor_speed"], p["rotor_speed_max"], rtol=1e-3)
