@@ -40,12 +40,13 @@ $(BENCH_STAMP): $(STAMP)
 bench: $(BENCH_STAMP)
 	$(BIN)/repro bench all --json benchmarks.json --markdown BENCHMARKS.md --figures figures
 
-## vehicle: the scenarios flown by RotorPy's Crazyflie (configs/vehicle/, minutes of CPU: not in `make figures`)
+## vehicle: the scenarios flown by RotorPy's Crazyflie (configs/vehicle/, minutes of CPU: not in `make figures`),
+## each with the fragment the step test just identified (the same values as configs/vehicle/crazyflie.toml)
 VEHICLE_CONFIGS := hexagon letters hardware crossing hexagon_crosswind
 vehicle: $(STAMP)
-	$(BIN)/repro steptest configs/scenarios/hexagon.toml --set plant.kind=rotorpy --out results/vehicle/steptest
+	$(BIN)/repro steptest configs/scenarios/hexagon.toml --set 'plant.kind="rotorpy"' --out results/vehicle/steptest
 	$(BIN)/repro identify results/vehicle/steptest --toml results/vehicle/identified.toml
-	for c in $(VEHICLE_CONFIGS); do $(BIN)/repro simulate configs/vehicle/$$c.toml --out results/vehicle/$$c --no-progress || exit 1; done
+	for c in $(VEHICLE_CONFIGS); do $(BIN)/repro simulate configs/vehicle/$$c.toml --include results/vehicle/identified.toml --out results/vehicle/$$c --no-progress || exit 1; done
 
 clean-results:
 	rm -rf results

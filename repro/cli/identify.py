@@ -2,13 +2,23 @@
 
 ``DIR`` is a ``repro steptest`` directory (steptest.npz) or a ``repro simulate`` run directory
 (run.npz: its commanded inputs and true states). Fits dead time, tau and K per attitude axis, the
-thrust lag and the drag by least squares (:func:`repro.core.identification.identify`), prints the
-parameters with the fit quality, and writes a TOML fragment for a vehicle config with ``--toml``.
+thrust lag and the drag by least squares (:func:`repro.core.identification.identify`), and the attitude as a
+lag with a resonant pair (:func:`~repro.core.identification.fit_resonant`); derives the speed margin and the
+obstacle and pair margins (a tube) from the model's misprediction over the record; prints it all with the fit
+quality, and with ``--toml`` writes the whole vehicle fragment (``[plant]`` as the record was flown, ``[model]``,
+``[nmpc]`` dead time, margins and, where the attitude rings, the input-rate weight), each value beside the
+measurement it comes from. Refuses (no fragment) when neither attitude fit explains the record.
 """
 
 from __future__ import annotations
 
 import json
+
+
+MIN_ATTITUDE_R2 = 0.95
+"""Below this (the better of the two attitude fits, per axis) ``repro identify`` writes no fragment: measured on
+RotorPy's Crazyflie brushless parameter set at plant.dt = 0.01 s (kd_att 362: its PD loop is unstable at that step),
+R^2 0.64 / 0.89, a vehicle that rings at 7.6 Hz with damping 0.01; on its Crazyflie 0.99999."""
 
 
 def add_parser(sub):
@@ -18,7 +28,24 @@ def add_parser(sub):
     p.add_argument("--control-period", type=float, default=0.05, metavar="H",
                    help="the NMPC's step nmpc.h [s] (default 0.05): the speed margin covers the velocity the model "
                         "mispredicts over H plus the dead time")
+    p.add_argument("--horizon", type=int, default=10, metavar="N",
+                   help="the NMPC's horizon nmpc.horizon (default 10): the obstacle and pair margins cover the "
+                        "position the model mispredicts over N H plus the dead time")
     p.set_defaults(func=run)
+
+
+def _plant(path):
+    """The ``[plant]`` table of the config the record was flown with (its meta.json), or None."""
+    import json as _json
+
+    meta = path.parent / "meta.json"
+    try:
+        plant = _json.loads(meta.read_text(encoding="utf-8")).get("config", {}).get("plant")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(plant, dict) or plant.get("kind") == "model":
+        return None  # the toolkit's own plant: nothing to name
+    return {k: plant[k] for k in ("kind", "airframe", "aero", "dt", "params") if k in plant}
 
 
 def _load(record):
@@ -48,29 +75,51 @@ def _load(record):
 
 def run(args) -> int:
     from repro.core import identification
-    from repro.errors import ConfigError
+    from repro.errors import ConfigError, DataFormatError
     from repro.io.atomic import atomic_write_text
 
     if not 0 < args.control_period <= 10.0:
         raise ConfigError(f"--control-period: expected a control step in (0, 10] s, got {args.control_period}")
     path, t, x, u = _load(args.record)
+    if not 1 <= args.horizon <= 1000:
+        raise ConfigError(f"--horizon: expected a horizon of 1..1000 steps, got {args.horizon}")
     fit = identification.identify(t, x, u)
+    h = float(t[1] - t[0])
     dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
-    err = identification.velocity_prediction_error(t, x, u, identification.model_params(fit), dead,
-                                                   args.control_period + dead)
+    model = identification.model_params(fit)
+    err = identification.velocity_prediction_error(t, x, u, model, dead, args.control_period + dead)
     margin = (identification.speed_margin(*err), *err)
-    print(f"identified from {path} ({fit.samples} vehicle-samples, h = {t[1] - t[0]:.4g} s)")
-    for name in ("phi", "theta"):
+    window = args.horizon * args.control_period + dead
+    pos = identification.position_prediction_error(t, x, u, model, dead, window)
+    tube = (window, *pos, *identification.tube_margins(pos))
+    resonant = (identification.fit_resonant(u[..., 1], x[..., 6], h, fit.phi),
+                identification.fit_resonant(u[..., 2], x[..., 7], h, fit.theta))
+    print(f"identified from {path} ({fit.samples} vehicle-samples, h = {h:.4g} s)")
+    worst = min((max(getattr(fit, a).r2, r.r2), a) for a, r in zip(("phi", "theta"), resonant, strict=True))
+    if not worst[0] >= MIN_ATTITUDE_R2:
+        raise DataFormatError(f"{path}: the attitude fit explains only R^2 = {worst[0]:.3f} of {worst[1]} (best of a lag "
+                              f"and a lag with a resonant pair; at least {MIN_ATTITUDE_R2} needed): this vehicle's "
+                              "attitude loop is not one the NMPC can model, no fragment written (a RotorPy parameter "
+                              "set with stiff attitude gains needs a smaller plant.dt)")
+    for name, r in zip(("phi", "theta"), resonant, strict=True):
         a = getattr(fit, name)
         print(f"  {name:5s}: dead time {1e3 * a.dead_time:6.1f} ms  tau {1e3 * a.tau:6.1f} ms  K {a.gain:.4f}  "
               f"fit RMS {a.rms:.2e} rad  R^2 {a.r2:.4f}")
+        print(f"         lag + resonant pair: dead time {1e3 * r.dead_time:.1f} ms  tau {1e3 * r.tau:.1f} ms  "
+              f"omega {r.omega:.2f} rad/s  zeta {r.zeta:.3f} ({r.frequency_hz:.2f} Hz{', rings' if r.rings else ''})  "
+              f"K {r.gain:.4f}  RMS {r.rms:.2e} rad  R^2 {r.r2:.6f}")
     print(f"  thrust lag tau_T {1e3 * fit.thrust_tau:.1f} ms  drag [{', '.join(f'{d:.4f}' for d in fit.drag)}] 1/s  "
           f"velocity fit RMS {fit.velocity_rms:.2e} m/s  R^2 {fit.velocity_r2:.4f}")
     print(f"  velocity mispredicted over h + dead time = {args.control_period + dead:.4g} s: horizontal "
           f"{err[0]:.4f}, vertical {err[1]:.4f} m/s -> speed_margin {margin[0]:.4g} m/s")
+    print(f"  position mispredicted over N h + dead time = {window:.4g} s: horizontal {pos[0]:.4f}, vertical "
+          f"{pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m, pair_margin {tube[4]:.4g} m")
     if args.toml:
-        atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin))
+        atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin, plant=_plant(path),
+                                                                  tube=tube, resonant=resonant))
         print(f"wrote {args.toml}")
     else:
-        print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err)}, indent=1))
+        print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err),
+                          "position_error_m": list(pos), "obstacle_margin_m": tube[3], "pair_margin_m": tube[4],
+                          "resonant": [r.__dict__ for r in resonant]}, indent=1))
     return 0

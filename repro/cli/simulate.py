@@ -18,6 +18,8 @@ def add_parser(sub):
     p.add_argument("--out", required=True, help="run directory to write (run.npz, meta.json)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, VALUE parsed as TOML (e.g. nmpc.reciprocal_mode=all)")
+    p.add_argument("--include", action="append", default=[], metavar="FRAGMENT",
+                   help="merge a TOML fragment over the config (e.g. the one `repro identify --toml` wrote)")
     p.add_argument("--force", action="store_true", help="rerun even if a finished run of this config exists")
     p.add_argument("--per-uav", action="store_true", help="one controller per UAV instead of the batched path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -35,7 +37,7 @@ def run(args) -> int:
     from repro.io.paths import output_dir
     from repro.io.runner import run_scenario
 
-    s = load_scenario(args.config, overrides=args.set)
+    s = load_scenario(args.config, overrides=args.set, include=args.include)
     preflight.require_convergent(s, args.allow_divergent)  # a refused run creates no directory
     output_dir(args.out, "--out")
     run_dir, reused = run_scenario(s, args.out, force=args.force, progress=not args.no_progress,

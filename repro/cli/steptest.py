@@ -17,6 +17,8 @@ def add_parser(sub):
     p.add_argument("--out", required=True, help="directory to write (steptest.npz, meta.json)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, VALUE parsed as TOML (e.g. plant.kind=rotorpy)")
+    p.add_argument("--include", action="append", default=[], metavar="FRAGMENT",
+                   help="merge a TOML fragment over the config (e.g. the one `repro identify --toml` wrote)")
     p.add_argument("--period", type=float, default=0.01,
                    help="sample period [s] (default 0.01: RotorPy's native step; resolves a ~30 ms dead time)")
     p.add_argument("--angle-step", type=float, default=0.1, help="phi_ref / theta_ref doublet amplitude [rad]")
@@ -36,7 +38,7 @@ def run(args) -> int:
     from repro.io.config import load_scenario
     from repro.sim.simulate import make_plant
 
-    s = load_scenario(args.config, overrides=args.set)
+    s = load_scenario(args.config, overrides=args.set, include=args.include)
     if not (0 < args.period <= s.nmpc.h) or (s.plant.kind == "rotorpy" and
                                                abs(args.period / s.plant.dt - round(args.period / s.plant.dt)) > 1e-9):
         raise ConfigError(f"--period: expected a multiple of plant.dt = {s.plant.dt} s and at most nmpc.h = "

@@ -33,7 +33,8 @@ from repro.core import dynamics
 from repro.errors import DataFormatError
 
 __all__ = ["StepTestPlan", "step_test_inputs", "run_step_test", "lag_response", "AxisFit", "Identification", "identify",
-           "velocity_prediction_error", "speed_margin", "toml_fragment"]
+           "velocity_prediction_error", "position_prediction_error", "speed_margin", "toml_fragment",
+           "resonant_response", "ResonantFit", "fit_resonant", "tube_margins", "RINGING_RATE_WEIGHT"]
 
 APPROXIMATION_SPEED_MARGIN = 0.02
 """m/s: the part of ``nmpc.speed_margin`` that covers the QP's own approximation of the speed ball (its
@@ -103,6 +104,92 @@ def lag_response(r: np.ndarray, y0, h: float, tau: float, gain: float, dead_time
         y1 = a1 * y[k] + (1.0 - a1) * r_early[k]
         y[k + 1] = a2 * y1 + (1.0 - a2) * r_late[k]
     return y
+
+
+def resonant_response(r: np.ndarray, y0, h: float, tau: float, omega: float, zeta: float, gain: float,
+                      dead_time: float) -> np.ndarray:
+    """Exact samples (K+1, ...) of a first-order lag in series with a resonant pair, from rest at ``y0``:
+
+    ``w' = (gain r(t - dead_time) - w) / tau``, ``y'' = omega^2 (w - y) - 2 zeta omega y'`` (unit DC gain of the
+    pair), for a zero-order-hold input ``r`` (K, ...) of period ``h`` [s]. This is the shape of an attitude loop
+    whose PD law acts through first-order motors (a real pole and a lightly damped pair); ``omega -> inf``
+    gives :func:`lag_response`. The delayed input is split within each sample as there; each piece is the
+    exact transition ``x+ = e^(A dt) x + A^-1 (e^(A dt) - I) B r`` of ``x = (y, y', w)``.
+    """
+    from scipy.linalg import expm
+
+    r = np.asarray(r, dtype=float)
+    m = int(np.floor(dead_time / h + 1e-12))
+    delta = dead_time - m * h
+    idx = np.arange(r.shape[0])
+    r_late, r_early = r[np.clip(idx - m, 0, None)], r[np.clip(idx - m - 1, 0, None)]
+    A = np.array([[0.0, 1.0, 0.0], [-omega**2, -2.0 * zeta * omega, omega**2], [0.0, 0.0, -1.0 / tau]])
+    B = np.array([0.0, 0.0, gain / tau])
+    steps = []
+    for dt in (delta, h - delta):
+        E = expm(A * dt)
+        steps.append((E, np.linalg.solve(A, (E - np.eye(3)) @ B)))
+    state = np.zeros(r.shape[1:] + (3,))
+    state[..., 0] = y0
+    state[..., 2] = y0  # at rest: w = y
+    y = np.empty((r.shape[0] + 1,) + r.shape[1:])
+    y[0] = state[..., 0]
+    for k in range(r.shape[0]):  # a 3-state recursion per sample; records are a few thousand samples
+        for (E, G), rk in zip(steps, (r_early[k], r_late[k]), strict=True):
+            state = state @ E.T + np.multiply.outer(rk, G)
+        y[k + 1] = state[..., 0]
+    return y
+
+
+@dataclass(frozen=True)
+class ResonantFit:
+    """One attitude axis as :func:`resonant_response`: dead time [s], tau [s], natural frequency omega [rad/s],
+    damping zeta [-], gain K [-], RMS residual [rad], R^2 [-]. ``rings`` when the pair has a resonant peak
+    (zeta < 1/sqrt(2)) inside the control bandwidth (omega below the Nyquist rate of the 0.01 s record)."""
+
+    dead_time: float
+    tau: float
+    omega: float
+    zeta: float
+    gain: float
+    rms: float
+    r2: float
+
+    @property
+    def rings(self) -> bool:
+        return self.zeta < 1.0 / np.sqrt(2.0)
+
+    @property
+    def frequency_hz(self) -> float:
+        """Damped frequency of the pair, ``omega sqrt(1 - zeta^2) / 2 pi`` [Hz] (0 when not oscillatory)."""
+        if not np.isfinite(self.omega) or self.zeta >= 1.0:
+            return 0.0
+        return float(self.omega * np.sqrt(1.0 - self.zeta**2) / (2.0 * np.pi))
+
+
+def fit_resonant(ref: np.ndarray, y: np.ndarray, h: float, first: AxisFit | None = None) -> ResonantFit:
+    """Fit (dead time, tau, omega, zeta, K) of one attitude axis by output error: ``ref`` (K, n), ``y`` (K+1, n).
+
+    Started from the first-order fit ``first`` (tau, K, dead time) with a pair at 25 rad/s, zeta 0.3. The
+    first-order model is the limit omega -> inf, outside the bounds (omega up to the Nyquist rate); when no pair
+    beats it, the first-order fit is returned with omega = inf (no ringing).
+    """
+    ref, y = np.asarray(ref, float), np.asarray(y, float)
+    first = first or _fit_axis(ref, y, h)
+
+    def residual(p):
+        return (resonant_response(ref, y[0], h, p[1], p[2], p[3], p[4], p[0]) - y).ravel()
+
+    x0 = [min(first.dead_time, 9 * h), first.tau, 25.0, 0.3, first.gain]
+    fit = least_squares(residual, x0=x0, bounds=([0.0, 1e-3, 2.0, 0.01, 0.05], [10 * h, 2.0, 0.5 * np.pi / h, 3.0, 5.0]),
+                        x_scale=[h, 0.1, 10.0, 0.3, 1.0], xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    res = residual(fit.x)
+    rms = float(np.sqrt(np.mean(res**2)))
+    if rms >= first.rms:  # no pair improves on the lag (a first-order plant): the lag is the answer, omega = inf
+        return ResonantFit(dead_time=first.dead_time, tau=first.tau, omega=float("inf"), zeta=1.0, gain=first.gain,
+                           rms=first.rms, r2=first.r2)
+    return ResonantFit(dead_time=float(fit.x[0]), tau=float(fit.x[1]), omega=float(fit.x[2]), zeta=float(fit.x[3]),
+                       gain=float(fit.x[4]), rms=rms, r2=_r2(res, y.ravel()))
 
 
 @dataclass(frozen=True)
@@ -311,15 +398,54 @@ def model_params(fit: Identification, base: dynamics.QuadrotorParams | None = No
                                k_phi=fit.phi.gain, k_theta=fit.theta.gain, drag=fit.drag)
 
 
-def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, float] | None = None) -> str:
-    """A TOML fragment with the identified model for a vehicle config (``[model]`` and ``[nmpc] input_delay``;
-    ``margin = (speed_margin, horizontal, vertical)`` adds ``nmpc.speed_margin``, :func:`speed_margin`)."""
+def tube_margins(position_error: tuple[float, float], obstacle_base: float = 0.03) -> tuple[float, float]:
+    """``(nmpc.obstacle_margin, nmpc.pair_margin)`` [m] from the worst position misprediction over the horizon.
+
+    ``position_error = (horizontal, vertical)`` is :func:`position_prediction_error` over ``N h + dead time``: a
+    position the NMPC planned on its model at any stage is within that distance of where the vehicle gets with
+    the same inputs (as far as the record's excitation covers the closed loop). A cylinder row is horizontal, so
+    it needs the horizontal part on top of the model-plant margin ``obstacle_base`` (the tangent half-space and
+    the samples between stages, needed on the toolkit's own plant too); a pair row involves two vehicles, each
+    off its plan by up to the larger part, so the ellipsoid's semi-axes grow by twice that.
+    """
+    horizontal, vertical = (float(e) for e in position_error)
+    return obstacle_base + horizontal, 2.0 * max(horizontal, vertical)
+
+
+#: the input-rate weight the vehicle configs use where the attitude response rings (docs/vehicle.md): without it
+#: the NMPC's commands excite the resonant pair (3.7 Hz limit cycle on RotorPy's Crazyflie)
+RINGING_RATE_WEIGHT = (20.0, 1000.0, 1000.0, 50.0)
+
+
+def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, float] | None = None, *,
+                  plant: dict | None = None, tube: tuple[float, float, float, float, float] | None = None,
+                  resonant: tuple[ResonantFit, ResonantFit] | None = None) -> str:
+    """A TOML fragment with the identified vehicle for a config's ``include`` (``[model]`` and ``[nmpc]``).
+
+    ``margin = (speed_margin, horizontal, vertical)`` adds ``nmpc.speed_margin`` (:func:`speed_margin`);
+    ``plant`` (the record's ``[plant]`` table) adds the vehicle itself; ``tube = (window, horizontal,
+    vertical, obstacle_margin, pair_margin)`` adds the margins of :func:`tube_margins`; ``resonant`` (the phi and
+    theta :class:`ResonantFit`) documents the higher-order fit and, where it rings, adds
+    :data:`RINGING_RATE_WEIGHT`. Every value is written beside the measurement it comes from.
+    """
     dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
-    return "\n".join([
+    lines = [
         f"# Identified by `repro identify` from {source}",
         f"# fit: phi R^2 = {fit.phi.r2:.4f} (RMS {fit.phi.rms:.2e} rad), theta R^2 = {fit.theta.r2:.4f} "
         f"(RMS {fit.theta.rms:.2e} rad), velocity-change R^2 = {fit.velocity_r2:.4f} (RMS {fit.velocity_rms:.2e} m/s)",
         f"# thrust lag tau_T = {fit.thrust_tau:.4f} s (the model's thrust acts at once; not in [model])",
+    ]
+    if resonant is not None:
+        for name, r in zip(("phi", "theta"), resonant, strict=True):
+            lines.append(f"# {name} as a lag and a resonant pair: dead time {r.dead_time:.4f} s, tau {r.tau:.4f} s, "
+                         f"omega {r.omega:.2f} rad/s, zeta {r.zeta:.3f} ({r.frequency_hz:.2f} Hz), K {r.gain:.4f}, "
+                         f"R^2 = {r.r2:.6f} (RMS {r.rms:.2e} rad)")
+    if plant is not None:
+        lines += ["", "[plant]"] + [f"{k} = {_toml_value(v)}" for k, v in plant.items() if not isinstance(v, dict)]
+        lines += [line for k, v in plant.items() if isinstance(v, dict) and v
+                  for line in ["", f"[plant.{k}]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())]]
+    lines += [
+        "",
         "[model]",
         f"tau_phi = {fit.phi.tau:.6g}",
         f"tau_theta = {fit.theta.tau:.6g}",
@@ -330,8 +456,27 @@ def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, 
         "[nmpc]",
         f"input_delay = {dead:.6g}  # s: dead time of the attitude response (phi {fit.phi.dead_time:.4f}, "
         f"theta {fit.theta.dead_time:.4f})",
-        *([] if margin is None else [
-            f"speed_margin = {margin[0]:.4g}  # m/s: {APPROXIMATION_SPEED_MARGIN} + velocity prediction error over "
-            f"h + dead time (horizontal {margin[1]:.4f} + vertical {margin[2]:.4f})"]),
-        "",
-    ])
+    ]
+    if margin is not None:
+        lines.append(f"speed_margin = {margin[0]:.4g}  # m/s: {APPROXIMATION_SPEED_MARGIN} + velocity prediction "
+                     f"error over h + dead time (horizontal {margin[1]:.4f} + vertical {margin[2]:.4f})")
+    if tube is not None:
+        window, horizontal, vertical, obstacle, pair = tube
+        lines.append(f"obstacle_margin = {obstacle:.4g}  # m: 0.03 (model-plant) + horizontal position misprediction "
+                     f"over N h + dead time = {window:.4g} s ({horizontal:.4f})")
+        lines.append(f"pair_margin = {pair:.4g}  # m: 2 x max(horizontal {horizontal:.4f}, vertical {vertical:.4f}) "
+                     "position misprediction over the same window (two vehicles)")
+    if resonant is not None and any(r.rings for r in resonant):
+        f_hz = max(r.frequency_hz for r in resonant if r.rings)
+        zeta = min(r.zeta for r in resonant if r.rings)
+        lines.append(f"du_diag = [{', '.join(f'{w:g}' for w in RINGING_RATE_WEIGHT)}]  # the attitude response rings "
+                     f"(zeta {zeta:.3f} at {f_hz:.2f} Hz, above): keep the commands out of that band")
+    return "\n".join(lines + [""])
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return f"{v:.6g}" if isinstance(v, float) else str(v)

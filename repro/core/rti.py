@@ -143,7 +143,10 @@ class RTIController:
         self.condensed_layout = CondensedLayout(self.layout) if needs_dense else None
         l_idx = np.arange(self.N + 1)
         self.r_hat = ellipsoid.error_ball_radius(l_idx, self.h, params.thrust_max, nmpc.m_r)
-        self.theta_tilde = ellipsoid.outer_semi_axes(np.asarray(nmpc.theta, float), self.r_hat)
+        # pair_margin (0 on the paper configs) widens the ellipsoid in the controller only, as obstacle_margin
+        # widens the cylinders: the rows then hold on the vehicle despite its position misprediction
+        theta = np.asarray(nmpc.theta, float) + float(getattr(nmpc, "pair_margin", 0.0))
+        self.theta_tilde = ellipsoid.outer_semi_axes(theta, self.r_hat)
         self._model = dynamics.kernel_constants(params)
         self._u_box = (params.u_min, params.u_max)  # (the params' properties build new arrays per call)
         self._steps = np.arange(self.N + 1) * self.h  # (N+1,) prediction times [s]

@@ -84,6 +84,9 @@ class NMPCConfig:
     sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="other UAVs within this range are avoided [m]")
     obstacle_sensing_radius: float = _f(6.0, gt=0, le=MAX_COORD_M, doc="cylinders within this horizontal range [m]")
     obstacle_margin: float = _f(0.03, ge=0, le=100, doc="extra radius in the obstacle constraint only [m]")
+    pair_margin: float = _f(0.0, ge=0, le=100, doc="added to every semi-axis of the safety ellipsoid in the "
+                            "controller only (collision check and reciprocal rows) [m]: a vehicle's tube, two "
+                            "vehicles' position mispredictions (`repro identify` derives it); 0 = the paper's")
     speed_margin: float = _f(0.02, ge=0, doc="QP enforces |v| <= v_max - margin [m/s]; 0.02 covers the QP's own "
                              "approximation, a vehicle adds what its model mispredicts (`repro identify` derives it)")
     slack_l1: float = _f(1e4, gt=0, le=1e10, doc="exact-penalty weight per unit of violation [1/m or s/m]")
@@ -178,6 +181,13 @@ class PlantConfig:
     kind: Literal["model", "rotorpy"] = _f(
         "model", doc="model: the toolkit's eq. (1) (sim.plant, faults.mismatch_*); rotorpy: RotorPy's Crazyflie "
                      "(motor dynamics, aerodynamics, its attitude loop; needs the [vehicle] extra)")
+    airframe: Literal["crazyflie", "crazyflie_brushless", "hummingbird", "px4_sih_quadx"] = _f(
+        "crazyflie", doc="rotorpy: which of RotorPy's parameter sets (its Crazyflie 2.x, Crazyflie brushless, "
+                         "AscTec Hummingbird, PX4 SIH quadrotor)")
+    params: dict[str, float] = _f({}, ge=0, le=1e9, doc="rotorpy: scalar parameters replacing the airframe's, by "
+                                  "RotorPy's names (mass [kg], Ixx [kg m^2], tau_m [s], k_eta, rotor_speed_max "
+                                  "[rad/s], kp_att, ...); a parameter file is a TOML fragment with a [plant.params] "
+                                  "table, included by the config (`include`)")
     aero: bool = _f(True, doc="rotorpy: rotor drag and induced inflow on")
     dt: float = _f(0.01, gt=0, doc="rotorpy: native integration step [s]; must divide nmpc.h")
 

@@ -40,9 +40,10 @@ def _claim_rows(results: Iterable[ClaimResult]) -> list[list[str]]:
 def render_vehicle_table(results: Iterable[ClaimResult]) -> str:
     """Markdown section: the flight claims on RotorPy's Crazyflie (a vehicle model this toolkit did not write)."""
     lines = ["", "## The same claims on a third-party vehicle model (RotorPy Crazyflie, simulated)", "",
-             "The hexagon and letters flights of `configs/vehicle/` (`make vehicle`): RotorPy 3's Crazyflie with "
+             "The hexagon, letters and hardware flights of `configs/vehicle/` (`make vehicle`): RotorPy 3's Crazyflie with "
              "motor dynamics, aerodynamics and its own attitude loop as the plant, the NMPC with a model identified "
-             "from it (`repro steptest`, `repro identify`), dead-time compensation and an input-rate weight. "
+             "from it (`repro steptest`, `repro identify`: dead time, speed, obstacle and pair margins, input-rate weight) and "
+             "the reference model's anti-windup leash. "
              "Measured on the plant's positions.", ""]
     results = list(results)
     if all(r.holds is None for r in results):

@@ -19,6 +19,12 @@ from repro.experiments.errata import erratum_demo
 from repro.io.config import scenario_from_dict
 
 PAPER_RUNS = ("hexagon", "letters")
+VEHICLE_RUNS = PAPER_RUNS + ("hardware",)
+"""The vehicle table (``<results>/vehicle``, ``make vehicle``) adds the hardware scenario: the paper's real flight."""
+
+
+def _runs(ctx: ClaimContext) -> tuple[str, ...]:
+    return VEHICLE_RUNS if Path(ctx.results_root).name == "vehicle" else PAPER_RUNS
 
 
 def _load(ctx: ClaimContext, name: str):
@@ -55,9 +61,9 @@ def _phase_ends(s, t):
 
 @claim("C6")
 def _c6(ctx):
-    if (miss := _missing(ctx, "C6", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C6", _runs(ctx))) is not None:
         return miss
-    vals = {n: (float(m.min_dij.min()), float(m.t[np.argmin(m.min_dij)])) for n in PAPER_RUNS
+    vals = {n: (float(m.min_dij.min()), float(m.t[np.argmin(m.min_dij)])) for n in _runs(ctx)
             for _, _, m in [_load(ctx, n)]}
     text = "; ".join(f"{n}: min d_ij = {v:.3f} at t = {t:.2f} s" for n, (v, t) in vals.items())
     ablation = _load(ctx, "letters_first")
@@ -71,10 +77,10 @@ def _c6(ctx):
 
 @claim("C7")
 def _c7(ctx):
-    if (miss := _missing(ctx, "C7", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C7", _runs(ctx))) is not None:
         return miss
     parts, ok = [], True
-    for n in PAPER_RUNS:
+    for n in _runs(ctx):
         s, _, m = _load(ctx, n)
         ok &= bool(m.min_dim.min() > 0.0)
         parts.append(f"{n}: min d_im = {m.min_dim.min():+.4f} m (physical clearance {m.min_clearance.min():.3f} m, "
@@ -110,9 +116,9 @@ def _c8(ctx):
 
 @claim("C9")
 def _c9(ctx):
-    if (miss := _missing(ctx, "C9", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C9", _runs(ctx))) is not None:
         return miss
-    vals = {n: float(_load(ctx, n)[2].eps_v[-1].max()) for n in PAPER_RUNS}
+    vals = {n: float(_load(ctx, n)[2].eps_v[-1].max()) for n in _runs(ctx)}
     return _result(ctx, "C9", "eps_v^i converges after avoidance (fig:velocity_tracking_error)",
                    "; ".join(f"{n}: max_i ||v_i - v*|| at end = {v:.4f} m/s" for n, v in vals.items()),
                    all(v < 0.05 for v in vals.values()))
@@ -120,9 +126,9 @@ def _c9(ctx):
 
 @claim("C10")
 def _c10(ctx):
-    if (miss := _missing(ctx, "C10", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C10", _runs(ctx))) is not None:
         return miss
-    vals = {n: float(_load(ctx, n)[2].max_pair_offset_error[-1]) for n in PAPER_RUNS}
+    vals = {n: float(_load(ctx, n)[2].max_pair_offset_error[-1]) for n in _runs(ctx)}
     return _result(ctx, "C10", "the UAVs form the formation and reach v* (Thm 3.2)",
                    "; ".join(f"{n}: max_ij ||p_i - p_j - d*_ij|| at end = {v:.4f} m" for n, v in vals.items()),
                    all(v < 0.1 for v in vals.values()))
@@ -130,10 +136,10 @@ def _c10(ctx):
 
 @claim("C11")
 def _c11(ctx):
-    if (miss := _missing(ctx, "C11", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C11", _runs(ctx))) is not None:
         return miss
     parts, ok = [], True
-    for n in PAPER_RUNS:
+    for n in _runs(ctx):
         s, res, m = _load(ctx, n)
         p = s.model.params()
         u_out = float(max(np.max(p.u_min - res.u), np.max(res.u - p.u_max), 0.0))
@@ -213,10 +219,10 @@ def _c14(ctx):
 
 @claim("C15")
 def _c15(ctx):
-    if (miss := _missing(ctx, "C15", PAPER_RUNS)) is not None:
+    if (miss := _missing(ctx, "C15", _runs(ctx))) is not None:
         return miss
     parts, ok = [], True
-    for n in PAPER_RUNS:
+    for n in _runs(ctx):
         _, _, m = _load(ctx, n)
         tp, tv = float(m.track_p[-1].max()), float(m.track_v[-1].max())
         ok &= tp < 0.05 and tv < 0.05

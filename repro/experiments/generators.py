@@ -69,7 +69,8 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
         formation (defaults ``"line"`` and ``"ring"``).
     positions : str or dict, optional
         ``"line"`` / ``{kind = "line", min_spacing, length, x, z, y_center, jitter}`` (defaults:
-        1.5 m, ``1.25 (n - 1) min_spacing``, and the base line's mean x, z), ``{kind = "box",
+        1.5 m, ``1.25 (n - 1) min_spacing``, and the base line's mean x, z), ``{kind = "jitter", jitter}``
+        (the base start, each UAV moved by a uniform horizontal jitter of at most that [m]), ``{kind = "box",
         lo, hi, min_spacing}``, or ``{kind = "formed", x, y, z, jitter}`` (the formation's slots
         with the root at (x, y, z), each moved by a uniform horizontal jitter); None keeps the
         base start positions.
@@ -127,8 +128,17 @@ def random_scenario(base, rng: np.random.Generator, *, n: int | None = None, pos
             p0 = _call(line_positions, rng, pos, f"{where}: positions (line)", n=n_new)
         elif kind == "box":
             p0 = _call(box_positions, rng, pos, f"{where}: positions (box)", n=n_new)
+        elif kind == "jitter":  # the base start, each UAV moved by a uniform horizontal jitter (a room's take-off)
+            if n_new != base.n_agents:
+                raise ConfigError(f"{where}: positions.kind = 'jitter' moves the base start, so n must stay "
+                                  f"{base.n_agents}, got {n_new}")
+            jitter = check_positive(pos.pop("jitter", 0.1), "jitter", f"{where}: positions (jitter)", allow_zero=True)
+            if pos:
+                raise schema.unknown(f"{where}: positions (jitter)", pos, ("kind", "jitter"))
+            p0 = np.asarray(base.scenario.initial_positions, dtype=float).copy()
+            p0[:, :2] += rng.uniform(-jitter, jitter, (n_new, 2))  # (checked for collision below)
         else:
-            raise ConfigError(f"{where}: positions.kind expected 'line' or 'box', got {kind!r}")
+            raise ConfigError(f"{where}: positions.kind expected 'line', 'box' or 'jitter', got {kind!r}")
         info["initial_positions"] = p0.tolist()
         info["n_agents"] = n_new
         notes.append(f"{kind} start")

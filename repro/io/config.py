@@ -1,7 +1,9 @@
 """Scenario files: TOML -> the frozen, validated :class:`~repro.core.scenario.Scenario`.
 
 A scenario file may start with ``extends = "other.toml"`` (relative to the file); tables are merged key by key, the
-extending file winning. ``--set`` overrides (:func:`apply_overrides`) come last. The merged tables are checked
+extending file winning. ``include = ["fragment.toml", ...]`` (relative to the file) merges fragments between the
+file's parent and its own keys: a vehicle's identified fragment (``repro identify --toml``) is shared this way by
+every config that flies that vehicle (configs/vehicle/). A fragment has neither ``extends`` nor ``include``. ``--set`` overrides (:func:`apply_overrides`) come last. The merged tables are checked
 against the dataclasses of :mod:`repro.core.scenario` by the one schema mechanism (:func:`repro.io.schema.build`:
 unknown keys, types, shapes, ranges), then :func:`validate` makes the cross-field checks in one pass (sizes, ids,
 ordering, physical consistency). Every error is one line naming the file and the key path, in the wording of
@@ -52,7 +54,7 @@ def _resolve(path: Path) -> dict:
         seen.append(path)
         data = read_toml(path)
         parent = data.pop("extends", None)
-        chain.append((path, data))
+        chain.append((path, data, _fragments(path, data.pop("include", []))))
         if parent is None:
             break
         if not isinstance(parent, str):
@@ -62,9 +64,30 @@ def _resolve(path: Path) -> dict:
             raise ConfigError(f"{path}: extends: expected an existing file, got {parent!r} ({target} not found)")
         path = target.resolve()
     merged: dict = {}
-    for _, data in reversed(chain):
+    for _, data, fragments in reversed(chain):
+        for fragment in fragments:
+            merged = _merge(merged, fragment)
         merged = _merge(merged, data)
     return merged
+
+
+def _fragments(path: Path, include, where: str | None = None) -> list[dict]:
+    """The tables of the fragments ``include`` names (a list of file names relative to ``path``'s folder), in order;
+    errors name ``where`` (default ``"<path>: include"``)."""
+    where = where or f"{path}: include"
+    if not isinstance(include, list) or not all(isinstance(f, str) for f in include):
+        raise ConfigError(f"{path}: {schema.expected('include', 'a list of file names (strings)', include)}")
+    out = []
+    for name in include:
+        target = path.parent / name
+        if "\0" in name or not target.is_file():
+            raise ConfigError(f"{where}: expected an existing file, got {name!r} ({target} not found)")
+        data = read_toml(target.resolve())
+        if nested := [k for k in ("extends", "include") if k in data]:
+            raise ConfigError(f"{target}: {nested[0]}: expected a fragment without '{nested[0]}' (it is included "
+                              f"by {where})")
+        out.append(data)
+    return out
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -110,7 +133,7 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
 def _scenario_from_dict(data: dict, source: str) -> Scenario:
     keys = set(schema.file_keys(Scenario))
     if extra := set(data) - keys:
-        raise schema.unknown("", extra, keys | {"extends"})
+        raise schema.unknown("", extra, keys | {"extends", "include"})
     scenario = schema.build(Scenario, data)
     scenario = dataclasses.replace(scenario, source=source)
     validate(scenario)
@@ -209,7 +232,8 @@ def _stable_drag(s: Scenario) -> None:
                           f"step {dt:g} s needs drag x step < {limit}; lower the drag or raise sim.substeps")
 
 
-def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None = None) -> Scenario:
+def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
+                  include: list[str | Path] | None = None) -> Scenario:
     """Load, merge (``extends``), override and validate a scenario TOML file.
 
     Parameters
@@ -218,6 +242,9 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
         The scenario file.
     overrides : list of ``"a.b=VALUE"`` strings or dict of dotted keys, optional
         Values replacing those of the file (``--set`` on the command line); VALUE is parsed as TOML.
+    include : list of paths, optional
+        Fragments merged over the file, before ``overrides`` (``--include`` on the command line: a vehicle's
+        identified fragment flies any scenario without a new config file).
 
     Returns
     -------
@@ -231,7 +258,10 @@ def load_scenario(path: str | Path, overrides: list[str] | dict[str, Any] | None
     """
     path = Path(path)
     try:
-        data = apply_overrides(_resolve(path), overrides)
+        data = _resolve(path)
+        for fragment in _fragments(Path.cwd() / "x", [str(f) for f in include or []], where="--include"):
+            data = _merge(data, fragment)
+        data = apply_overrides(data, overrides)
     except ConfigError as exc:
         msg = str(exc)
         named = msg.startswith((str(path), str(path.absolute()), repr(str(path)))) or (

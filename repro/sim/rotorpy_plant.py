@@ -35,7 +35,13 @@ from repro.core.plant import freeze_vehicle
 from repro.core.wind import Wind
 from repro.errors import ConfigError, ReproError
 
-__all__ = ["RotorPyPlant", "crazyflie_params"]
+__all__ = ["RotorPyPlant", "crazyflie_params", "airframe_params", "AIRFRAMES"]
+
+#: ``plant.airframe`` -> the module of rotorpy.vehicles whose ``quad_params`` it is
+AIRFRAMES = {"crazyflie": "crazyflie_params", "crazyflie_brushless": "crazyfliebrushless_params",
+             "hummingbird": "hummingbird_params", "px4_sih_quadx": "px4_sihsim_quadx_params"}
+#: parameters that must be > 0 for the vehicle to exist (RotorPy divides by or takes roots of them)
+_POSITIVE = ("mass", "Ixx", "Iyy", "Izz", "k_eta", "tau_m", "rotor_speed_max")
 
 _MISSING = ("plant.kind = 'rotorpy' needs RotorPy, which is not installed: pip install -e '.[vehicle]' "
             "(or pip install rotorpy==3.0.0)")
@@ -57,6 +63,34 @@ def crazyflie_params() -> dict:
     return copy.deepcopy(_rotorpy()[1])
 
 
+def airframe_params(airframe: str = "crazyflie", overrides: dict | None = None) -> dict:
+    """A copy of one of RotorPy's parameter sets (:data:`AIRFRAMES`) with scalar ``overrides`` applied.
+
+    Raises ConfigError (one line, naming ``plant.params.KEY``) for a name that is not one of the airframe's
+    scalar parameters, and for a non-positive mass, inertia, thrust coefficient, motor time constant or top
+    rotor speed. The values are data: nothing is executed.
+    """
+    import importlib
+
+    _rotorpy()  # the one "not installed" message
+    if airframe not in AIRFRAMES:
+        raise ConfigError(f"plant.airframe: expected one of {sorted(AIRFRAMES)}, got {airframe!r}")
+    params = copy.deepcopy(importlib.import_module(f"rotorpy.vehicles.{AIRFRAMES[airframe]}").quad_params)
+    scalars = sorted(k for k, v in params.items() if isinstance(v, int | float) and not isinstance(v, bool))
+    for key, value in (overrides or {}).items():
+        if key not in scalars:
+            raise ConfigError(f"plant.params.{key}: expected one of the {airframe} airframe's scalar parameters "
+                              f"({', '.join(scalars)}), got {key!r}")
+        params[key] = float(value)
+    for key in _POSITIVE:
+        if key in params and not float(params[key]) > 0.0:
+            raise ConfigError(f"plant.params.{key}: expected > 0, got {params[key]!r}")
+    if float(params.get("rotor_speed_min", 0.0)) >= float(params["rotor_speed_max"]):
+        raise ConfigError(f"plant.params.rotor_speed_min: expected < rotor_speed_max = {params['rotor_speed_max']}, "
+                          f"got {params['rotor_speed_min']}")
+    return params
+
+
 class RotorPyPlant:
     """n RotorPy Crazyflies behind the :class:`repro.core.plant.Plant` protocol.
 
@@ -72,7 +106,7 @@ class RotorPyPlant:
     wind : Wind or None
     gust : Gust or None
     params : dict, optional
-        RotorPy parameter dict (default: its Crazyflie).
+        RotorPy parameter dict (default: its Crazyflie; :func:`airframe_params` for the others).
     """
 
     def __init__(self, h: float, n_agents: int, *, dt: float = 0.01, aero: bool = True, wind: Wind | None = None,

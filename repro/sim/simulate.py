@@ -124,15 +124,17 @@ def make_plant(s: Scenario, h: float | None = None, n_agents: int | None = None)
     -------
     Plant
         ``"model"``: :class:`repro.core.plant.ModelPlant`, eq. (1) with the configured mismatch;
-        ``"rotorpy"``: :class:`repro.sim.rotorpy_plant.RotorPyPlant`, RotorPy's Crazyflie (the ``[vehicle]`` extra).
+        ``"rotorpy"``: :class:`repro.sim.rotorpy_plant.RotorPyPlant`, RotorPy's ``plant.airframe`` with
+        ``plant.params`` (the ``[vehicle]`` extra).
     """
     gust, air = faults.Gust.from_scenario(s), Wind.from_scenario(s)
     h = s.nmpc.h if h is None else h
     n = s.n_agents if n_agents is None else n_agents
     if s.plant.kind == "rotorpy":
-        from repro.sim.rotorpy_plant import RotorPyPlant
+        from repro.sim.rotorpy_plant import RotorPyPlant, airframe_params
 
-        return RotorPyPlant(h, n, dt=s.plant.dt, aero=s.plant.aero, wind=air, gust=gust)
+        return RotorPyPlant(h, n, dt=s.plant.dt, aero=s.plant.aero, wind=air, gust=gust,
+                            params=airframe_params(s.plant.airframe, s.plant.params))
     return ModelPlant(plant_params(s), h, n, integrator=s.sim.plant, substeps=s.sim.substeps, gust=gust, wind=air)
 
 

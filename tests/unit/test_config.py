@@ -286,3 +286,39 @@ def test_to_dict_round_trips_through_scenario_from_dict():
     again = scenario_from_dict(copy.deepcopy(s.to_dict()), source="<roundtrip>")
     assert again.digest() == s.digest()
     assert again.phases == s.phases
+
+
+# --------------------------------------------------------------------------------------------------
+# include: fragments shared by configs (a vehicle's identified fragment)
+
+
+def test_include_merges_fragments_between_the_parent_and_the_file(tmp_path):
+    from repro.io.config import load_scenario
+
+    base = Path(__file__).resolve().parents[2] / "configs" / "hexagon_short.toml"
+    (tmp_path / "a.toml").write_text("[nmpc]\nspeed_margin = 0.05\nobstacle_margin = 0.04\n")
+    (tmp_path / "b.toml").write_text("[nmpc]\nobstacle_margin = 0.07\n")
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(f'extends = "{base}"\ninclude = ["a.toml", "b.toml"]\n[nmpc]\nspeed_margin = 0.03\n')
+    s = load_scenario(cfg)
+    assert s.nmpc.obstacle_margin == 0.07  # the later fragment wins over the earlier
+    assert s.nmpc.speed_margin == 0.03  # the file's own key wins over its fragments
+    assert s.nmpc.horizon == load_scenario(base).nmpc.horizon  # the parent's keys stay
+
+
+@pytest.mark.parametrize("fragment, include, expected", [
+    ("", '"missing.toml"', "include: expected an existing file, got 'missing.toml'"),
+    ('extends = "x.toml"\n', '"f.toml"', "f.toml: extends: expected a fragment without 'extends'"),
+    ("", "3", "include: expected a list of file names (strings), got 3"),
+])
+def test_include_errors_are_one_line(tmp_path, fragment, include, expected):
+    from repro.io.config import load_scenario
+
+    (tmp_path / "f.toml").write_text(fragment)
+    cfg = tmp_path / "s.toml"
+    base = Path(__file__).resolve().parents[2] / "configs" / "hexagon_short.toml"
+    cfg.write_text(f'extends = "{base}"\ninclude = [{include}]\n' if include != "3" else
+                   f'extends = "{base}"\ninclude = 3\n')
+    with pytest.raises(ConfigError) as exc:
+        load_scenario(cfg)
+    assert expected in str(exc.value) and "\n" not in str(exc.value)

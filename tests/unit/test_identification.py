@@ -166,3 +166,65 @@ def test_velocity_prediction_error_of_a_thrust_lag_matches_its_closed_form(eq1):
     # 1 %: the drag acts on the difference too (d_z window / 2 = 0.5 %), Euler's error is ~1e-3 of that.
     assert vertical == pytest.approx(2 * amp * tau_t * (1 - np.exp(-window / tau_t)), rel=0.01)
     assert horizontal < 1e-9  # a level vehicle: thrust moves it vertically only
+
+
+# --------------------------------------------------------------------------------------------------
+# The attitude response as a lag and a resonant pair; the position tube
+
+
+def test_resonant_response_matches_a_fine_euler_integration():
+    """Independent check of the exact delayed-ZOH transition: forward Euler with 2 10^4 sub-steps per sample."""
+    rng = np.random.default_rng(1)
+    r = rng.uniform(-1, 1, 30)
+    tau, omega, zeta, k, td, h = 0.15, 25.0, 0.1, 0.9, 0.013, 0.01
+    y = idn.resonant_response(r, 0.1, h, tau, omega, zeta, k, td)
+    n = 20_000
+    dt = h / n
+    pos, vel, w, out = 0.1, 0.0, 0.1, [0.1]
+    for step in range(30):
+        for m in range(n):
+            t = step * h + m * dt
+            rk = r[max(int(np.floor((t - td) / h + 1e-9)), 0)]
+            pos, vel, w = pos + dt * vel, vel + dt * (omega**2 * (w - pos) - 2 * zeta * omega * vel), \
+                w + dt * (k * rk - w) / tau
+        out.append(pos)
+    assert np.allclose(y, out, atol=5e-4)
+
+
+def test_on_a_first_order_plant_the_resonant_fit_finds_no_ringing():
+    params = QuadrotorParams(tau_phi=0.116, tau_theta=0.116)
+    t, x, u = _record(ModelPlant(params, H, 1))
+    first = idn.identify(t, x, u).phi
+    fit = idn.fit_resonant(u[..., 1], x[..., 6], H, first)
+    assert not fit.rings and fit.r2 >= first.r2 - 1e-9
+    assert fit.tau == pytest.approx(0.116, rel=0.05)  # the pair, well damped and fast, takes little of the lag
+
+
+def test_the_tube_is_the_model_plant_margin_when_the_plant_is_the_model():
+    params = QuadrotorParams(drag=(0.24, 0.24, 0.18))
+    t, x, u = _record(ModelPlant(params, H, 1))
+    err = idn.position_prediction_error(t, x, u, params, 0.0, 0.5)
+    assert max(err) < 1e-7
+    assert idn.tube_margins(err) == pytest.approx((0.03, 0.0), abs=1e-6)
+    assert idn.tube_margins((0.02, 0.03)) == pytest.approx((0.05, 0.06))  # horizontal for cylinders; 2 x worst for pairs
+
+
+def test_rotorpy_crazyflie_rings_where_its_attitude_loop_says_it_must():
+    """RotorPy's cmd_ctatt is a PD law (kp_att, kd_att) acting through first-order motors (tau_m): linearised,
+    a'' (tau_m s + 1) = -kp (a - r) - kd a', whose characteristic polynomial tau_m s^3 + s^2 + kd s + kp has a real
+    pole and a complex pair. The fit, which knows none of this, must find both (frequency and lag within 3 %;
+    its damping is lower than the continuous loop's 0.148, as RotorPy evaluates the PD law once per 0.01 s step)."""
+    pytest.importorskip("rotorpy")
+    from repro.sim.rotorpy_plant import RotorPyPlant
+
+    plant = RotorPyPlant(H, 1)
+    p = plant.params
+    t, x, u = _record(plant)
+    fit = idn.fit_resonant(u[..., 1], x[..., 6], H)
+    roots = np.roots([p["tau_m"], 1.0, p["kd_att"], p["kp_att"]])
+    pair, real = roots[np.iscomplex(roots)][0], roots[~np.iscomplex(roots)].real[0]
+    assert fit.rings and fit.omega == pytest.approx(abs(pair), rel=0.03)
+    assert fit.tau == pytest.approx(-1.0 / real, rel=0.03)
+    assert fit.zeta < -pair.real / abs(pair) and fit.r2 > 0.9999
+    first = idn.identify(t, x, u).phi
+    assert first.r2 < 0.99 and first.dead_time > 0.02  # the first-order fit turns the pair's phase into a dead time

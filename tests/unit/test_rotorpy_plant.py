@@ -3,6 +3,8 @@
 RotorPy is the optional [vehicle] extra; `make test` installs it, so these tests run in CI.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -120,3 +122,38 @@ def test_telemetry_reports_rotor_saturation_and_the_thrust_delivered():
     assert tel["rotor_clipped"][0] == 1.0
     assert limit - 0.5 < tel["thrust_delivered"][0] <= limit + 1e-9 < 30.0
     assert np.allclose(tel["rotor_speed"], p["rotor_speed_max"], rtol=1e-3)
+
+
+@pytest.mark.parametrize("airframe", ["crazyflie", "crazyflie_brushless", "hummingbird", "px4_sih_quadx"])
+def test_every_airframe_hovers_at_g(airframe):
+    from repro.sim.rotorpy_plant import airframe_params
+
+    plant = RotorPyPlant(0.05, 1, params=airframe_params(airframe))
+    x0 = np.zeros((1, 9))
+    x0[0, 2] = 1.0
+    x = _fly(plant, np.array([[G, 0, 0, 0]]), 10, x0)  # 0.5 s
+    assert np.allclose(x[0, :3], x0[0, :3], atol=2e-3) and abs(plant.telemetry()["thrust_delivered"][0] - G) < 0.05
+
+
+def test_plant_params_override_the_airframe_and_bad_ones_are_one_line(tmp_path):
+    from repro.sim.rotorpy_plant import airframe_params
+
+    p = airframe_params("crazyflie", {"mass": 0.036, "tau_m": 0.09})
+    assert p["mass"] == 0.036 and p["tau_m"] == 0.09 and p["kp_att"] == 310
+    for overrides, expected in (({"mas": 1.0}, "plant.params.mas: expected one of the crazyflie airframe's scalar"),
+                                ({"tau_m": 0.0}, "plant.params.tau_m: expected > 0, got 0.0"),
+                                ({"rotor_speed_min": 3000.0}, "plant.params.rotor_speed_min: expected < "
+                                                              "rotor_speed_max")):
+        with pytest.raises(ConfigError) as exc:
+            airframe_params("crazyflie", overrides)
+        assert str(exc.value).startswith(expected) and "\n" not in str(exc.value)
+    # a parameter file is data: a TOML fragment with [plant.params], included by a config
+    (tmp_path / "heavy.toml").write_text("[plant.params]\nmass = 0.036\ntau_m = 0.09\n")
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('extends = "../../configs/vehicle/hexagon.toml"\ninclude = ["heavy.toml"]\n'.replace(
+        "../../configs", str(Path(__file__).resolve().parents[2] / "configs")))
+    s = load_scenario(cfg)
+    assert s.plant.params == {"mass": 0.036, "tau_m": 0.09} and make_plant(s).params["mass"] == 0.036
+    cfg.write_text(cfg.read_text() + '[plant]\nairframe = "f16"\n')
+    with pytest.raises(ConfigError, match="plant.airframe"):
+        load_scenario(cfg)

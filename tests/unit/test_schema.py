@@ -59,7 +59,7 @@ KINDS = {
     "scenario": (f'extends = "{SHORT}"\n', lambda p, tmp: ["simulate", str(p), "--out", str(tmp / "o")], {
         "unknown key": (lambda t: t + "[nmpc]\nhorizn = 12\n",
                         "nmpc: unknown key 'horizn'; allowed: check_margin, du_diag, h, horizon, input_delay, m_r, "
-                        "obstacle_margin, obstacle_sensing_radius, q_diag, qu_diag, reciprocal_mode, sensing_radius, "
+                        "obstacle_margin, obstacle_sensing_radius, pair_margin, q_diag, qu_diag, reciprocal_mode, sensing_radius, "
                         "slack_l1, slack_l2, slack_scale, slack_weights, speed_margin, theta, thrust_ref"),
         "wrong type": (lambda t: t + '[nmpc]\nhorizon = "ten"\n',
                        "nmpc.horizon: expected an integer in 1..200, got 'ten'"),

@@ -31,3 +31,14 @@ def test_write_report_appends_the_vehicle_table_read_from_results_vehicle(tmp_pa
                             claims_path=CLAIMS)
     assert TITLE in path.read_text()
     assert seen == [(None, tmp_path / "res"), (claims_report.VEHICLE_CLAIMS, tmp_path / "res" / "vehicle")]
+
+
+def test_the_vehicle_table_reads_the_hardware_flight_too_and_the_paper_table_does_not(tmp_path):
+    def rows(root):
+        ctx = claims.ClaimContext(config_root=CONFIGS, claims_path=CLAIMS, results_root=root)
+        return {r.id: r.code_gives for r in claims.evaluate(claims_report.VEHICLE_CLAIMS, ctx)}
+
+    vehicle, paper = rows(tmp_path / "vehicle"), rows(tmp_path / "results")
+    per_run = [c for c in claims_report.VEHICLE_CLAIMS if c != "C8"]  # C8 is read on the hexagon alone
+    assert all("'hardware'" in vehicle[c] for c in per_run)
+    assert not any("hardware" in text for text in paper.values())
