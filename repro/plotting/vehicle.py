@@ -80,7 +80,7 @@ def vehicle_trace(s: Scenario, res: SimResult, uav: int, t_range: tuple[float, f
     err = np.linalg.norm(tr["p_lin1"][:, i] - p_true, axis=1)
     keep = tk + lead <= t[-1]
     plot.add("lin_err", *ax[6].plot(tk[keep], 1e3 * err[keep], color="k", lw=0.8,
-                                    label="|linearisation point - true position|, stage 1"))
+                                    label="linearisation point - true position, stage 1"))
     ax[6].set_ylabel("[mm]")
     ax[6].set_xlabel("time [s]")
     for a in ax:
