@@ -464,8 +464,12 @@ def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, 
         window, horizontal, vertical, obstacle, pair = tube
         lines.append(f"obstacle_margin = {obstacle:.4g}  # m: 0.03 (model-plant) + horizontal position misprediction "
                      f"over N h + dead time = {window:.4g} s ({horizontal:.4f})")
-        lines.append(f"pair_margin = {pair:.4g}  # m: 2 x max(horizontal {horizontal:.4f}, vertical {vertical:.4f}) "
-                     "position misprediction over the same window (two vehicles)")
+        # the pair part of the tube is reported, not applied: added to the semi-axes it put the hardware scenario's
+        # start line (0.5 m apart) inside the widened ellipsoid, and every take-off became an avoidance manoeuvre
+        # (docs/vehicle.md#margins-a-tube: a heavier, slower Crazyflie fell 0.33 m below the room with it, flew
+        # safe without it)
+        lines.append(f"# pair_margin = {pair:.4g} would be 2 x max(horizontal {horizontal:.4f}, vertical "
+                     f"{vertical:.4f}) over the same window (two vehicles); not applied (docs/vehicle.md#margins-a-tube)")
     if resonant is not None and any(r.rings for r in resonant):
         f_hz = max(r.frequency_hz for r in resonant if r.rings)
         zeta = min(r.zeta for r in resonant if r.rings)

@@ -31,7 +31,7 @@ def test_every_vehicle_flight_and_sweep_flies_one_set_of_settings():
     ref = _controller(load_scenario(VEHICLE / "hexagon.toml"))
     for name in FLIGHTS:
         s = load_scenario(VEHICLE / f"{name}.toml")
-        assert s.plant.kind == "rotorpy" and s.law.leash > 0 and s.nmpc.pair_margin > 0
+        assert s.plant.kind == "rotorpy" and s.law.leash > 0 and s.nmpc.obstacle_margin > 0.03
         assert _controller(s)[0] == ref[0] and _controller(s)[3:] == ref[3:]
         assert s.nmpc.input_delay == ref[2].input_delay and s.nmpc.obstacle_margin == ref[2].obstacle_margin
         assert (s.nmpc.du_diag, s.nmpc.m_r, s.nmpc.reciprocal_mode) == (ref[2].du_diag, ref[2].m_r, ref[2].reciprocal_mode)
@@ -46,8 +46,11 @@ def test_the_shipped_fragment_is_what_identify_writes():
     shipped = read_toml(VEHICLE / "crazyflie.toml")
     assert shipped["plant"] == {"kind": "rotorpy", "airframe": "crazyflie", "aero": True, "dt": 0.01}
     nm = shipped["nmpc"]
-    # the tube: 0.03 + horizontal misprediction over N h + dead time, and twice the larger part for pairs
-    assert 0.03 < nm["obstacle_margin"] < 0.03 + 0.5 * nm["pair_margin"] + 1e-9
+    # the tube: 0.03 + horizontal misprediction over N h + dead time; the pair part is reported, not applied
+    text = (VEHICLE / "crazyflie.toml").read_text()
+    horizontal = float(text.split("horizontal position misprediction over N h + dead time = ")[1].split("(")[1].split(")")[0])
+    assert nm["obstacle_margin"] == pytest.approx(0.03 + horizontal, abs=1e-4) and "pair_margin" not in nm
+    assert "# pair_margin = " in text and "not applied" in text
     assert nm["du_diag"] == [20, 1000, 1000, 50]  # written because the attitude response rings
 
 
