@@ -113,7 +113,7 @@ def run(args) -> int:
     print(f"  velocity mispredicted over h + dead time = {args.control_period + dead:.4g} s: horizontal "
           f"{err[0]:.4f}, vertical {err[1]:.4f} m/s -> speed_margin {margin[0]:.4g} m/s")
     print(f"  position mispredicted over N h + dead time = {window:.4g} s: horizontal {pos[0]:.4f}, vertical "
-          f"{pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m, pair_margin {tube[4]:.4g} m")
+          f"{pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m (pair tube {tube[4]:.4g} m, not applied)")
     if args.toml:
         atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin, plant=_plant(path),
                                                                   tube=tube, resonant=resonant))
