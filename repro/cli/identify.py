@@ -29,8 +29,8 @@ def add_parser(sub):
                    help="the NMPC's step nmpc.h [s] (default 0.05): the speed margin covers the velocity the model "
                         "mispredicts over H plus the dead time")
     p.add_argument("--horizon", type=int, default=10, metavar="N",
-                   help="the NMPC's horizon nmpc.horizon (default 10): the obstacle and pair margins cover the "
-                        "position the model mispredicts over N H plus the dead time")
+                   help="the NMPC's horizon nmpc.horizon (default 10): the position the model mispredicts over "
+                        "N H plus the dead time is reported beside the tube (which covers 2 H plus the dead time)")
     p.set_defaults(func=run)
 
 
@@ -89,9 +89,14 @@ def run(args) -> int:
     model = identification.model_params(fit)
     err = identification.velocity_prediction_error(t, x, u, model, dead, args.control_period + dead)
     margin = (identification.speed_margin(*err), *err)
-    window = args.horizon * args.control_period + dead
+    # the tube covers the first stage the QP constrains (stage 2, 2 h + dead time ahead): the RTI re-plans from a
+    # fresh measurement every h, so the later stages of a plan are never flown; the horizon-long misprediction
+    # is reported beside it (a 0.049 m margin from it slowed the hexagon's re-forming past C8 and C15)
+    window = 2 * args.control_period + dead
     pos = identification.position_prediction_error(t, x, u, model, dead, window)
-    tube = (window, *pos, *identification.tube_margins(pos))
+    long_window = args.horizon * args.control_period + dead
+    long_pos = identification.position_prediction_error(t, x, u, model, dead, long_window)
+    tube = (window, *pos, *identification.tube_margins(pos), long_window, *long_pos)
     resonant = (identification.fit_resonant(u[..., 1], x[..., 6], h, fit.phi),
                 identification.fit_resonant(u[..., 2], x[..., 7], h, fit.theta))
     print(f"identified from {path} ({fit.samples} vehicle-samples, h = {h:.4g} s)")
@@ -112,14 +117,16 @@ def run(args) -> int:
           f"velocity fit RMS {fit.velocity_rms:.2e} m/s  R^2 {fit.velocity_r2:.4f}")
     print(f"  velocity mispredicted over h + dead time = {args.control_period + dead:.4g} s: horizontal "
           f"{err[0]:.4f}, vertical {err[1]:.4f} m/s -> speed_margin {margin[0]:.4g} m/s")
-    print(f"  position mispredicted over N h + dead time = {window:.4g} s: horizontal {pos[0]:.4f}, vertical "
-          f"{pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m (pair tube {tube[4]:.4g} m, not applied)")
+    print(f"  position mispredicted over 2 h + dead time = {window:.4g} s (the first constrained stage): horizontal "
+          f"{pos[0]:.4f}, vertical {pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m pair_margin {tube[4]:.4g} m; over"
+          f" N h + dead time = {long_window:.4g} s: {long_pos[0]:.4f}, {long_pos[1]:.4f} m")
     if args.toml:
         atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin, plant=_plant(path),
                                                                   tube=tube, resonant=resonant))
         print(f"wrote {args.toml}")
     else:
         print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err),
-                          "position_error_m": list(pos), "obstacle_margin_m": tube[3], "pair_margin_m": tube[4],
+                          "position_error_m": list(pos), "position_error_horizon_m": list(long_pos),
+                          "obstacle_margin_m": tube[3], "pair_margin_m": tube[4],
                           "resonant": [r.__dict__ for r in resonant]}, indent=1))
     return 0

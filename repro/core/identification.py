@@ -399,11 +399,13 @@ def model_params(fit: Identification, base: dynamics.QuadrotorParams | None = No
 
 
 def tube_margins(position_error: tuple[float, float], obstacle_base: float = 0.03) -> tuple[float, float]:
-    """``(nmpc.obstacle_margin, nmpc.pair_margin)`` [m] from the worst position misprediction over the horizon.
+    """``(nmpc.obstacle_margin, nmpc.pair_margin)`` [m] from the worst position misprediction.
 
-    ``position_error = (horizontal, vertical)`` is :func:`position_prediction_error` over ``N h + dead time``: a
-    position the NMPC planned on its model at any stage is within that distance of where the vehicle gets with
-    the same inputs (as far as the record's excitation covers the closed loop). A cylinder row is horizontal, so
+    ``position_error = (horizontal, vertical)`` is :func:`position_prediction_error` over ``2 h + dead time``: a
+    position the NMPC planned on its model at the first stage it constrains is within that distance of where the
+    vehicle gets with the same inputs (as far as the record's excitation covers the closed loop). The later stages
+    are re-planned from a fresh measurement every h and never flown, so they need no more (this is not a robust
+    MPC guarantee over the open-loop horizon, and it is not claimed as one). A cylinder row is horizontal, so
     it needs the horizontal part on top of the model-plant margin ``obstacle_base`` (the tangent half-space and
     the samples between stages, needed on the toolkit's own plant too); a pair row involves two vehicles, each
     off its plan by up to the larger part, so the ellipsoid's semi-axes grow by twice that.
@@ -418,13 +420,14 @@ RINGING_RATE_WEIGHT = (20.0, 1000.0, 1000.0, 50.0)
 
 
 def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, float] | None = None, *,
-                  plant: dict | None = None, tube: tuple[float, float, float, float, float] | None = None,
+                  plant: dict | None = None, tube: tuple[float, ...] | None = None,
                   resonant: tuple[ResonantFit, ResonantFit] | None = None) -> str:
     """A TOML fragment with the identified vehicle for a config's ``include`` (``[model]`` and ``[nmpc]``).
 
     ``margin = (speed_margin, horizontal, vertical)`` adds ``nmpc.speed_margin`` (:func:`speed_margin`);
     ``plant`` (the record's ``[plant]`` table) adds the vehicle itself; ``tube = (window, horizontal,
-    vertical, obstacle_margin, pair_margin)`` adds the margins of :func:`tube_margins`; ``resonant`` (the phi and
+    vertical, obstacle_margin, pair_margin[, long_window, long_horizontal, long_vertical])`` adds the margins of
+    :func:`tube_margins` (and, as a comment, the misprediction over the whole horizon); ``resonant`` (the phi and
     theta :class:`ResonantFit`) documents the higher-order fit and, where it rings, adds
     :data:`RINGING_RATE_WEIGHT`. Every value is written beside the measurement it comes from.
     """
@@ -461,15 +464,17 @@ def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, 
         lines.append(f"speed_margin = {margin[0]:.4g}  # m/s: {APPROXIMATION_SPEED_MARGIN} + velocity prediction "
                      f"error over h + dead time (horizontal {margin[1]:.4f} + vertical {margin[2]:.4f})")
     if tube is not None:
-        window, horizontal, vertical, obstacle, pair = tube
+        window, horizontal, vertical, obstacle, pair, *long = tube
         lines.append(f"obstacle_margin = {obstacle:.4g}  # m: 0.03 (model-plant) + horizontal position misprediction "
-                     f"over N h + dead time = {window:.4g} s ({horizontal:.4f})")
-        # the pair part of the tube is reported, not applied: added to the semi-axes it put the hardware scenario's
-        # start line (0.5 m apart) inside the widened ellipsoid, and every take-off became an avoidance manoeuvre
-        # (docs/vehicle.md#margins-a-tube: a heavier, slower Crazyflie fell 0.33 m below the room with it, flew
-        # safe without it)
-        lines.append(f"# pair_margin = {pair:.4g} would be 2 x max(horizontal {horizontal:.4f}, vertical "
-                     f"{vertical:.4f}) over the same window (two vehicles); not applied (docs/vehicle.md#margins-a-tube)")
+                     f"over 2 h + dead time = {window:.4g} s ({horizontal:.4f}), the first constrained stage")
+        if long:
+            lines.append(f"# over N h + dead time = {long[0]:.4g} s the misprediction is {long[1]:.4f} m horizontal, "
+                         f"{long[2]:.4f} m vertical: later stages are re-planned every h, never flown")
+        # over the horizon-long window (0.073 m on the stock Crazyflie) the pair tube put the hardware scenario's start
+        # line (0.5 m apart) inside the widened ellipsoid, and every take-off became an avoidance manoeuvre; over the
+        # first constrained stage it is a few millimetres and applied (docs/vehicle.md#margins-a-tube)
+        lines.append(f"pair_margin = {pair:.4g}  # m: 2 x max(horizontal {horizontal:.4f}, vertical {vertical:.4f}) "
+                     "over the same window (two vehicles, each off its plan), on each semi-axis")
     if resonant is not None and any(r.rings for r in resonant):
         f_hz = max(r.frequency_hz for r in resonant if r.rings)
         zeta = min(r.zeta for r in resonant if r.rings)

@@ -46,11 +46,12 @@ def test_the_shipped_fragment_is_what_identify_writes():
     shipped = read_toml(VEHICLE / "crazyflie.toml")
     assert shipped["plant"] == {"kind": "rotorpy", "airframe": "crazyflie", "aero": True, "dt": 0.01}
     nm = shipped["nmpc"]
-    # the tube: 0.03 + horizontal misprediction over N h + dead time; the pair part is reported, not applied
+    # the tube: 0.03 + horizontal misprediction over 2 h + dead time; the pair part 2 x the worse axis
     text = (VEHICLE / "crazyflie.toml").read_text()
-    horizontal = float(text.split("horizontal position misprediction over N h + dead time = ")[1].split("(")[1].split(")")[0])
-    assert nm["obstacle_margin"] == pytest.approx(0.03 + horizontal, abs=1e-4) and "pair_margin" not in nm
-    assert "# pair_margin = " in text and "not applied" in text
+    horizontal = float(text.split("horizontal position misprediction over 2 h + dead time = ")[1].split("(")[1].split(")")[0])
+    vertical = float(text.split("pair_margin = ")[1].split("vertical ")[1].split(")")[0])
+    assert nm["obstacle_margin"] == pytest.approx(0.03 + horizontal, abs=1e-4)
+    assert nm["pair_margin"] == pytest.approx(2 * max(horizontal, vertical), abs=1e-4) and 0 < nm["pair_margin"] < 0.05
     assert nm["du_diag"] == [20, 1000, 1000, 50]  # written because the attitude response rings
 
 
