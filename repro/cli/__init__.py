@@ -38,6 +38,7 @@ COMMANDS = {
     "steptest": "steptest",
     "identify": "identify",
     "data": "data",
+    "trace": "trace",
 }
 
 

@@ -102,6 +102,9 @@ class ParallelSwarm:
         if s.faults.drop_probability > 0:
             raise ConfigError("simulate: workers > 1 does not support faults.drop_probability > 0 (each UAV's view "
                               "of the others is an (n, n) array held in one process); run with one worker")
+        if s.sim.trace:
+            raise ConfigError("simulate: workers > 1 does not support sim.trace = true (the controller trace is "
+                              "gathered in one process); run with one worker")
         n = s.n_agents
         self.slices = slices(n, workers, FIRST_SLICE_DISCOUNT)
         self.local = swarm_type(s, backend_factory, batched=True, members=self.slices[0])

@@ -35,7 +35,13 @@ from repro.core.plant import freeze_vehicle
 from repro.core.wind import Wind
 from repro.errors import ConfigError, ReproError
 
-__all__ = ["RotorPyPlant", "crazyflie_params"]
+__all__ = ["RotorPyPlant", "crazyflie_params", "airframe_params", "AIRFRAMES"]
+
+#: ``plant.airframe`` -> the module of rotorpy.vehicles whose ``quad_params`` it is
+AIRFRAMES = {"crazyflie": "crazyflie_params", "crazyflie_brushless": "crazyfliebrushless_params",
+             "hummingbird": "hummingbird_params", "px4_sih_quadx": "px4_sihsim_quadx_params"}
+#: parameters that must be > 0 for the vehicle to exist (RotorPy divides by or takes roots of them)
+_POSITIVE = ("mass", "Ixx", "Iyy", "Izz", "k_eta", "tau_m", "rotor_speed_max")
 
 _MISSING = ("plant.kind = 'rotorpy' needs RotorPy, which is not installed: pip install -e '.[vehicle]' "
             "(or pip install rotorpy==3.0.0)")
@@ -57,6 +63,34 @@ def crazyflie_params() -> dict:
     return copy.deepcopy(_rotorpy()[1])
 
 
+def airframe_params(airframe: str = "crazyflie", overrides: dict | None = None) -> dict:
+    """A copy of one of RotorPy's parameter sets (:data:`AIRFRAMES`) with scalar ``overrides`` applied.
+
+    Raises ConfigError (one line, naming ``plant.params.KEY``) for a name that is not one of the airframe's
+    scalar parameters, and for a non-positive mass, inertia, thrust coefficient, motor time constant or top
+    rotor speed. The values are data: nothing is executed.
+    """
+    import importlib
+
+    _rotorpy()  # the one "not installed" message
+    if airframe not in AIRFRAMES:
+        raise ConfigError(f"plant.airframe: expected one of {sorted(AIRFRAMES)}, got {airframe!r}")
+    params = copy.deepcopy(importlib.import_module(f"rotorpy.vehicles.{AIRFRAMES[airframe]}").quad_params)
+    scalars = sorted(k for k, v in params.items() if isinstance(v, int | float) and not isinstance(v, bool))
+    for key, value in (overrides or {}).items():
+        if key not in scalars:
+            raise ConfigError(f"plant.params.{key}: expected one of the {airframe} airframe's scalar parameters "
+                              f"({', '.join(scalars)}), got {key!r}")
+        params[key] = float(value)
+    for key in _POSITIVE:
+        if key in params and not float(params[key]) > 0.0:
+            raise ConfigError(f"plant.params.{key}: expected > 0, got {params[key]!r}")
+    if float(params.get("rotor_speed_min", 0.0)) >= float(params["rotor_speed_max"]):
+        raise ConfigError(f"plant.params.rotor_speed_min: expected < rotor_speed_max = {params['rotor_speed_max']}, "
+                          f"got {params['rotor_speed_min']}")
+    return params
+
+
 class RotorPyPlant:
     """n RotorPy Crazyflies behind the :class:`repro.core.plant.Plant` protocol.
 
@@ -72,7 +106,7 @@ class RotorPyPlant:
     wind : Wind or None
     gust : Gust or None
     params : dict, optional
-        RotorPy parameter dict (default: its Crazyflie).
+        RotorPy parameter dict (default: its Crazyflie; :func:`airframe_params` for the others).
     """
 
     def __init__(self, h: float, n_agents: int, *, dt: float = 0.01, aero: bool = True, wind: Wind | None = None,
@@ -88,6 +122,9 @@ class RotorPyPlant:
         self.wind, self.gust = wind, gust
         self._vehicles = [multirotor(self.params, control_abstraction="cmd_ctatt", aero=aero)
                           for _ in range(self.n_agents)]
+        self.k_eta = float(self.params["k_eta"])
+        self.rotor_speed_range = (float(self.params["rotor_speed_min"]), float(self.params["rotor_speed_max"]))
+        self._last = {}
         self._states: list[dict] = []
         self._x = np.zeros((self.n_agents, 9))
         self._psi_cmd = np.zeros(self.n_agents)
@@ -107,6 +144,8 @@ class RotorPyPlant:
     def step(self, u: np.ndarray, t: float) -> np.ndarray:
         u = np.asarray(u, dtype=float)
         dt = self.dt
+        lo, hi = self.rotor_speed_range
+        clipped, thrust = np.zeros(self.n_agents), np.zeros(self.n_agents)
         for j in range(self.substeps):
             tj = t + j * dt
             self._psi_cmd = self._psi_cmd + u[:, 3] * dt
@@ -117,7 +156,13 @@ class RotorPyPlant:
                 if i in self._frozen:
                     continue
                 state["wind"] = air
-                state = vehicle.step(state, {"cmd_thrust": self.mass * u[i, 0], "cmd_q": q_cmd[i]}, dt)
+                control = {"cmd_thrust": self.mass * u[i, 0], "cmd_q": q_cmd[i]}
+                # RotorPy's own allocation (the same call its step makes): the rotor speeds its attitude
+                # loop asks for before they are clipped to [rotor_speed_min, rotor_speed_max]
+                asked = vehicle.get_cmd_motor_speeds(state, control)
+                clipped[i] += bool(np.any(asked > hi) or np.any(asked < lo))
+                state = vehicle.step(state, control, dt)
+                thrust[i] += self.k_eta * float(np.sum(state["rotor_speeds"] ** 2)) / self.mass
                 if kick is not None:
                     state["v"] = state["v"] + kick * dt
                     state["x"] = state["x"] + 0.5 * kick * dt * dt
@@ -130,7 +175,23 @@ class RotorPyPlant:
             bad = int(np.argmax(~np.all(np.isfinite(x), axis=1)))
             raise ReproError(f"RotorPy plant: UAV {bad + 1} left the finite state space at t = {t:.2f} s")
         self._x = x
+        self._last = {
+            "rotor_speed": np.array([st["rotor_speeds"] for st in self._states]),
+            "rotor_clipped": clipped / self.substeps,
+            "thrust_delivered": thrust / self.substeps,
+        }
         return x.copy()
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        """What the vehicle knew over the last :meth:`step` and the model does not (arrays, leading axis n):
+
+        ``rotor_speed`` (n, 4) rotor speeds at the end of the period [rad/s]; ``rotor_clipped`` (n,) the
+        fraction of native steps in which RotorPy's attitude loop asked for a rotor speed outside
+        ``[rotor_speed_min, rotor_speed_max]`` (so the moment or the collective thrust it asked for was
+        not delivered); ``thrust_delivered`` (n,) the rotors' thrust ``k_eta sum(omega^2) / mass``
+        averaged over the native steps [m/s^2], to set against the commanded ``T``.
+        """
+        return {k: v.copy() for k, v in self._last.items()}
 
     freeze = freeze_vehicle
 
