@@ -112,7 +112,7 @@ def _ctx(root: Path, config_root: Path = ROOT / "configs", **kw) -> claims.Claim
 def _verdicts(tmp_path, flights, edit=None, ids=RUN_CLAIMS) -> dict[str, bool | None]:
     """The verdicts of ``ids`` on the synthetic flights after ``edit(name, s, res)`` (a copy)."""
     for name, (s, res) in flights.items():
-        res = SimResult(**{f.name: (np.copy(getattr(res, f.name)) if f.name != "info" else {})
+        res = SimResult(**{f.name: (np.copy(getattr(res, f.name)) if f.name not in ("info", "trace") else {})
                            for f in dataclasses.fields(SimResult)})
         if edit is not None:
             edit(name, s, res)

@@ -133,7 +133,10 @@ def test_three_uav_flight_runs_end_to_end_without_collisions(triangle_flight):
         assert len(a) >= s.sim.duration * 50 - 1 and np.diff(a).max() <= 0.1
     # battery, link quality and latency per tick, compute per tick (findings 10, 12)
     health = pd.read_csv(out / "health.csv")
-    assert health.vbat_v.notna().all() and health.vbat_v.iloc[-1] < health.vbat_v.iloc[0]  # it sagged and drained
+    for _, h in health.groupby("uav"):  # each vehicle's battery, from its first log packet on (which can come a
+        v = h.vbat_v.to_numpy()         # tick after the first health row on a loaded ground station)
+        first = np.flatnonzero(~np.isnan(v))[0]
+        assert first <= 5 and not np.isnan(v[first:]).any() and v[-1] < v[first]  # it sagged and drained
     assert health.link_quality_pct.notna().any()
     assert pd.read_csv(out / "ticks.csv").compute_s.notna().all()
 
