@@ -15,6 +15,11 @@ from __future__ import annotations
 import json
 
 
+MIN_VELOCITY_R2 = 0.95
+"""Below this (the one-sample-ahead velocity fit of thrust lag and drag) ``repro identify`` writes no fragment:
+RotorPy's PX4 SIH quadrotor at plant.dt = 0.005 s fits R^2 -0.26 (thrust lag at the 1 s bound), and the margins
+derived from that model would be 0.41 m/s and 0.54 m, numbers from a model that does not describe the record."""
+
 MIN_ATTITUDE_R2 = 0.95
 """Below this (the better of the two attitude fits, per axis) ``repro identify`` writes no fragment: measured on
 RotorPy's Crazyflie brushless parameter set at plant.dt = 0.01 s (kd_att 362: its PD loop is unstable at that step),
@@ -106,6 +111,11 @@ def run(args) -> int:
                               f"and a lag with a resonant pair; at least {MIN_ATTITUDE_R2} needed): this vehicle's "
                               "attitude loop is not one the NMPC can model, no fragment written (a RotorPy parameter "
                               "set with stiff attitude gains needs a smaller plant.dt)")
+    if not fit.velocity_r2 >= MIN_VELOCITY_R2:
+        raise DataFormatError(f"{path}: the thrust-lag and drag fit explains only R^2 = {fit.velocity_r2:.3f} of the "
+                              f"velocity changes (at least {MIN_VELOCITY_R2} needed; thrust lag "
+                              f"{1e3 * fit.thrust_tau:.0f} ms): the margins would come from a model that does not "
+                              "describe this vehicle, no fragment written")
     for name, r in zip(("phi", "theta"), resonant, strict=True):
         a = getattr(fit, name)
         print(f"  {name:5s}: dead time {1e3 * a.dead_time:6.1f} ms  tau {1e3 * a.tau:6.1f} ms  K {a.gain:.4f}  "

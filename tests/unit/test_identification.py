@@ -228,3 +228,33 @@ def test_rotorpy_crazyflie_rings_where_its_attitude_loop_says_it_must():
     assert fit.zeta < -pair.real / abs(pair) and fit.r2 > 0.9999
     first = idn.identify(t, x, u).phi
     assert first.r2 < 0.99 and first.dead_time > 0.02  # the first-order fit turns the pair's phase into a dead time
+
+
+# ---------------------------------------------------------------- refusals: no fragment from a record no fit explains
+def _write_record(root, t, x, u):
+    root.mkdir()
+    np.savez(root / "steptest.npz", t=t, x=x, u=u)
+    return root
+
+
+@pytest.mark.parametrize("channel", ["attitude", "velocity"])
+def test_identify_refuses_a_record_its_fits_do_not_explain(tmp_path, capsys, channel):
+    """The exact plant's record identifies; the same record with the channel's measurements replaced by noise of
+    the signal's own size (so no lag, pair, thrust lag or drag can explain it) is refused in one line, and no
+    fragment is written."""
+    from repro.cli import main
+
+    t, x, u = _record(ModelPlant(QuadrotorParams(), H, 1))
+    ok = _write_record(tmp_path / "ok", t, x, u)
+    assert main(["identify", str(ok), "--toml", str(tmp_path / "ok.toml")]) == 0
+    rng = np.random.default_rng(0)
+    bad = x.copy()
+    cols = [6, 7] if channel == "attitude" else [3, 4, 5]
+    bad[..., cols] = rng.standard_normal(bad[..., cols].shape) * np.abs(x[..., cols]).max()
+    rec = _write_record(tmp_path / "bad", t, bad, u)
+    capsys.readouterr()
+    assert main(["identify", str(rec), "--toml", str(tmp_path / "bad.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no fragment written" in err[0] and "steptest.npz" in err[0]
+    assert ("attitude fit" in err[0]) == (channel == "attitude")
+    assert not (tmp_path / "bad.toml").exists()
