@@ -69,7 +69,9 @@ def _load(record):
                     missing = [k for k in ("t", "x", "u") if k not in data.files]
                     if missing:
                         raise DataFormatError(f"{path}: expected arrays t, x, u; missing {missing}")
-                    return path, data["t"], data["x"], data["u"]
+                    probe = data["probe_clipped"] if "probe_clipped" in data.files else None
+                    angle = float(np.abs(data["probe_u"][..., 1]).max()) if probe is not None else None
+                    return path, data["t"], data["x"], data["u"], (None if probe is None else (angle, probe))
             except (OSError, ValueError) as exc:
                 if isinstance(exc, DataFormatError):
                     raise
@@ -79,13 +81,17 @@ def _load(record):
 
 
 def run(args) -> int:
+    import numpy as np
+
     from repro.core import identification
     from repro.errors import ConfigError, DataFormatError
     from repro.io.atomic import atomic_write_text
 
     if not 0 < args.control_period <= 10.0:
         raise ConfigError(f"--control-period: expected a control step in (0, 10] s, got {args.control_period}")
-    path, t, x, u = _load(args.record)
+    path, t, x, u, probe = _load(args.record)
+    # the fraction of the probe's samples in which a rotor command was clipped (None: no probe in the record)
+    saturation = None if probe is None else (probe[0], float(np.mean(np.asarray(probe[1]) > 0)))
     if not 1 <= args.horizon <= 1000:
         raise ConfigError(f"--horizon: expected a horizon of 1..1000 steps, got {args.horizon}")
     fit = identification.identify(t, x, u)
@@ -130,13 +136,19 @@ def run(args) -> int:
     print(f"  position mispredicted over 2 h + dead time = {window:.4g} s (the first constrained stage): horizontal "
           f"{pos[0]:.4f}, vertical {pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m pair_margin {tube[4]:.4g} m; over"
           f" N h + dead time = {long_window:.4g} s: {long_pos[0]:.4f}, {long_pos[1]:.4f} m")
+    if saturation is not None:
+        print(f"  saturation probe: +-{saturation[0]:g} rad on phi_ref, a rotor command clipped in "
+              f"{100 * saturation[1]:.1f} % of its samples")
     if args.toml:
         atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin, plant=_plant(path),
-                                                                  tube=tube, resonant=resonant))
+                                                                  tube=tube, resonant=resonant,
+                                                                  saturation=saturation))
         print(f"wrote {args.toml}")
     else:
         print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err),
                           "position_error_m": list(pos), "position_error_horizon_m": list(long_pos),
                           "obstacle_margin_m": tube[3], "pair_margin_m": tube[4],
-                          "resonant": [r.__dict__ for r in resonant]}, indent=1))
+                          "resonant": [r.__dict__ for r in resonant],
+                          "saturation_probe": None if saturation is None else
+                          {"angle_rad": saturation[0], "clipped_fraction": saturation[1]}}, indent=1))
     return 0

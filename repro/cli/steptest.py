@@ -2,8 +2,10 @@
 
 One vehicle of the configured plant (``[plant]``, with its wind and gust) starts at hover at the
 scenario's first initial position and flies a doublet on phi_ref, theta_ref and the thrust
-(:class:`repro.core.identification.StepTestPlan`), sampled every ``--period`` seconds. Writes
-``DIR/steptest.npz`` (t, x, u; no pickle) and ``DIR/meta.json`` (config, plan, versions, git revision).
+(:class:`repro.core.identification.StepTestPlan`), sampled every ``--period`` seconds, then, from a fresh
+hover, the saturation probe (:func:`repro.core.identification.saturation_probe_inputs`: +-angle_max on phi_ref)
+where the plant reports its rotors. Writes ``DIR/steptest.npz`` (t, x, u, and probe_u, probe_x, probe_clipped;
+no pickle) and ``DIR/meta.json`` (config, plan, versions, git revision).
 """
 
 from __future__ import annotations
@@ -53,12 +55,23 @@ def run(args) -> int:
     x0 = np.zeros((1, 9))
     x0[0, :3] = s.scenario.initial_positions[0]
     t, x = identification.run_step_test(make_plant(s, h=args.period, n_agents=1), x0, u)
+    # the saturation probe, from a fresh hover: the largest attitude step the input box allows (RotorPy's plants
+    # report clipped rotor commands; the toolkit's own plant has no rotors and records no probe)
+    probe_u = identification.saturation_probe_inputs(m.angle_max, args.period, m.g)
+    probe = identification.run_saturation_probe(make_plant(s, h=args.period, n_agents=1), x0, probe_u)
+    arrays = {"t": t, "x": x, "u": u}
+    if probe is not None:
+        arrays |= {"probe_u": probe_u, "probe_x": probe[0], "probe_clipped": probe[1]}
     out = Path(args.out)
-    atomic_write(out / "steptest.npz", lambda fh: np.savez_compressed(fh, t=t, x=x, u=u))
+    atomic_write(out / "steptest.npz", lambda fh: np.savez_compressed(fh, **arrays))
     results.atomic_write_json(out / "meta.json", {
         "kind": "steptest", "plant": s.plant.kind, "period_s": args.period, "plan": dataclasses.asdict(plan),
+        "saturation_probe_rad": m.angle_max if probe is not None else None,
         "source": s.source, "config": s.to_dict(), "versions": results.versions(),
         "git_revision": results.git_revision()})
     print(f"{s.name}: step test of the {s.plant.kind} plant ({u.shape[0]} samples of {args.period} s) -> "
           f"{out / 'steptest.npz'}")
+    if probe is not None:
+        print(f"  saturation probe: +-{m.angle_max:g} rad on phi_ref, a rotor command clipped in "
+              f"{100 * float(np.mean(probe[1] > 0)):.1f} % of its {probe_u.shape[0]} samples")
     return 0

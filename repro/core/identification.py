@@ -34,7 +34,8 @@ from repro.errors import DataFormatError
 
 __all__ = ["StepTestPlan", "step_test_inputs", "run_step_test", "lag_response", "AxisFit", "Identification", "identify",
            "velocity_prediction_error", "position_prediction_error", "speed_margin", "toml_fragment",
-           "resonant_response", "ResonantFit", "fit_resonant", "tube_margins", "RINGING_RATE_WEIGHT"]
+           "resonant_response", "ResonantFit", "fit_resonant", "tube_margins", "RATE_WEIGHT",
+           "saturation_probe_inputs", "run_saturation_probe"]
 
 APPROXIMATION_SPEED_MARGIN = 0.02
 """m/s: the part of ``nmpc.speed_margin`` that covers the QP's own approximation of the speed ball (its
@@ -82,6 +83,46 @@ def run_step_test(plant, x0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.
     finally:
         plant.close()
     return np.arange(u.shape[0] + 1) * plant.h, x
+
+
+def saturation_probe_inputs(angle: float, h: float, g: float, hold: float = 0.3, lead: float = 0.2) -> np.ndarray:
+    """The saturation probe (K, 1, 4) at period ``h`` [s]: hover for ``lead`` s, then ``phi_ref = +angle`` for
+    ``hold`` s, ``-angle`` for ``hold`` s (a step of ``2 angle``, the largest the input box allows when
+    ``angle = angle_max``: a bang-bang reversal), then level for ``hold`` s; thrust at hover throughout.
+
+    The doublets of :class:`StepTestPlan` are small (0.1 rad) so that the fits see the linear response; this
+    asks whether the vehicle's own attitude loop can follow the largest step the NMPC may command without
+    asking a rotor for a speed it does not have (RotorPy's Hummingbird cannot: kp_att 544 through 5 ms motors
+    drives a rotor to 0 rad/s on a 0.3 rad error).
+    """
+    def seg(seconds):
+        return int(round(seconds / h))
+
+    rows = [np.tile([g, 0.0, 0.0, 0.0], (seg(lead), 1))]
+    for sign in (1.0, -1.0, 0.0):
+        block = np.tile([g, 0.0, 0.0, 0.0], (seg(hold), 1))
+        block[:, 1] = sign * angle
+        rows.append(block)
+    return np.concatenate(rows)[:, None, :]
+
+
+def run_saturation_probe(plant, x0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Fly the probe ``u`` (K, n, 4) open loop on ``plant``: (true states (K+1, n, 9), rotor-clipped fraction
+    (K, n) per sample from the plant's ``telemetry()``), or None for a plant that reports no rotor telemetry
+    (the toolkit's own plant has no rotors to saturate)."""
+    x = np.empty((u.shape[0] + 1,) + np.shape(x0))
+    clipped = np.empty(u.shape[:2])
+    x[0] = plant.reset(x0)
+    try:
+        for k in range(u.shape[0]):
+            x[k + 1] = plant.step(u[k], k * plant.h)
+            telemetry = getattr(plant, "telemetry", None)
+            if telemetry is None or "rotor_clipped" not in (tm := telemetry()):
+                return None
+            clipped[k] = tm["rotor_clipped"]
+    finally:
+        plant.close()
+    return x, clipped
 
 
 def lag_response(r: np.ndarray, y0, h: float, tau: float, gain: float, dead_time: float) -> np.ndarray:
@@ -414,22 +455,27 @@ def tube_margins(position_error: tuple[float, float], obstacle_base: float = 0.0
     return obstacle_base + horizontal, 2.0 * max(horizontal, vertical)
 
 
-#: the input-rate weight the vehicle configs use where the attitude response rings (docs/vehicle.md): without it
-#: the NMPC's commands excite the resonant pair (3.7 Hz limit cycle on RotorPy's Crazyflie)
-RINGING_RATE_WEIGHT = (20.0, 1000.0, 1000.0, 50.0)
+#: the input-rate weight the vehicle configs use where the attitude response rings, or where the vehicle's rotors
+#: saturate on the largest attitude step the input box allows (docs/vehicle.md): without it the NMPC's commands
+#: excite the resonant pair (3.7 Hz limit cycle on RotorPy's Crazyflie) or, bang-bang, clip the rotors (RotorPy's
+#: Hummingbird, lost 10 m above the room)
+RATE_WEIGHT = (20.0, 1000.0, 1000.0, 50.0)
 
 
 def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, float] | None = None, *,
                   plant: dict | None = None, tube: tuple[float, ...] | None = None,
-                  resonant: tuple[ResonantFit, ResonantFit] | None = None) -> str:
+                  resonant: tuple[ResonantFit, ResonantFit] | None = None,
+                  saturation: tuple[float, float] | None = None) -> str:
     """A TOML fragment with the identified vehicle for a config's ``include`` (``[model]`` and ``[nmpc]``).
 
     ``margin = (speed_margin, horizontal, vertical)`` adds ``nmpc.speed_margin`` (:func:`speed_margin`);
     ``plant`` (the record's ``[plant]`` table) adds the vehicle itself; ``tube = (window, horizontal,
     vertical, obstacle_margin, pair_margin[, long_window, long_horizontal, long_vertical])`` adds the margins of
     :func:`tube_margins` (and, as a comment, the misprediction over the whole horizon); ``resonant`` (the phi and
-    theta :class:`ResonantFit`) documents the higher-order fit and, where it rings, adds
-    :data:`RINGING_RATE_WEIGHT`. Every value is written beside the measurement it comes from.
+    theta :class:`ResonantFit`) documents the higher-order fit; ``saturation = (angle, clipped)`` is the
+    saturation probe (:func:`saturation_probe_inputs`: its amplitude [rad] and the fraction of its samples with a
+    clipped rotor command). Where the attitude rings or the probe clipped a rotor, :data:`RATE_WEIGHT` is added.
+    Every value is written beside the measurement it comes from.
     """
     dead = 0.5 * (fit.phi.dead_time + fit.theta.dead_time)
     lines = [
@@ -475,11 +521,20 @@ def toml_fragment(fit: Identification, source: str, margin: tuple[float, float, 
         # first constrained stage it is a few millimetres and applied (docs/vehicle.md#margins-a-tube)
         lines.append(f"pair_margin = {pair:.4g}  # m: 2 x max(horizontal {horizontal:.4f}, vertical {vertical:.4f}) "
                      "over the same window (two vehicles, each off its plan), on each semi-axis")
+    why = []
     if resonant is not None and any(r.rings for r in resonant):
         f_hz = max(r.frequency_hz for r in resonant if r.rings)
         zeta = min(r.zeta for r in resonant if r.rings)
-        lines.append(f"du_diag = [{', '.join(f'{w:g}' for w in RINGING_RATE_WEIGHT)}]  # the attitude response rings "
-                     f"(zeta {zeta:.3f} at {f_hz:.2f} Hz, above): keep the commands out of that band")
+        why.append(f"the attitude response rings (zeta {zeta:.3f} at {f_hz:.2f} Hz, above)")
+    if saturation is not None:
+        angle, clipped = saturation
+        lines.append(f"# saturation probe (+-{angle:g} rad on phi_ref, a {2 * angle:g} rad reversal): a rotor command "
+                     f"clipped in {100 * clipped:.1f} % of its samples")
+        if clipped > 0:
+            why.append(f"a {2 * angle:g} rad attitude step clips the rotors ({100 * clipped:.1f} % of the probe)")
+    if why:
+        lines.append(f"du_diag = [{', '.join(f'{w:g}' for w in RATE_WEIGHT)}]  # {'; '.join(why)}: penalise the "
+                     "command steps")
     return "\n".join(lines + [""])
 
 

@@ -1,5 +1,6 @@
 """Identification: exact recovery of tau, K (and a dead time) on plants whose model is known."""
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -258,3 +259,28 @@ def test_identify_refuses_a_record_its_fits_do_not_explain(tmp_path, capsys, cha
     assert len(err) == 1 and "no fragment written" in err[0] and "steptest.npz" in err[0]
     assert ("attitude fit" in err[0]) == (channel == "attitude")
     assert not (tmp_path / "bad.toml").exists()
+
+
+def test_the_rate_weight_is_written_where_the_probe_clips_a_rotor_and_only_there():
+    """The toolkit's own plant: no ringing. Its fragment has no du_diag with a clean probe (or none at all), and
+    has the weight, with the measurement beside it, when the probe clipped a rotor in one sample of its 110."""
+    t, x, u = _record(ModelPlant(QuadrotorParams(), H, 1))
+    fit = idn.identify(t, x, u)
+    resonant = (idn.fit_resonant(u[..., 1], x[..., 6], H, fit.phi), idn.fit_resonant(u[..., 2], x[..., 7], H, fit.theta))
+    assert not any(r.rings for r in resonant)
+    for saturation in (None, (0.4, 0.0)):
+        assert "du_diag" not in idn.toml_fragment(fit, "rec", resonant=resonant, saturation=saturation)
+    text = idn.toml_fragment(fit, "rec", resonant=resonant, saturation=(0.4, 1 / 110))
+    line = next(ln for ln in text.splitlines() if ln.startswith("du_diag"))
+    assert tomllib.loads(text)["nmpc"]["du_diag"] == list(idn.RATE_WEIGHT)
+    assert "0.8 rad attitude step clips the rotors (0.9 % of the probe)" in line
+
+
+def test_the_probe_is_the_largest_step_the_input_box_allows_and_the_model_plant_records_none():
+    u = idn.saturation_probe_inputs(0.4, H, 9.81)
+    phi = u[:, 0, 1]
+    assert phi.max() == 0.4 and phi.min() == -0.4 and np.abs(np.diff(phi)).max() == pytest.approx(0.8)
+    assert np.all(u[:, 0, 0] == 9.81) and np.all(u[:, 0, 2:] == 0.0)
+    x0 = np.zeros((1, 9))
+    x0[0, 2] = 1.0
+    assert idn.run_saturation_probe(ModelPlant(QuadrotorParams(), H, 1), x0, u) is None

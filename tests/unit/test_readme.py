@@ -73,8 +73,8 @@ def _c16_qps(s: Sources) -> list[list[float]]:
 
 
 def _vehicle_flights_collision_free(s: Sources) -> list[list[float]]:
-    # the README names the hexagon, letters, crossing and crosswind flights on RotorPy collision-free
-    for run in ("hexagon", "letters", "crossing", "hexagon_crosswind"):
+    # the README names the hexagon, letters, crossing, crosswind and hardware flights on RotorPy collision-free
+    for run in ("hexagon", "letters", "crossing", "hexagon_crosswind", "hardware"):
         cells = [c.strip() for c in s.row(s.vehicle_flights, run).strip("|").split("|")]
         d_ij, d_im = float(cells[4]), cells[5]
         assert d_ij > 1 and (d_im == "–" or float(d_im) > 0), f"BENCHMARKS.md {run}: min d_ij {d_ij}, d_im {d_im}"
@@ -84,7 +84,7 @@ def _vehicle_flights_collision_free(s: Sources) -> list[list[float]]:
 
 def _c15_vehicle(s: Sources) -> list[list[float]]:
     row = s.row(s.vehicle, "C15")
-    assert row.rstrip().endswith("| **no** |"), f"the README says C15 does not hold on the vehicle; REPORT.md: {row}"
+    assert row.rstrip().endswith("| yes |"), f"the README says C15 holds on the vehicle; REPORT.md: {row}"
     errs = [float(x) for x in re.findall(r"max \\\|\\\|p - z\\\|\\\| = ([\d.]+) m", row)]
     return [[min(errs)], [max(errs)]]
 
@@ -116,11 +116,11 @@ QUOTES = [
     Quote("letters in the paper's mode", r"each other reach ([\d.]+)\.",
           lambda s: [[_num(r"\"first\" mode: min d_ij = ([\d.]+)", s.row(s.paper_runs, "C6"))]]),
     Quote("exact gamma_min of the paper's topologies", r"exact γ_min ([\d.]+)–([\d.]+)", _gamma_min),
-    Quote("C15 on the vehicle", r"still\s+([\d.]+)–([\d.]+) m at the end: claim C15", _c15_vehicle),
+    Quote("C15 on the vehicle", r"Claim C15 holds there too: final max\s+‖p − z‖\s+([\d.]+)–([\d.]+) m",
+          _c15_vehicle),
     Quote("E15's growth of the safety ellipsoid", r"the safety ellipsoid grows ~(\d+)×",
           lambda s: [[_num(r"inflates the safety ellipsoid about (\d+)x", s.row(s.report, "E15"))]]),
-    Quote("the hardware flight on the vehicle",
-          r"touches the\s+pole on it \(min d_im (−[\d.]+) m in the configured flight",
+    Quote("the hardware flight on the vehicle", r"the hardware\s+scenario \(min d_im \+([\d.]+) m;",
           _vehicle_flights_collision_free),
 ]
 
@@ -179,11 +179,12 @@ def test_a_stale_or_missing_number_is_named():
     assert [d.split(":")[0] for d in disagreements(bound, sources)] == ["final formation error of the paper runs"]
     gone = readme.replace("no failed QP in", "no failed QP among")
     assert disagreements(gone, sources)[0].startswith("QPs of the paper runs, none failed: expected one sentence")
-    # a verdict the README states is checked too: C15 on the vehicle must still say "no"
-    holds = Sources(report=re.sub(r"(\| C15 \|[^\n]*)\| \*\*no\*\* \|", r"\1| yes |", sources.report),
-                    bench=sources.bench)
-    with pytest.raises(AssertionError, match="C15 does not hold"):
-        disagreements(readme, holds)
+    # a verdict the README states is checked too: C15 on the vehicle must still say "yes"
+    cut = sources.report.index("## The same claims on a third-party vehicle")
+    fails = Sources(report=sources.report[:cut] + re.sub(r"(\| C15 \|[^\n]*)\| yes \|", r"\1| **no** |",
+                                                         sources.report[cut:]), bench=sources.bench)
+    with pytest.raises(AssertionError, match="C15 holds"):
+        disagreements(readme, fails)
 
 
 def test_the_readme_limits_are_the_preflight_limits():
