@@ -6,8 +6,10 @@ thrust lag and the drag by least squares (:func:`repro.core.identification.ident
 lag with a resonant pair (:func:`~repro.core.identification.fit_resonant`); derives the speed margin and the
 obstacle and pair margins (a tube) from the model's misprediction over the record; prints it all with the fit
 quality, and with ``--toml`` writes the whole vehicle fragment (``[plant]`` as the record was flown, ``[model]``,
-``[nmpc]`` dead time, margins and, where the attitude rings, the input-rate weight), each value beside the
-measurement it comes from. Refuses (no fragment) when neither attitude fit explains the record.
+``[nmpc]`` dead time, margins and, where the attitude rings or the step test's saturation probe clipped a rotor,
+the input-rate weight), each value beside the measurement it comes from. Refuses (no fragment) when neither
+attitude fit, or the thrust-lag and drag fit, explains the record, or when the record is shorter than the longest
+prediction window.
 """
 
 from __future__ import annotations
@@ -69,7 +71,12 @@ def _load(record):
                     missing = [k for k in ("t", "x", "u") if k not in data.files]
                     if missing:
                         raise DataFormatError(f"{path}: expected arrays t, x, u; missing {missing}")
-                    probe = data["probe_clipped"] if "probe_clipped" in data.files else None
+                    probe = None
+                    if "probe_clipped" in data.files or "probe_u" in data.files:
+                        if not {"probe_clipped", "probe_u"} <= set(data.files):
+                            raise DataFormatError(f"{path}: expected both probe_u and probe_clipped (the saturation "
+                                                  "probe of repro steptest), found one")
+                        probe = data["probe_clipped"]
                     angle = float(np.abs(data["probe_u"][..., 1]).max()) if probe is not None else None
                     return path, data["t"], data["x"], data["u"], (None if probe is None else (angle, probe))
             except (OSError, ValueError) as exc:
@@ -81,6 +88,8 @@ def _load(record):
 
 
 def run(args) -> int:
+    import tomllib
+
     import numpy as np
 
     from repro.core import identification
@@ -104,8 +113,13 @@ def run(args) -> int:
     # fresh measurement every h, so the later stages of a plan are never flown; the horizon-long misprediction
     # is reported beside it (a 0.049 m margin from it slowed the hexagon's re-forming past C8 and C15)
     window = 2 * args.control_period + dead
-    pos = identification.position_prediction_error(t, x, u, model, dead, window)
     long_window = args.horizon * args.control_period + dead
+    span = float(t[-1] - t[0])
+    if max(window, long_window, args.control_period + dead) >= span:
+        raise DataFormatError(f"{path}: the record is {span:.4g} s long, shorter than the prediction window of "
+                              f"{max(window, long_window):.4g} s (--horizon {args.horizon} x --control-period "
+                              f"{args.control_period} + dead time); fly a longer step test or pass a shorter --horizon")
+    pos = identification.position_prediction_error(t, x, u, model, dead, window)
     long_pos = identification.position_prediction_error(t, x, u, model, dead, long_window)
     tube = (window, *pos, *identification.tube_margins(pos), long_window, *long_pos)
     resonant = (identification.fit_resonant(u[..., 1], x[..., 6], h, fit.phi),
@@ -136,13 +150,16 @@ def run(args) -> int:
     print(f"  position mispredicted over 2 h + dead time = {window:.4g} s (the first constrained stage): horizontal "
           f"{pos[0]:.4f}, vertical {pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m pair_margin {tube[4]:.4g} m; over"
           f" N h + dead time = {long_window:.4g} s: {long_pos[0]:.4f}, {long_pos[1]:.4f} m")
+    if saturation is None and (_plant(path) or {}).get("kind") == "rotorpy":
+        print(f"  no saturation probe in {path.name} (a run, or a step test of an older version): the rate weight "
+              "follows the ringing only; `repro steptest` records the probe")
     if saturation is not None:
         print(f"  saturation probe: +-{saturation[0]:g} rad on phi_ref, a rotor command clipped in "
               f"{100 * saturation[1]:.1f} % of its samples")
+    fragment = identification.toml_fragment(fit, str(path), margin, plant=_plant(path), tube=tube, resonant=resonant,
+                                            saturation=saturation)
     if args.toml:
-        atomic_write_text(args.toml, identification.toml_fragment(fit, str(path), margin, plant=_plant(path),
-                                                                  tube=tube, resonant=resonant,
-                                                                  saturation=saturation))
+        atomic_write_text(args.toml, fragment)
         print(f"wrote {args.toml}")
     else:
         print(json.dumps({**fit.as_dict(), "speed_margin_m_s": margin[0], "velocity_error_m_s": list(err),
@@ -150,5 +167,8 @@ def run(args) -> int:
                           "obstacle_margin_m": tube[3], "pair_margin_m": tube[4],
                           "resonant": [r.__dict__ for r in resonant],
                           "saturation_probe": None if saturation is None else
-                          {"angle_rad": saturation[0], "clipped_fraction": saturation[1]}}, indent=1))
+                          {"angle_rad": saturation[0], "clipped_fraction": saturation[1]},
+                          "speed_window_s": args.control_period + dead, "tube_window_s": window,
+                          "horizon_window_s": long_window,
+                          "du_diag": "du_diag" in tomllib.loads(fragment).get("nmpc", {})}, indent=1))
     return 0

@@ -1,5 +1,6 @@
 """Identification: exact recovery of tau, K (and a dead time) on plants whose model is known."""
 
+import json
 import tomllib
 from pathlib import Path
 
@@ -284,3 +285,25 @@ def test_the_probe_is_the_largest_step_the_input_box_allows_and_the_model_plant_
     x0 = np.zeros((1, 9))
     x0[0, 2] = 1.0
     assert idn.run_saturation_probe(ModelPlant(QuadrotorParams(), H, 1), x0, u) is None
+
+
+def test_the_tube_covers_the_first_constrained_stage_and_a_short_record_is_refused(tmp_path, capsys, monkeypatch):
+    """The obstacle and pair rows start at stage 2 (repro/core/qp.py: l = 2..N; stage 1 is fixed by x_0), which
+    the loop reaches 2 h + dead time after the measurement: the tube is the misprediction over that window, and the
+    whole horizon's is only reported. A record shorter than the longest window is refused in one line."""
+    from repro.cli import main
+
+    t, x, u = _record(ModelPlant(QuadrotorParams(), H, 1))
+    rec = _write_record(tmp_path / "rec", t, x, u)
+    windows = []
+    real = idn.position_prediction_error
+    monkeypatch.setattr(idn, "position_prediction_error", lambda *a: windows.append(a[-1]) or real(*a))
+    assert main(["identify", str(rec), "--control-period", "0.05", "--horizon", "10"]) == 0
+    out = capsys.readouterr().out
+    js = json.loads(out[out.index("{"):])
+    dead = 0.5 * (js["phi"]["dead_time_s"] + js["theta"]["dead_time_s"])
+    assert windows == [pytest.approx(2 * 0.05 + dead), pytest.approx(10 * 0.05 + dead)]
+    assert js["position_error_m"] == list(real(t, x, u, idn.model_params(idn.identify(t, x, u)), dead, windows[0]))
+    assert main(["identify", str(rec), "--horizon", "190", "--toml", str(tmp_path / "f.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "shorter than the prediction window" in err[0] and not (tmp_path / "f.toml").exists()
