@@ -321,10 +321,11 @@ class IpoptController(RTIController):
     """
 
     def __init__(self, *, batch, params, nmpc, solver, p_min, p_max, v_max, n_obstacles, n_neighbours,
-                 backend_factory=None, warm_duals: bool = True, ipopt_options: dict | None = None):
+                 backend_factory=None, warm_duals: bool = True, ipopt_options: dict | None = None,
+                 trace: bool = False):
         super().__init__(batch=batch, params=params, nmpc=nmpc, solver=solver, p_min=p_min, p_max=p_max,
                          v_max=v_max, n_obstacles=n_obstacles, n_neighbours=n_neighbours,
-                         backend_factory=lambda P, A, settings: None)
+                         backend_factory=lambda P, A, settings: None, trace=trace)
         self.ocp = IpoptOCP(self.layout, params, self.h, warm_duals=warm_duals, options=ipopt_options)
         self._lam: list[tuple[np.ndarray, np.ndarray] | None] = [None] * batch
         self._s_plan: np.ndarray | None = None

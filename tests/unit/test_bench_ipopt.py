@@ -181,3 +181,12 @@ def test_ipopt_reaches_our_full_sqp_optimum(obstacle_y):
     # are fixed only to ~sqrt(cost tol / (2 min Q_u)) = sqrt(1e-5 / 2) ~ 3e-3; the applied u_0 is far tighter.
     np.testing.assert_allclose(b.u_plan, a.u_plan, rtol=0, atol=3e-3)
     np.testing.assert_allclose(b.u[0], a.u[0], rtol=0, atol=1e-4)
+
+
+def test_the_ipopt_controller_flies_the_bench_hexagon_through_the_swarm():
+    """make bench's CasADi + IPOPT row: the controller is built by the same Swarm as the RTI (with every keyword the
+    RTI controller takes, sim.trace's included) and flies three steps."""
+    from repro.benchmarks import ipopt
+
+    r = ipopt.run_hexagon(steps=3)
+    assert r["median_ms"] > 0 and r["median_iterations"] >= 1
