@@ -162,3 +162,186 @@ def test_c5_a_final_error_at_the_tolerance_is_not_enough(paper_cases, monkeypatc
 
     monkeypatch.setattr(claims_theory, "pair_errors", at)
     assert _one(_ctx(paper_cases), "C5").holds is holds
+
+
+# --------------------------------------------------------------------------------------------------
+# The streams: each claim draws from its own (ClaimContext.rng: stream = claim number)
+
+
+def test_each_random_claim_draws_from_its_own_stream(paper_cases):
+    ctx = _ctx(paper_cases)
+    for cid, stream in (("C3", 3), ("C4", 4), ("C18", 18)):
+        ctx.asked.clear()
+        assert _one(ctx, cid).holds is True
+        assert ctx.asked == [stream], cid
+
+
+# --------------------------------------------------------------------------------------------------
+# C2
+
+
+def test_c2_the_limit_is_the_4000th_power_it_quotes(paper_cases, monkeypatch):
+    limit, powers = claims_theory.convergence.xi_limit_error, []
+
+    def spy(*a, **k):
+        powers.append(k.get("m"))
+        return limit(*a, **k)
+
+    monkeypatch.setattr(claims_theory.convergence, "xi_limit_error", spy)
+    r = _one(_ctx(paper_cases), "C2")
+    assert r.holds is True and "||Xi^4000 - 1w^T||" in r.code_gives  # docs/claims.md: ||Xi^4000 - 1w^T|| < 1e-8
+    assert powers == [4000] * len(claims.PAPER_FORMATIONS)
+
+
+@pytest.mark.parametrize("field, value", [("eig1_alg_multiplicity", 2), ("others_inside_unit_circle", False)])
+def test_c2_each_spectral_property_is_judged(paper_cases, monkeypatch, field, value):
+    check = claims_theory.theory.check
+    monkeypatch.setattr(claims_theory.theory, "check",
+                        lambda *a, **k: dataclasses.replace(check(*a, **k), **{field: value}))
+    assert _one(_ctx(paper_cases), "C2").holds is False
+
+
+@pytest.mark.parametrize("factor, holds", [(1.0, False), (0.999, True)])
+def test_c2_a_limit_error_of_exactly_the_tolerance_fails(paper_cases, monkeypatch, factor, holds):
+    tol = claims.ClaimContext(claims_path=CLAIMS_TOML).spec("C2").tolerance
+    monkeypatch.setattr(claims_theory.convergence, "xi_limit_error", lambda *a, **k: factor * tol)
+    assert _one(_ctx(paper_cases), "C2").holds is holds
+
+
+def test_c2_on_a_strongly_connected_graph_w_lives_everywhere(paper_cases):
+    # the hexagon with an edge 1 -> 4 back to the centre: strongly connected, every node is a root, w has no
+    # entry off the root set
+    from repro.core.topology import Digraph
+
+    hexagon = paper_cases["hexagon"]
+    strong = Digraph.from_edges(7, list(hexagon.graph.edges) + [(1, 4)])
+    r = _one(_ctx(paper_cases, hexagon={"graph": strong}), "C2")
+    assert r.holds is True
+    assert r.details["hexagon"]["roots"] == list(range(1, 8))
+    assert r.details["hexagon"]["w_off_root_scc"] == 0.0
+
+
+def test_c2_names_the_roots_of_the_paper_formations(paper_cases):
+    r = _one(_ctx(paper_cases), "C2")
+    # docs/spectral.md#cases: hexagon root 4, M, A and S root 5 (1-based)
+    assert {name: r.details[name]["roots"] for name in claims.PAPER_FORMATIONS} == {
+        "hexagon": [4], "M": [5], "A": [5], "S": [5]}
+
+
+# --------------------------------------------------------------------------------------------------
+# C3
+
+
+def test_c3_draws_its_gains_in_the_admissible_range(paper_cases, monkeypatch):
+    xi_graph, seen = claims_theory.theory.xi_graph, []
+
+    def spy(g, gamma, h):
+        if hasattr(g, "max_in_degree"):  # the random digraphs (theory.check passes the paper's as arrays)
+            seen.append((g.max_in_degree, gamma, h))
+        return xi_graph(g, gamma, h)
+
+    monkeypatch.setattr(claims_theory.theory, "xi_graph", spy)
+    r = _one(_ctx(paper_cases), "C3")
+    assert r.holds is True
+    random = seen[: r.details["random_graphs"]]
+    assert len(random) == r.details["random_graphs"] == 300
+    h = paper_cases["hexagon"].h
+    assert all(math.sqrt(d) <= gamma < 1.0 / h for d, gamma, hh in random if hh == h)
+    assert all(hh == h for _, _, hh in random)
+    assert min(g for _, g, _ in random) < 2.0 and max(g for _, g, _ in random) > 15.0  # the range is spanned
+
+
+def _graphs_with_trees(which):
+    """A random_digraph stand-in: graph k (0-based) has a spanning tree (a chain) iff which(k), else no edge."""
+    from repro.core.topology import Digraph
+
+    count = [0]
+
+    def draw(rng, n, density, weighted=False):
+        k = count[0]
+        count[0] += 1
+        rng.random((n, n))  # keep the stream moving as the real one does
+        edges = [(i, i + 1) for i in range(1, n)] if which(k) else []
+        return Digraph.from_edges(n, edges)
+
+    return draw
+
+
+@pytest.mark.parametrize("which, holds", [(lambda k: False, False), (lambda k: True, False),
+                                          (lambda k: k == 7, True), (lambda k: k != 7, True)])
+def test_c3_both_directions_must_be_exercised(paper_cases, monkeypatch, which, holds):
+    """Lemma 3.1 is an equivalence: a sample without a graph that has a tree (or without one that has none) does
+    not test it; one of each is enough."""
+    monkeypatch.setattr(claims_theory, "random_digraph", _graphs_with_trees(which))
+    r = _one(_ctx(paper_cases), "C3")
+    assert r.details["agreements"] == 300  # the lemma holds on each graph drawn
+    assert r.holds is holds
+
+
+# --------------------------------------------------------------------------------------------------
+# C4
+
+
+def _c4_perturbed(monkeypatch, edit):
+    run = claims_theory.reference_run
+
+    def perturbed(case, *a, **k):
+        z, z_v = run(case, *a, **k)
+        z, z_v = z.copy(), z_v.copy()
+        edit(case, z, z_v)
+        return z, z_v
+
+    monkeypatch.setattr(claims_theory, "reference_run", perturbed)
+
+
+def test_c4_a_velocity_error_of_exactly_the_tolerance_fails(paper_cases, monkeypatch):
+    tol = claims.ClaimContext(claims_path=CLAIMS_TOML).spec("C4").tolerance
+    assert all(c.v_star[1] == 0.0 for c in paper_cases.values())  # along y, v* + tol - v* is tol exactly
+
+    def edit(case, z, z_v):
+        z_v[-1] = case.v_star
+        z_v[-1, 0, 1] = case.v_star[1] + tol
+
+    _c4_perturbed(monkeypatch, edit)
+    r = _one(_ctx(paper_cases), "C4")
+    assert r.details["hexagon"]["velocity_error"] == tol
+    assert r.holds is False
+
+
+def test_c4_a_pair_error_of_exactly_the_tolerance_fails(paper_cases, monkeypatch):
+    tol = claims.ClaimContext(claims_path=CLAIMS_TOML).spec("C4").tolerance
+    errors = claims_theory.pair_errors
+
+    def at(z, offsets, sign=1.0):
+        e = errors(z, offsets, sign).copy()
+        e[-1] = tol
+        return e
+
+    monkeypatch.setattr(claims_theory, "pair_errors", at)
+    assert _one(_ctx(paper_cases), "C4").holds is False
+
+
+def test_c4_a_config_start_rate_of_exactly_slem_plus_the_slack_holds(paper_cases, monkeypatch):
+    rate, calls = claims_theory._decay_rate, []
+    slems = {len(c.offsets) * 100 + c.graph.max_in_degree: claims_theory.theory.check(c.graph, c.gamma, c.h).slem
+             for c in paper_cases.values()}
+    assert len(set(slems.values())) == 1  # docs/spectral.md: SLEM 0.98660 on every scenario topology
+    slem = next(iter(slems.values()))
+
+    def at_slack(err):
+        calls.append(1)
+        return slem + 1e-3 if len(calls) % 2 == 1 else rate(err)  # the first call per formation: config start
+
+    monkeypatch.setattr(claims_theory, "_decay_rate", at_slack)
+    assert _one(_ctx(paper_cases), "C4").holds is True
+
+
+def test_c4_reports_the_last_samples_pair_error(paper_cases, monkeypatch):
+    def edit(case, z, z_v):
+        z[-1, 0, 2] += 2e-6  # UAV 1 2 um above its slot at the end only
+
+    _c4_perturbed(monkeypatch, edit)
+    r = _one(_ctx(paper_cases), "C4")
+    assert r.holds is False
+    for name in claims.PAPER_FORMATIONS:
+        assert r.details[name]["pair_error"] == pytest.approx(2e-6, rel=0.05)
