@@ -345,3 +345,69 @@ def test_c4_reports_the_last_samples_pair_error(paper_cases, monkeypatch):
     assert r.holds is False
     for name in claims.PAPER_FORMATIONS:
         assert r.details[name]["pair_error"] == pytest.approx(2e-6, rel=0.05)
+
+
+# --------------------------------------------------------------------------------------------------
+# C19: the replay's result as the claim row gives it, a missing log, a log with a gap at 28 s
+
+
+def _log_copy(tmp_path, edit=None) -> tuple[claims.ClaimContext, Path]:
+    """A copy of the configs and of the shipped log under tmp_path/repo, each data row through ``edit(t, cells)``."""
+    import shutil
+
+    root = tmp_path / "repo"
+    shutil.copytree(ROOT / "configs", root / "configs")
+    (root / "data").mkdir()
+    log = root / "data" / "simulated_hardware_tracker.csv"
+    src = (ROOT / "data" / "simulated_hardware_tracker.csv").read_text().splitlines()
+    rate, out = float(src[1]), src[:5]
+    for line in src[5:]:
+        cells = line.split(",")
+        if edit is not None and cells and cells[0].isdigit():
+            edit((int(cells[0]) - 1) / rate, cells)
+        out.append(",".join(cells))
+    log.write_text("\n".join(out) + "\n")
+    return claims.ClaimContext(config_root=root / "configs", claims_path=CLAIMS_TOML), log
+
+
+def test_c19_row_carries_the_replay_result(tmp_path):
+    ctx, log = _log_copy(tmp_path)
+    spec = ctx.spec("C19")
+    r = _one(ctx, "C19")
+    assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
+    assert r.holds is True
+    assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
+    assert r.code_gives.startswith(f"replay of {log.name} (simulated")
+    d = r.details
+    assert "tolerances" not in d
+    assert d["log"] == str(log) and d["config"] == str(ctx.config_root / "replay" / "hardware.toml")
+    assert d["simulated"] is True and isinstance(d["alignment"], str) and d["alignment"]
+    assert d["evaluated_at_s"] == pytest.approx(28.0, abs=0.5)
+    assert d["eps_f_per_edge_m"] < 0.05 and d["max_eps_v_mps"] < 0.02 and d["min_dim_m"] > 0.0 and d["holds"]
+
+
+def test_c19_without_the_log_is_not_evaluated(tmp_path):
+    ctx, log = _log_copy(tmp_path)
+    log.unlink()
+    spec = ctx.spec("C19")
+    r = _one(ctx, "C19")
+    assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
+    assert r.holds is None
+    assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
+    assert r.code_gives.startswith(f"not evaluated: {log} is missing")
+    assert r.details == {"log": str(log)}
+
+
+def test_c19_a_log_without_a_complete_sample_at_28_s_fails(tmp_path):
+    def edit(t, cells):
+        if 25.0 < t < 31.0:
+            cells[5:8] = ["", "", ""]  # cf1 occluded for 6 s around the check time
+
+    ctx, _ = _log_copy(tmp_path, edit)
+    spec = ctx.spec("C19")
+    r = _one(ctx, "C19")
+    assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
+    assert r.holds is False
+    assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
+    assert r.code_gives.startswith("not evaluated: ") and "no complete sample" in r.code_gives
+    assert r.details["evaluated_at_s"] is None and "tolerances" in r.details
