@@ -411,3 +411,87 @@ def test_c19_a_log_without_a_complete_sample_at_28_s_fails(tmp_path):
     assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
     assert r.code_gives.startswith("not evaluated: ") and "no complete sample" in r.code_gives
     assert r.details["evaluated_at_s"] is None and "tolerances" in r.details
+
+
+# --------------------------------------------------------------------------------------------------
+# C18: the documented cases (docs/spectral.md#cases, #converse) and the gains drawn on each side of sqrt(Delta)
+
+
+def _spy_checks(monkeypatch, replace=None):
+    """Record (n, Delta, gamma, h, report) of every theory.check on a Digraph; ``replace(n, gamma, r)`` may alter
+    the report."""
+    check, seen = claims_theory.theory.check, []
+
+    def spy(g, gamma, h, **k):
+        r = check(g, gamma, h, **k)
+        if hasattr(g, "max_in_degree"):
+            if replace is not None:
+                r = replace(g.n, gamma, r)
+            seen.append((g.n, g.max_in_degree, gamma, h, r))
+        return r
+
+    monkeypatch.setattr(claims_theory.theory, "check", spy)
+    return seen
+
+
+def test_c18_judges_the_documented_cases_and_gains_on_each_side_of_the_bound(paper_cases, monkeypatch):
+    seen = _spy_checks(monkeypatch)
+    r = _one(_ctx(paper_cases), "C18")
+    assert r.holds is True
+    h = paper_cases["hexagon"].h
+    # docs/spectral.md#cases: Delta = 3 DAG at 1.2, K6 at 2, cycle n = 30 at 0.8 (below sqrt(Delta), converge);
+    # the cycle n = 30 at 0.6 diverges (SLEM 1.00153)
+    fixed = [(n, d, g) for n, d, g, _, _ in seen[:4]]
+    assert fixed == [(4, 3, 1.2), (6, 5, 2.0), (30, 1, 0.8), (30, 1, 0.6)]
+    assert all(rep.converges for *_, rep in seen[:3])
+    assert r.details["cycle30_slem_at_0_6"] == pytest.approx(1.00153, abs=5e-6)
+    # the exact gamma_min of the 30-cycle lies between those of n = 20 and n = 50 (0.712, 0.719), above 0.6
+    assert 0.712 <= r.details["cycle30_gamma_min"] <= 0.719
+    assert r.details["sqrt_delta"] == pytest.approx(
+        {"hexagon": math.sqrt(2), "M": math.sqrt(2), "A": math.sqrt(3), "S": math.sqrt(2)})
+    random = seen[4:]
+    trials = r.details["trials"]
+    assert len(random) == 2 * trials and r.details["sufficient"] == trials
+    for (n1, d1, g1, h1, _), (n2, d2, g2, h2, _) in zip(random[::2], random[1::2], strict=True):
+        assert (n1, d1, h1) == (n2, d2, h2) and h1 == h
+        assert math.sqrt(d1) <= g1 < 1.0 / h  # the theorem's range: must converge
+        assert 0.05 <= g2 < math.sqrt(d1)  # below the bound: may or may not
+    # every graph with a spanning tree has an edge, so sqrt(Delta) >= 1 and each gets a gain below its bound
+    below_conv, below = r.details["random_below_bound"]
+    assert below == trials
+    assert below_conv == sum(rep.converges for *_, rep in random[1::2])
+
+
+def test_c18_a_slem_of_exactly_one_is_not_divergence(paper_cases, monkeypatch):
+    def marginal(n, gamma, r):
+        return dataclasses.replace(r, slem=1.0) if (n, gamma) == (30, 0.6) else r
+
+    _spy_checks(monkeypatch, marginal)
+    assert _one(_ctx(paper_cases), "C18").holds is False
+
+
+@pytest.mark.parametrize("which", ["DAG", "K6", "cycle"])
+def test_c18_needs_only_one_case_below_the_bound_that_converges(paper_cases, monkeypatch, which):
+    # "not necessary" needs one convergent case with gamma < sqrt(Delta); a (false) analysis leaves only one
+    keep = {"DAG": 4, "K6": 6, "cycle": 30}[which]
+    fixed = {(4, 1.2), (6, 2.0), (30, 0.8)}
+
+    def only_one(n, gamma, r):
+        return dataclasses.replace(r, converges=False) if (n, gamma) in fixed and n != keep else r
+
+    _spy_checks(monkeypatch, only_one)
+    assert _one(_ctx(paper_cases), "C18").holds is True
+
+    def none(n, gamma, r):
+        return dataclasses.replace(r, converges=False) if (n, gamma) in fixed else r
+
+    _spy_checks(monkeypatch, none)
+    assert _one(_ctx(paper_cases), "C18").holds is False
+
+
+def test_c18_the_cycle_must_diverge(paper_cases, monkeypatch):
+    def converging(n, gamma, r):
+        return dataclasses.replace(r, converges=True) if (n, gamma) == (30, 0.6) else r
+
+    _spy_checks(monkeypatch, converging)
+    assert _one(_ctx(paper_cases), "C18").holds is False
