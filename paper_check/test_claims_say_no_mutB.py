@@ -495,3 +495,48 @@ def test_c18_the_cycle_must_diverge(paper_cases, monkeypatch):
 
     _spy_checks(monkeypatch, converging)
     assert _one(_ctx(paper_cases), "C18").holds is False
+
+
+# --------------------------------------------------------------------------------------------------
+# The random samples of C3 and C18: a smaller or narrower sample would be weaker evidence for the same verdict
+
+
+def _spy_draws(monkeypatch):
+    draw, seen = claims_theory.random_digraph, []
+
+    def spy(rng, n, density, weighted=False):
+        g = draw(rng, n, density, weighted)
+        seen.append((n, density, weighted, g.has_spanning_tree))
+        return g
+
+    monkeypatch.setattr(claims_theory, "random_digraph", spy)
+    return seen
+
+
+def test_c3_sample_300_digraphs_of_2_to_9_uavs(paper_cases, monkeypatch):
+    seen = _spy_draws(monkeypatch)
+    r = _one(_ctx(paper_cases), "C3")
+    assert r.holds is True and len(seen) == r.details["random_graphs"] == 300
+    ns, dens, weighted = [s[0] for s in seen], [s[1] for s in seen], [s[2] for s in seen]
+    assert set(ns) == set(range(2, 10))
+    assert all(0.1 <= d < 0.6 for d in dens) and min(dens) < 0.11 and max(dens) > 0.59
+    assert 0.4 < np.mean(weighted) < 0.6  # half weighted, half unit weights
+    assert r.details["with_tree"] == sum(s[3] for s in seen)
+
+
+def test_c18_sample_300_digraphs_with_a_spanning_tree(paper_cases, monkeypatch):
+    seen = _spy_draws(monkeypatch)
+    r = _one(_ctx(paper_cases), "C18")
+    assert r.holds is True
+    first, k = [], 0
+    while k < len(seen):  # a first draw, then redraws of the same size at density 0.7 until it has a tree
+        first.append(seen[k])
+        k += 1
+        while not seen[k - 1][3]:
+            assert seen[k][0] == first[-1][0] and seen[k][1] == 0.7 and seen[k][2] is False
+            k += 1
+    assert len(first) == r.details["trials"] == 300
+    ns, dens, weighted = [s[0] for s in first], [s[1] for s in first], [s[2] for s in first]
+    assert set(ns) == set(range(2, 10))
+    assert all(0.15 <= d < 0.7 for d in dens) and min(dens) < 0.16 and max(dens) > 0.69
+    assert 0.4 < np.mean(weighted) < 0.6
