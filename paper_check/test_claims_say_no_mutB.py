@@ -409,8 +409,21 @@ def test_c19_a_log_without_a_complete_sample_at_28_s_fails(tmp_path):
     assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
     assert r.holds is False
     assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
-    assert r.code_gives.startswith("not evaluated: ") and "no complete sample" in r.code_gives
+    assert r.code_gives.startswith("fails: no complete sample")
     assert r.details["evaluated_at_s"] is None and "tolerances" in r.details
+
+
+def test_c19_a_log_that_ends_before_28_s_is_not_evaluated(tmp_path):
+    """The replay cannot decide C19 on a log that ends before the check time: neither yes nor no (a 10 s flight
+    log used to be reported as failing it)."""
+    ctx, log = _log_copy(tmp_path)
+    lines = log.read_text().splitlines()
+    rate = float(lines[1])
+    keep = [ln for ln in lines if not (ln.split(",")[0].isdigit() and (int(ln.split(",")[0]) - 1) / rate > 20.0)]
+    log.write_text("\n".join(keep) + "\n")  # the log ends 20 s in
+    r = _one(ctx, "C19")
+    assert r.holds is None and r.code_gives.startswith("not evaluated: the log ends") and "not evaluated: not" \
+        not in r.code_gives
 
 
 # --------------------------------------------------------------------------------------------------

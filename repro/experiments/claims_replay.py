@@ -58,9 +58,9 @@ def evaluate_c19(ctx: ClaimContext) -> ClaimResult:
                            None, {"log": str(log)})
     r = hardware_replay(ctx)
     c = r.summary["c19"]
-    if c["evaluated_at_s"] is None:
-        return ClaimResult(spec.id, spec.where, spec.statement, paper, f"not evaluated: {c['note']}", False,
-                           dict(c))
+    if c["evaluated_at_s"] is None:  # a log that ends early cannot decide (None); a gap at the check time fails
+        gives = c["note"] if c["holds"] is None else f"fails: {c['note']}"
+        return ClaimResult(spec.id, spec.where, spec.statement, paper, gives, c["holds"], dict(c))
     tol = c["tolerances"]
     min_dim = c["min_dim_m"]
     gives = (f"replay of {log.name} (simulated, start {r.states.t_start:.2f} s into the log): at "
