@@ -116,7 +116,7 @@ QUOTES = [
     Quote("letters in the paper's mode", r"each other reach ([\d.]+)\.",
           lambda s: [[_num(r"\"first\" mode: min d_ij = ([\d.]+)", s.row(s.paper_runs, "C6"))]]),
     Quote("exact gamma_min of the paper's topologies", r"exact γ_min ([\d.]+)–([\d.]+)", _gamma_min),
-    Quote("C15 on the vehicle", r"Claim C15 holds there too: final max\s+‖p − z‖\s+([\d.]+)–([\d.]+) m",
+    Quote("C15 on the vehicle", r"Claim C15 holds\s+there\s+too:\s+final\s+max\s+‖p − z‖\s+([\d.]+)–([\d.]+) m",
           _c15_vehicle),
     Quote("E15's growth of the safety ellipsoid", r"the safety ellipsoid grows ~(\d+)×",
           lambda s: [[_num(r"inflates the safety ellipsoid about (\d+)x", s.row(s.report, "E15"))]]),
