@@ -83,7 +83,10 @@ def render_markdown(r: dict) -> str:
         "## Flight loop timing (`repro bench fly`)", "",
         f"{r['n_agents']} emulated Crazyflies ({r['scenario']}) at {r['rate_hz']:.0f} Hz on the wall clock, through "
         "controller, command mapper, cflib's packet code, emulated firmwares, poses, supervisor and log; "
-        f"{r['ticks']} formation ticks. Jitter is |tick period - h|; a missed deadline is a tick whose commands "
+        f"{r['ticks']} formation ticks"
+        + ("" if r.get("completed", True) else " (the flight ended early: a safety exit landed the vehicles, the "
+           "ground station too loaded to keep its streamer up; the numbers cover the ticks flown)")
+        + ". Jitter is |tick period - h|; a missed deadline is a tick whose commands "
         "left after the next tick should have started.", "",
         table(["", "p50 ms", "p95 ms", "max ms"], rows), "",
         f"Missed deadlines: {r['missed_deadlines']} of {r['ticks']}. Load average (1 min) at the end: "
