@@ -4,8 +4,9 @@
 both ways, interleaved over R rounds (:func:`repro.benchmarks.rounds.probe_rounds`), and prints, as JSON,
 each path's median per-round ratio to the probe with its spread, the median per-round ratio of the two
 paths, and whether the two closed loops agree (cost, clearance, slack: they must be identical).
-Benchmark instrumentation only: measured, never asserted. The probe is found as by
-:func:`repro.benchmarks.nmpc.run_probe` (``$REPRO_PROBE`` or ``../shared/bench``).
+Benchmark instrumentation only: measured, never asserted. The yardstick probe is optional and found as by
+:func:`repro.benchmarks.nmpc.run_probe` (``$REPRO_PROBE``, see docs/benchmarks.md); without it the ratios are
+reported as not measured.
 """
 
 from __future__ import annotations
