@@ -370,13 +370,19 @@ def _log_copy(tmp_path, edit=None) -> tuple[claims.ClaimContext, Path]:
     return claims.ClaimContext(config_root=root / "configs", claims_path=CLAIMS_TOML), log
 
 
-def test_c19_row_carries_the_replay_result(tmp_path):
-    ctx, log = _log_copy(tmp_path)
+def _c19(ctx):
+    """C19's row, its id, place, statement and 'paper says' those of claims.toml."""
     spec = ctx.spec("C19")
     r = _one(ctx, "C19")
     assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
-    assert r.holds is True
     assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
+    return r
+
+
+def test_c19_row_carries_the_replay_result(tmp_path):
+    ctx, log = _log_copy(tmp_path)
+    r = _c19(ctx)
+    assert r.holds is True
     assert r.code_gives.startswith(f"replay of {log.name} (simulated")
     d = r.details
     assert "tolerances" not in d
@@ -389,11 +395,8 @@ def test_c19_row_carries_the_replay_result(tmp_path):
 def test_c19_without_the_log_is_not_evaluated(tmp_path):
     ctx, log = _log_copy(tmp_path)
     log.unlink()
-    spec = ctx.spec("C19")
-    r = _one(ctx, "C19")
-    assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
+    r = _c19(ctx)
     assert r.holds is None
-    assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
     assert r.code_gives.startswith(f"not evaluated: {log} is missing")
     assert r.details == {"log": str(log)}
 
@@ -404,11 +407,8 @@ def test_c19_a_log_without_a_complete_sample_at_28_s_fails(tmp_path):
             cells[5:8] = ["", "", ""]  # cf1 occluded for 6 s around the check time
 
     ctx, _ = _log_copy(tmp_path, edit)
-    spec = ctx.spec("C19")
-    r = _one(ctx, "C19")
-    assert (r.id, r.where, r.statement) == (spec.id, spec.where, spec.statement)
+    r = _c19(ctx)
     assert r.holds is False
-    assert r.paper_says.startswith("by 28 s the 7 UAVs fly the hexagon")
     assert r.code_gives.startswith("fails: no complete sample")
     assert r.details["evaluated_at_s"] is None and "tolerances" in r.details
 
