@@ -150,13 +150,14 @@ def run(args) -> int:
     print(f"  position mispredicted over 2 h + dead time = {window:.4g} s (the first constrained stage): horizontal "
           f"{pos[0]:.4f}, vertical {pos[1]:.4f} m -> obstacle_margin {tube[3]:.4g} m pair_margin {tube[4]:.4g} m; over"
           f" N h + dead time = {long_window:.4g} s: {long_pos[0]:.4f}, {long_pos[1]:.4f} m")
-    if saturation is None and (_plant(path) or {}).get("kind") == "rotorpy":
+    plant = _plant(path)
+    if saturation is None and (plant or {}).get("kind") == "rotorpy":
         print(f"  no saturation probe in {path.name} (a run, or a step test of an older version): the rate weight "
               "follows the ringing only; `repro steptest` records the probe")
     if saturation is not None:
         print(f"  saturation probe: +-{saturation[0]:g} rad on phi_ref, a rotor command clipped in "
               f"{100 * saturation[1]:.1f} % of its samples")
-    fragment = identification.toml_fragment(fit, str(path), margin, plant=_plant(path), tube=tube, resonant=resonant,
+    fragment = identification.toml_fragment(fit, str(path), margin, plant=plant, tube=tube, resonant=resonant,
                                             saturation=saturation)
     if args.toml:
         atomic_write_text(args.toml, fragment)
