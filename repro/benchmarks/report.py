@@ -158,21 +158,24 @@ def _swarm_section(sw: dict) -> list[str]:
              "The scale benchmark's closed loop (grid formation in a cylinder field; measurement, perception, "
              "formation law, NMPC and plant in every step) for each n, with one process and with "
              f"{w} (the UAVs cut into {w} slices stepped at once, `simulate(..., workers={w})`), interleaved, the "
-             "yardstick probe run before each size. ms per step: the whole control step, median over the "
-             "measured steps.", ""]
+             f"yardstick probe run before each size, the whole sweep repeated in {sw.get('rounds', 1)} round(s). "
+             "ms per step: the whole control step, median over the measured steps, then median over the rounds "
+             "(spread: the rounds' smallest and largest).", ""]
     rows = []
     for a, b in zip(sw["one"]["rows"], sw["parallel"]["rows"], strict=True):
         rows.append([str(a["n"]), _fixed(a["median_ms_per_step"], 1), _fixed(a["median_nmpc_ms_per_step"], 1),
-                     _fixed(b["median_ms_per_step"], 1), _fixed(b["p95_ms_per_step"], 1),
+                     _fixed(b["median_ms_per_step"], 1),
+                     "–".join(_fixed(v, 1) for v in b["spread_ms_per_step"]) if "spread_ms_per_step" in b else "",
+                     _fixed(b["p95_ms_per_step"], 1),
                      _fixed(b["median_nmpc_ms_per_step"], 1), _fixed(a["median_ms_per_step"] / b["median_ms_per_step"], 2),
                      _fixed(b["realtime_factor"], 2), "yes" if a["inputs_sha256"] == b["inputs_sha256"] else "**no**",
                      str(a["failed_solves"] + b["failed_solves"])])
-    lines.append(table(["n", "1 process: ms per step", "NMPC ms", f"{w} processes: ms per step", "p95 ms", "NMPC ms",
+    lines.append(table(["n", "1 process: ms per step", "NMPC ms", f"{w} processes: ms per step", "spread", "p95 ms", "NMPC ms",
                         "speed-up", "real-time factor", "same inputs", "failed QPs"], rows))
     pr = sw.get("probe", {})
     if pr.get("median_ms"):
         pm = ", ".join("failed" if m is None else f"{m:.3f}" for m in pr["round_median_ms"])
-        lines += ["", f"Probe medians before each size: {pm} ms (drift {100 * pr['drift']:.0f} %)."
+        lines += ["", f"Probe medians before each size (round by round): {pm} ms (drift {100 * pr['drift']:.0f} %)."
                   + (f" **Noisy run**: the probe moved by more than {100 * NOISY_DRIFT:.0f} % between sizes."
                      if pr.get("noisy") else "")]
     for key, label in (("one", "1 process"), ("parallel", f"{w} processes")):

@@ -84,7 +84,8 @@ def test_targets_carry_the_spread_and_say_no_when_missed():
 
 def _swarm_rows(ms, sha="a"):
     return [{"n": n, "median_ms_per_step": t, "p95_ms_per_step": t, "median_nmpc_ms_per_step": t / 2,
-             "median_ms_per_uav": t / n, "realtime_factor": 50.0 / t, "failed_solves": 0, "inputs_sha256": sha}
+             "max_ms_per_step": t, "median_ms_per_uav": t / n, "realtime_factor": 50.0 / t, "failed_solves": 0,
+             "inputs_sha256": sha}
             for n, t in ms]
 
 
@@ -121,3 +122,21 @@ def test_the_nmpc_benchmark_runs_end_to_end_in_quick_mode(monkeypatch):
     assert len(r["round_ratio"]) == 2 and r["ratio_spread"][0] <= r["ratio_to_probe"] <= r["ratio_spread"][1]
     md = "\n".join(report._nmpc_section(out))
     assert "**Noisy run**" in md and "| single | per_uav_daqp |" in md and "spread over rounds" in md
+
+
+def test_swarm_rows_are_medians_over_rounds_and_the_target_reads_the_median():
+    """One slow round does not decide the target, and a slow median does (made-up rounds, by hand)."""
+    from repro.benchmarks import swarm
+
+    def reps(ms):
+        return [r for t in ms for r in _swarm_rows([(1000, t)])]
+
+    row = swarm._median_rows(reps([40.0, 60.0, 45.0]))
+    assert row["median_ms_per_step"] == 45.0 and row["spread_ms_per_step"] == [40.0, 60.0]
+    assert row["round_median_ms_per_step"] == [40.0, 60.0, 45.0]
+    assert row["realtime_factor"] == pytest.approx(50.0 / 45.0) and row["median_nmpc_ms_per_step"] == 22.5
+    base = {"workers": 2, "identical_inputs": True, "probe": {}}
+    met = swarm.swarm_targets(base | {"parallel": {"rows": [row]}})[0]
+    assert met["met"] and met["by"] == "45.0 ms, rounds 40.0–60.0"
+    slow = swarm.swarm_targets(base | {"parallel": {"rows": [swarm._median_rows(reps([52.0, 60.0, 45.0]))]}})[0]
+    assert not slow["met"] and slow["by"].startswith("52.0 ms (1.04x over)")
