@@ -115,6 +115,8 @@ class SolverConfig:
     eps_rel: float = _f(1e-6, ge=1e-12, le=1.0)
     max_iter: int = _f(100, ge=1, le=10**6, doc="OSQP iterations before the fallback takes over (the ADMM tail goes to "
                                      "the exact condensed solve)")
+    max_iter_after_fallback: int = _f(40, ge=1, le=10**6, doc="OSQP's budget on the QP after one it left unsolved (a "
+                                      "fallback exists; at most max_iter); max_iter again after a solved one (docs/numerics.md)")
     check_dualgap: bool = _f(True, doc="OSQP 1.x: also require a small duality gap to stop")
     polishing: bool = _f(False)
     warm_starting: bool = _f(True)

@@ -62,6 +62,18 @@ class OSQPBackend:
         self._ext = None  # OSQP's extension solver, once set up (see solve)
         self._inf = float(osqp.constant("OSQP_INFTY"))
         fallback = getattr(settings, "fallback", "none")
+        # The budget of the next solve: max_iter, or the shorter max_iter_after_fallback after a QP OSQP left
+        # unsolved. Unsolved QPs come in runs (20-30 consecutive steps near a cylinder with saturated inputs
+        # on *single*); neither the previous step's exact dual nor one shifted by a stage let ADMM finish them
+        # in 100 iterations, while the fallback solves each exactly. 100 iterations per step of such a run
+        # (0.7 ms of a 0.35 ms median step) made *single*'s p95 / median 3.1; with 40 it was 1.9 (20 never
+        # left the run: a solved step needs 20-25).
+        # (the shorter of the two: a test or a --set may lower max_iter below it)
+        self._budgets = (int(kw["max_iter"]), min(int(kw["max_iter"]),
+                                                  int(getattr(settings, "max_iter_after_fallback", kw["max_iter"]))))
+        self._budget_short = False  # the budget OSQP is set up with (max_iter)
+        self._short = False  # the last solve left its QP unsolved and a fallback took it: use the short budget
+        self._has_fallback = fallback in ("daqp", "clarabel")
         self._fallback = fallback == "clarabel"
         if self._fallback:
             try:
@@ -103,6 +115,9 @@ class OSQPBackend:
             # Fresh copies: with views into the caller's 2-D arrays, OSQP 1.1.3's update was seen to
             # read wrong data (QPs reported infeasible that solve from a fresh setup).
             self._prob.update(q=np.array(q), l=np.array(lo), u=np.array(hi), Ax=np.array(Ax))
+        if self._short != self._budget_short:  # (only where the budget changes: at a run's first and last QP)
+            self._prob.update_settings(max_iter=self._budgets[self._short])
+            self._budget_short = self._short
         if warm_x is not None:
             self._prob.warm_start(x=np.array(warm_x), y=None if warm_y is None else np.array(warm_y))
         if self._ext is not None:
@@ -114,6 +129,7 @@ class OSQPBackend:
         status = _status(info)
         seconds = float(info.solve_time) + float(info.update_time)
         iterations = int(info.iter)
+        self._short = status is not QPStatus.SOLVED and self._has_fallback
         if status is not QPStatus.SOLVED and self._fallback:
             from repro.solvers.clarabel_backend import solve_qp
 

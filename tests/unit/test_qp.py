@@ -464,3 +464,31 @@ def test_fallback_solution_is_feasible_and_agrees_with_osqp(layout):
     _, u_fb, _ = layout.split(sol.x)
     _, u_t, _ = layout.split(tight.x)
     np.testing.assert_allclose(u_fb[0], u_t[0], atol=1e-5)
+
+
+@pytest.mark.parametrize("fallback", ["daqp", "none"])
+def test_budget_after_an_unsolved_qp(fallback):
+    """After a QP OSQP leaves unsolved, the next solve gets max_iter_after_fallback iterations (only where a fallback
+    takes the unsolved ones), and max_iter again after a solved one. Three variables in a box with a sum row."""
+    import scipy.sparse as sp
+
+    P = sp.csc_matrix(np.diag([2.0, 2.0, 2.0]))
+    A = sp.csc_matrix(np.vstack([np.eye(3), np.ones((1, 3))]))
+    q, lo, hi = np.array([-4.0, 1.0, -2.0]), np.array([-1.0, -1.0, -1.0, -np.inf]), np.array([1.0, 1.0, 1.0, 0.5])
+    infeasible_hi = np.array([1.0, 1.0, 1.0, -5.0])  # the sum of three boxed variables is at least -3
+    settings = SolverConfig(max_iter=200, max_iter_after_fallback=10, check_termination=1, eps_abs=1e-9,
+                            eps_rel=1e-9, fallback=fallback)
+    backend = make_backend(P, A, settings)
+    far = np.array([5.0, -5.0, 5.0])
+    assert backend.solve(q, lo, infeasible_hi, A.data).status is QPStatus.INFEASIBLE
+    after = backend.solve(q, lo, hi, A.data, warm_x=far, warm_y=np.zeros(4))  # needs 58 iterations from here
+    if fallback == "none":  # no short budget without a fallback
+        assert after.status is QPStatus.SOLVED and after.iterations > 10
+        return
+    assert after.status is QPStatus.MAX_ITER and after.iterations == 10
+    exact = make_backend(P, A, SolverConfig(check_termination=1, eps_abs=1e-9, eps_rel=1e-9,
+                                            max_iter=1000)).solve(q, lo, hi, A.data)
+    near = backend.solve(q, lo, hi, A.data, warm_x=exact.x, warm_y=exact.y)
+    assert near.status is QPStatus.SOLVED and near.iterations <= 10
+    again = backend.solve(q, lo, hi, A.data, warm_x=far, warm_y=np.zeros(4))
+    assert again.status is QPStatus.SOLVED and again.iterations > 10  # max_iter again
