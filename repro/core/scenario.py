@@ -122,7 +122,8 @@ class SolverConfig:
     warm_starting: bool = _f(True)
     check_termination: int = _f(5, ge=1, le=10**6)
     adaptive_rho_interval: int = _f(25, ge=0, le=10**6)
-    scaling: int = _f(2, ge=0, le=100)
+    scaling: int = _f(0, ge=0, le=100, doc="OSQP Ruiz iterations, redone at every matrix update (0: the QP is scaled "
+                                          "by construction, docs/numerics.md#solver-settings)")
     rho: float = _f(0.1, ge=1e-6, le=1e6)
     sigma: float = _f(1e-6, ge=1e-12, le=1.0)
     mode: Literal["rti", "sqp"] = _f("rti", doc="one QP per step (rti) or iterate to convergence (sqp)")
