@@ -27,6 +27,7 @@ from repro.solvers.osqp_backend import make_backend
 
 ROOT = Path(__file__).resolve().parents[2]
 BEFORE = ROOT / "tests" / "data" / "reference_lead" / "paper_runs_before_lead.npz"
+BEFORE_SOLVER = {"solver.scaling": 2, "solver.max_iter_after_fallback": 100}
 
 
 def test_advanced_horizon_moves_the_reference_positions_along_the_reference_velocity(rng):
@@ -59,7 +60,10 @@ def test_advanced_horizon_moves_the_reference_positions_along_the_reference_velo
 def test_without_dead_time_the_paper_runs_are_bit_identical_to_before(name):
     before = np.load(BEFORE)
     steps = before[f"{name}_u"].shape[0]
-    run = simulate(load_scenario(ROOT / "configs" / "scenarios" / f"{name}.toml"), make_backend, steps=steps)
+    # the solver settings the stored runs were made with (scaling and the budget behind a fallback changed since,
+    # docs/numerics.md#solver-settings): this test is about the reference lead, not the solver
+    s = load_scenario(ROOT / "configs" / "scenarios" / f"{name}.toml", overrides=BEFORE_SOLVER)
+    run = simulate(s, make_backend, steps=steps)
     for key in ("x", "u", "z", "z_v", "u_f"):
         assert np.array_equal(getattr(run, key), before[f"{name}_{key}"]), key
 
