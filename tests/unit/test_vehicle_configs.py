@@ -41,6 +41,17 @@ def test_every_vehicle_flight_and_sweep_flies_one_set_of_settings():
         assert not [k for k in keys if k.split(".")[0] in ("nmpc", "model", "law", "plant", "solver")], name
 
 
+def test_the_vehicle_flies_the_osqp_settings_its_flights_were_flown_with():
+    """Every RotorPy flight of docs/vehicle.md ran OSQP with Ruiz scaling 2 and the full budget after an unsolved QP;
+    base.toml's faster settings (issue 21) are not flown on the vehicle yet, so the vehicle configs keep the old ones
+    (a paper scenario, by contrast, takes base.toml's)."""
+    for name in FLIGHTS:
+        sv = load_scenario(VEHICLE / f"{name}.toml").solver
+        assert (sv.backend, sv.scaling, sv.max_iter_after_fallback) == ("osqp", 2, sv.max_iter), name
+    paper = load_scenario(ROOT / "configs" / "scenarios" / "hexagon.toml").solver
+    assert paper.scaling == 0 and paper.max_iter_after_fallback < paper.max_iter
+
+
 def test_the_shipped_fragment_is_what_identify_writes():
     """configs/vehicle/crazyflie.toml below its header is `repro identify`'s output, value for value."""
     shipped = read_toml(VEHICLE / "crazyflie.toml")
