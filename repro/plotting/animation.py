@@ -30,14 +30,49 @@ def _write_movie(fig, draw, frames, path: Path, writer, dpi: float) -> Path:
     return path
 
 
-def _write_gif(fig, draw, frames, path: Path, fps: int, dpi: float, animated: list | None) -> Path:
+class _PanningLayers:
+    """What does not move in a panning window, drawn once into the background: the y tick labels and both axis
+    labels. Everything inside the axes moves (the x grid, the obstacles) or is drawn over what moves (the y grid and
+    ticks, drawn after the x axis), so those are drawn on every frame, in matplotlib's order: the frames stay
+    bit-identical to full redraws, while the ~12 texts of the still labels (a third of a frame's text) are drawn once.
+    """
+
+    _LINES = ("gridOn", "tick1On", "tick2On")
+    _LABELS = ("label1On", "label2On")
+
+    def __init__(self, ax):
+        self.ax = ax
+        tick = ax.yaxis.get_major_ticks()[0]  # the tick the axis copies to every new tick
+        self.state = {"gridOn": tick.gridline.get_visible(), "tick1On": tick.tick1line.get_visible(),
+                      "tick2On": tick.tick2line.get_visible(), "label1On": tick.label1.get_visible(),
+                      "label2On": tick.label2.get_visible()}
+
+    def frames(self, fig) -> None:
+        """After the background's draw (both axes animated: not drawn), the y axis' labels and the x axis label
+        drawn into it; then the y axis draws its lines only, and no axis its label."""
+        self.ax.yaxis.set_tick_params(**{k: False for k in self._LINES})
+        self.ax.draw_artist(self.ax.yaxis)
+        fig.draw_artist(self.ax.xaxis.label)
+        self.ax.yaxis.set_tick_params(**{k: self.state[k] for k in self._LINES}, **{k: False for k in self._LABELS})
+        self.ax.xaxis.label.set_visible(False)
+        self.ax.yaxis.label.set_visible(False)
+
+    def restore(self) -> None:
+        self.ax.yaxis.set_tick_params(**self.state)
+        self.ax.xaxis.label.set_visible(True)
+        self.ax.yaxis.label.set_visible(True)
+
+
+def _write_gif(fig, draw, frames, path: Path, fps: int, dpi: float, animated: list | None,
+               layers: _PanningLayers | None = None) -> Path:
     """The GIF of ``frames``, written atomically: every frame drawn once on the Agg canvas and given its own
     256-colour palette by Pillow's fast octree (~3 ms a frame; colours within a few levels of the drawing).
 
     Matplotlib's PillowWriter has Pillow build each palette by median cut (~50 ms a frame, a third of the
     animation's time, measured), for no visible difference on these flat-coloured drawings.
-    With ``animated`` (the artists that move, when nothing else does: a fixed camera window) the rest is
-    drawn once and every frame only restores it and draws those artists on top (blitting).
+    With ``animated`` (the artists that change from frame to frame) the rest is drawn once and every frame
+    only restores it and draws those artists on top, in z-order (blitting); ``layers`` splits the axes of a
+    panning window into its still and moving parts (:class:`_PanningLayers`).
     """
     from PIL import Image
 
@@ -48,18 +83,28 @@ def _write_gif(fig, draw, frames, path: Path, fps: int, dpi: float, animated: li
         for a in animated:
             a.set_animated(True)
         canvas.draw()
+        if layers is not None:
+            layers.frames(fig)
         background = canvas.copy_from_bbox(fig.bbox)
+        animated = sorted(animated, key=lambda a: a.get_zorder())  # stable: ties keep the axes' drawing order
     images = []
-    for k in frames:
-        draw(int(k))
-        if background is None:
-            canvas.draw()
-        else:
-            canvas.restore_region(background)
-            for a in sorted(animated, key=lambda a: a.get_zorder()):
-                a.axes.draw_artist(a) if a.axes is not None else fig.draw_artist(a)
-        rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
-        images.append(rgb.quantize(colors=256, method=Image.Quantize.FASTOCTREE))
+    try:
+        for k in frames:
+            draw(int(k))
+            if background is None:
+                canvas.draw()
+            else:
+                canvas.restore_region(background)
+                for a in animated:
+                    a.axes.draw_artist(a) if a.axes is not None else fig.draw_artist(a)
+            # RGBA straight from the canvas buffer: a strided [..., :3] view cost a copy in fromarray (~2 ms a frame)
+            rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+            images.append(rgb.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE))
+    finally:
+        for a in animated or []:
+            a.set_animated(False)
+        if layers is not None:
+            layers.restore()
     with atomic_path(path) as tmp:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps),
                        loop=0)
@@ -71,8 +116,12 @@ def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12,
     """Top-view animation of a run: GIF (:func:`_write_gif`), plus MP4 when ffmpeg is available.
 
     At most ``max_frames`` evenly spaced steps are drawn at ``fps`` frames per second. A run wider
-    than ``window_m`` [m] is followed by a camera window of that width centred ahead of the UAVs; when the
-    window does not move, the still parts are drawn once (``blit``; the frames are the same either way).
+    than ``window_m`` [m] is followed by a camera window of that width centred ahead of the UAVs. With ``blit``
+    the still parts are drawn once and each frame draws only what changes (the frames are bit-identical
+    either way, tested): with a still window the UAVs, shapes and title; with a panning one also the grid, ticks,
+    obstacles and spines, the tick labels of y and both axis labels staying in the background
+    (:class:`_PanningLayers`; measured: letters 5.0 -> 3.6 s CPU, hexagon 4.3 -> 3.4 s). Obstacles outside
+    the window are not drawn (they would draw no pixel).
 
     Returns
     -------
@@ -95,9 +144,17 @@ def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12,
     fig, ax = plt.subplots(figsize=(ax_w + left + right, ax_h + bottom + top))
     fig.subplots_adjust(left=left / fig.get_figwidth(), right=1 - right / fig.get_figwidth(),
                         bottom=bottom / fig.get_figheight(), top=1 - top / fig.get_figheight())
+    p = res.x[..., :2]
     plot = Plot(fig, [ax])
     draw_obstacles(ax, s, plot)
-    p = res.x[..., :2]
+    obstacles = list(ax.patches)  # bodies and rings in the order drawn (they overlap where cylinders are close)
+    margin = 1.0  # [m] beyond the drawn radius: the line width and antialiasing stay far inside it
+    obstacle_reach = [(c.center[0], c.radius + margin) for c in obstacles]
+
+    def window_x0(k: int) -> float:
+        """Left edge [m] of the camera window at step ``k``: centred ahead of the UAVs, inside the run's limits."""
+        return min(max(float(p[k, :, 0].mean()) - 0.4 * width, lo[0]), hi[0] - width)
+
     a, b = np.asarray(s.nmpc.theta[:2], float) * body_scale
     trails = [ax.plot([], [], color=style.uav_color(i), lw=0.8, zorder=3)[0] for i in range(s.n_agents)]
     bodies = []
@@ -125,9 +182,10 @@ def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12,
                 line.set_data(pts[:, 0], pts[:, 1])
             else:
                 line.set_data([], [])
-        cx = float(p[k, :, 0].mean())
-        x0 = min(max(cx - 0.4 * width, lo[0]), hi[0] - width)
+        x0 = window_x0(k)
         ax.set_xlim(x0, x0 + width)
+        for patch, (xc, reach) in zip(obstacles, obstacle_reach, strict=True):
+            patch.set_visible(x0 - reach < xc < x0 + width + reach)  # outside the window it draws no pixel
         title.set_text(f"{s.name}   t = {res.t[k]:5.1f} s   phase {ph.name}")
 
     # The labels and the title sit where matplotlib puts them on the first frame, and stay there: the tick
@@ -142,14 +200,14 @@ def animate(s: Scenario, res: SimResult, out_path: str | Path, *, fps: int = 12,
     x, y = ax.yaxis.label.get_position()  # (display x, axes y)
     ax.yaxis.set_label_coords(to_axes.transform((x, 0.0))[0], y)
     ax.set_title(title.get_text(), y=title.get_position()[1])
-    x0s = {min(max(float(p[k, :, 0].mean()) - 0.4 * width, lo[0]), hi[0] - width) for k in frames.tolist()}
-    still = blit and len(x0s) == 1  # the camera window never moves: only the UAVs, shapes and title are redrawn
+    movers = trails + bodies + shapes + [title]
+    x0s = {window_x0(k) for k in frames.tolist()}
+    layers = None
+    if blit and len(x0s) > 1:  # a panning window: the axes' grid, ticks, obstacles and spines move too
+        movers += [ax.xaxis, *obstacles, *ax.spines.values(), ax.yaxis]  # ties keep this order: x axis first
+        layers = _PanningLayers(ax)
     try:
-        written = [_write_gif(fig, draw, frames, out, fps, dpi,
-                              trails + bodies + shapes + [title] if still else None)]
-        if still:
-            for a in trails + bodies + shapes + [title]:
-                a.set_animated(False)
+        written = [_write_gif(fig, draw, frames, out, fps, dpi, movers if blit else None, layers)]
         if animation.FFMpegWriter.isAvailable():
             mp4 = animation.FFMpegWriter(fps=fps)
             written.append(_write_movie(fig, draw, frames, out.with_suffix(".mp4"), mp4, dpi))

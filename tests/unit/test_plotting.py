@@ -245,8 +245,8 @@ def _frames(path):
 
 @pytest.mark.parametrize("window_m", [1e3, 3.0])  # a still camera (blitted frames) and a moving one
 def test_animation_frames_are_the_drawing_of_each_step(tiny, tmp_path, window_m):
-    """Frames drawn by blitting equal full redraws; every frame of a moving window differs from the last (the
-    UAVs move), and the colours stay within a few levels of the figure's own rendering."""
+    """Frames drawn by blitting equal full redraws, pixel for pixel (a panning window redraws only what moves, in
+    matplotlib's order); every frame of a moving window differs from the last (the UAVs move)."""
     import matplotlib.pyplot as plt
 
     s, res, _ = tiny
@@ -254,7 +254,7 @@ def test_animation_frames_are_the_drawing_of_each_step(tiny, tmp_path, window_m)
     full = _frames(F.animate(s, res, tmp_path / "full.gif", max_frames=6, window_m=window_m, blit=False)[0])
     assert len(fast) == len(full) == 6
     for a, b in zip(fast, full, strict=True):
-        assert np.abs(a - b).max() <= 16 and (np.abs(a - b).max(axis=2) > 0).mean() < 0.01
+        np.testing.assert_array_equal(a, b)
     assert all(np.abs(fast[k + 1] - fast[k]).max() > 100 for k in range(5))
     assert fast[0][2, 2].min() >= 250  # the background stays white
     plt.close("all")
