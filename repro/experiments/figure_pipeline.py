@@ -1,5 +1,5 @@
 """The figure pipeline behind ``make figures``: run the manifest's runs that are missing, draw every figure from
-the saved runs (both on worker processes), and write the paper-check report.
+the saved runs (both on one pool of worker processes), and write the paper-check report.
 
 - :func:`draw_manifest`: every ``[[runs]]`` entry of the manifest (reusing finished runs of an unchanged config),
   then every ``[[figures]]`` entry drawn from the runs read back (:func:`repro.io.saved_run.load_case`: figures
@@ -42,52 +42,19 @@ def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
     return run_dir
 
 
-def _simulate_missing(manifest, names, results_root: Path, *, force: bool, jobs: int | None,
-                      progress: bool, say: Say = print) -> set[str]:
-    """Simulate the manifest runs that are not finished, on up to ``jobs`` processes at once.
-
-    The runs are independent closed loops, so two cores halve the pipeline's simulation time. Returns
-    the names simulated now (the caller then loads them like reused runs).
-    """
-    from concurrent.futures import as_completed
-
+def _runs_to_simulate(scenarios: dict, names, results_root: Path, *, force: bool) -> list[str]:
+    """The runs of ``names`` that are not finished (all with ``force``), the longest first (by UAV-steps, the
+    estimate of their cost): on a pool none of them starts last on a free core."""
     from repro.io import results
-    from repro.io.config import load_scenario
 
-    todo, uav_steps = [], {}
-    for name in sorted(names):
-        spec = manifest.runs[name]
-        s = load_scenario(spec.config, overrides=list(spec.overrides))
-        if force or not results.is_complete(_run_dir(results_root, name), s):
-            todo.append((name, spec))
-            uav_steps[name] = s.n_agents * s.sim.duration / s.nmpc.h  # the estimate of its cost
-    jobs = _jobs(jobs, len(todo))
-    todo.sort(key=lambda item: -uav_steps[item[0]])  # the longest first: none starts last on a free core
-    if todo:
-        from repro.sim import kernels
+    todo = [name for name in sorted(names)
+            if force or not results.is_complete(_run_dir(results_root, name), scenarios[name])]
 
-        if jobs <= 1 or kernels.cold():  # compiled here, said once; the workers then load them from the cache
-            kernels.prepare(say)
-    if jobs <= 1:
-        return set()  # the sequential loop simulates them, with a per-step progress bar
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    def uav_steps(name: str) -> float:
+        s = scenarios[name]
+        return s.n_agents * s.sim.duration / s.nmpc.h
 
-        bar = tqdm(total=len(todo), desc=f"simulating {len(todo)} runs on {jobs} processes", unit="run")
-    from repro.experiments.workers import guarded_pool
-    from repro.sim.kernels import warm
-
-    with guarded_pool(jobs, initializer=warm) as pool:  # its workers die with this process; kernels loaded first
-        futures = {pool.submit(_simulate_one, str(spec.config), tuple(spec.overrides),
-                               str(_run_dir(results_root, name))): name for name, spec in todo}
-        for fut in as_completed(futures):
-            fut.result()  # re-raise a worker's error here
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-    return {name for name, _ in todo}
+    return sorted(todo, key=lambda name: -uav_steps(name))
 
 
 def draw_one_run(run_dir: Path, out: Path, opts: dict, say: Say = print):
@@ -114,9 +81,14 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     ``only`` limits the figures and runs to these stems, labels or run names (the report then is not
     written: it needs every run). ``opts`` carries ``no_anim``, ``anim_frames``, ``debug`` and a ``_counts``
     dict that receives the numbers of runs ``simulated`` and ``reused``.
+
+    With more than one process, one pool of workers simulates the missing runs (the longest first) and draws
+    the figures, each figure submitted as soon as its runs are loaded (the slowest first); this process loads
+    the runs as they finish and then writes the report while the workers draw. One pool instead of one for the
+    runs and one for the figures: a worker's start (interpreter, imports) is paid once, and no core waits between
+    the last run and the first figure (a figure of the first runs is drawn while the last ones simulate).
     """
     from repro.io.config import load_scenario
-    from repro.io.runner import run_scenario
 
     manifest = load_manifest(manifest_path)
     figs, run_names = select(manifest, only)
@@ -127,49 +99,62 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     run_names |= need_results
     results_root, out = Path(results_root), Path(out)
     counts = opts.setdefault("_counts", {"simulated": 0, "reused": 0})
-    loaded: dict[str, LoadedRun] = {}
-    fresh = _simulate_missing(manifest, need_results & run_names, results_root, force=force, jobs=jobs,
-                              progress=progress, say=say)
-    say(f"runs ({manifest.path}):")
-    for name, spec in manifest.runs.items():
-        if name not in run_names:
-            continue
-        s = load_scenario(spec.config, overrides=list(spec.overrides))
-        if name not in need_results:
-            loaded[name] = LoadedRun(name, s, None, None, {}, None)
-            say(f"  {name:<15} config only   {spec.config}")
-            continue
-        t1 = time.perf_counter()
-        run_dir = _run_dir(results_root, name)
-        run_dir, reused = run_scenario(s, run_dir, force=force and name not in fresh, progress=progress)
-        try:
-            loaded[name] = load_case(run_dir, name)
-        except DataFormatError as exc:
-            if not reused:
-                raise
-            say(f"  {name:<15} stale run ({exc}); simulating again")
-            run_dir, reused = run_scenario(s, run_dir, force=True, progress=progress)
-            loaded[name] = load_case(run_dir, name)
-        wall = time.perf_counter() - t1
-        reused = reused and name not in fresh
-        counts["reused" if reused else "simulated"] += 1
-        sim_s = loaded[name].meta.get("summary", {}).get("wall_time_s")
-        if name in fresh:
-            how = f"simulated  {run_dir}  ({sim_s:.1f} s, in parallel)"
-        elif reused and sim_s:
-            how = f"reused     {run_dir}  ({wall:.1f} s; simulated earlier in {sim_s:.1f} s)"
-        else:
-            how = f"{'reused' if reused else 'simulated':<10} {run_dir}  ({wall:.1f} s)"
-        say(f"  {name:<15} {how}")
-    tasks = [(f.stem, f.kind, [loaded[r] for r in f.runs], out, {**opts, "figure": f},
+    scenarios = {name: load_scenario(spec.config, overrides=list(spec.overrides))
+                 for name, spec in manifest.runs.items() if name in run_names}
+    todo = _runs_to_simulate(scenarios, need_results & run_names, results_root, force=force)
+    tasks = [(f.stem, f.kind, list(f.runs), out, {**opts, "figure": f},
               os.path.normpath(f.log) if f.uses == "log"
               else ", ".join(f.runs) + (" (config)" if f.uses == "config" else "")) for f in figs]
+    jobs = _jobs(jobs, len(todo) + len(tasks))
+    if todo:
+        from repro.sim import kernels
+
+        if jobs <= 1 or kernels.cold():  # compiled here, said once; the workers then load them from the cache
+            kernels.prepare(say)
+    loaded: dict[str, LoadedRun] = {name: LoadedRun(name, scenarios[name], None, None, {}, None)
+                                    for name in run_names - need_results}
+    lines: dict[str, str] = {name: f"  {name:<15} config only   {manifest.runs[name].config}" for name in loaded}
     rows, status, report_row = [], 0, None
     with contextlib.ExitStack() as stack:
-        futures = _draw_in_pool(stack, tasks, _jobs(jobs, len(tasks)))
-        if futures is None:
-            for task in tasks:
-                status |= _draw(rows, *task[:5], runs_text=task[5], say=say)
+        pool = _pool(stack, jobs, simulate=bool(todo))
+        sims = {}
+        if pool is not None:
+            sims = {pool.submit(_simulate_one, str(manifest.runs[name].config), tuple(manifest.runs[name].overrides),
+                                str(_run_dir(results_root, name))): name for name in todo}
+        fresh = set(sims.values())
+        drawing = _Figures(tasks, pool)
+        drawing.submit_ready(loaded)
+
+        def load(name: str) -> None:
+            lines[name] = _load_run(name, scenarios[name], manifest.runs[name].config, results_root, loaded,
+                                    counts, force=force, fresh=name in fresh, progress=progress, say=say)
+            drawing.submit_ready(loaded)
+
+        for name in manifest.runs:  # reused runs (and, on one process, the runs simulated here)
+            if name in need_results and name in run_names and name not in fresh:
+                load(name)
+        bar = None
+        if sims and progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(sims), desc=f"simulating {len(sims)} runs on {jobs} processes", unit="run")
+        from concurrent.futures import as_completed
+
+        for fut in as_completed(sims):
+            fut.result()  # re-raise a worker's error here
+            if bar is not None:
+                bar.update(1)
+            load(sims[fut])
+        if bar is not None:
+            bar.close()
+        say(f"runs ({manifest.path}):")
+        for name in manifest.runs:
+            if name in lines:
+                say(lines[name])
+        if pool is None:
+            for stem, kind, names, fig_out, fig_opts, runs_text in tasks:
+                status |= _draw(rows, stem, kind, [loaded[r] for r in names], fig_out, fig_opts,
+                                runs_text=runs_text, say=say)
         if report:  # meanwhile, in this process
             if only:
                 say(f"report not written: --only draws a subset, the report needs every run ({report})")
@@ -177,10 +162,11 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
                 from repro.experiments.claims_report import write_report
 
                 t1 = time.perf_counter()
-                path = write_report(report, loaded, config_root=manifest.path.parent,
+                runs = {name: loaded[name] for name in manifest.runs if name in loaded}  # the manifest's order
+                path = write_report(report, runs, config_root=manifest.path.parent,
                                     results_root=results_root, claims_path=claims_path)
                 report_row = ("report", [path], "claims C1-C20, errata", time.perf_counter() - t1)
-        for fut in futures or []:  # the workers' figures, in the manifest's order
+        for fut in drawing.futures():  # the workers' figures, in the manifest's order
             fig_rows, fig_status, said = fut.result()
             for line in said:
                 say(line)
@@ -189,6 +175,78 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     if report_row is not None:
         rows.append(report_row)
     return status, rows
+
+
+def _load_run(name: str, s, config, results_root: Path, loaded: dict, counts: dict, *, force: bool, fresh: bool,
+              progress: bool, say: Say) -> str:
+    """Load run ``name`` into ``loaded`` (simulating it here unless it is finished or ``fresh``: simulated by a
+    worker); its line of the runs table."""
+    from repro.io.runner import run_scenario
+
+    t1 = time.perf_counter()
+    run_dir = _run_dir(results_root, name)
+    run_dir, reused = run_scenario(s, run_dir, force=force and not fresh, progress=progress)
+    try:
+        loaded[name] = load_case(run_dir, name)
+    except DataFormatError as exc:
+        if not reused:
+            raise
+        say(f"  {name:<15} stale run ({exc}); simulating again")
+        run_dir, reused = run_scenario(s, run_dir, force=True, progress=progress)
+        loaded[name] = load_case(run_dir, name)
+    wall = time.perf_counter() - t1
+    reused = reused and not fresh
+    counts["reused" if reused else "simulated"] += 1
+    sim_s = loaded[name].meta.get("summary", {}).get("wall_time_s")
+    if fresh:
+        how = f"simulated  {run_dir}  ({sim_s:.1f} s, in parallel)"
+    elif reused and sim_s:
+        how = f"reused     {run_dir}  ({wall:.1f} s; simulated earlier in {sim_s:.1f} s)"
+    else:
+        how = f"{'reused' if reused else 'simulated':<10} {run_dir}  ({wall:.1f} s)"
+    return f"  {name:<15} {how}"
+
+
+def _pool(stack: contextlib.ExitStack, jobs: int, *, simulate: bool):
+    """The pool of ``jobs`` workers (entered on ``stack``) that simulates and draws, or None for one process.
+
+    With runs to simulate each worker loads the compiled kernels first (:func:`repro.sim.kernels.warm`, ~1 s).
+    """
+    if jobs <= 1:
+        return None
+    from repro.experiments.workers import guarded_pool
+
+    initializer = None
+    if simulate:
+        from repro.sim.kernels import warm
+
+        initializer = warm
+    return stack.enter_context(guarded_pool(jobs, initializer=initializer))
+
+
+class _Figures:
+    """The figure tasks, each submitted to ``pool`` once every run it draws is loaded: the animations first, then
+    the replay, then the others in the manifest's order (the slowest first, so that none starts last on a free
+    core; measured: the animations 3.4-3.6 s, the replay 3.7 s, the others 0.5-1.6 s)."""
+
+    def __init__(self, tasks: list, pool):
+        self.tasks, self.pool = tasks, pool
+        self.order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "animation",
+                                                              tasks[i][1] != "hardware_replay"))
+        self.submitted: dict[int, object] = {}
+
+    def submit_ready(self, loaded: dict) -> None:
+        if self.pool is None:
+            return
+        for i in self.order:
+            stem, kind, names, out, opts, runs_text = self.tasks[i]
+            if i not in self.submitted and all(r in loaded for r in names):
+                self.submitted[i] = self.pool.submit(_draw_task, stem, kind, [loaded[r] for r in names], out,
+                                                     opts, runs_text)
+
+    def futures(self) -> list:
+        """The futures in the manifest's order (every task is submitted once every run is loaded)."""
+        return [self.submitted[i] for i in range(len(self.tasks))] if self.pool is not None else []
 
 
 def _jobs(jobs: int | None, n_tasks: int) -> int:
@@ -202,25 +260,6 @@ def _draw_task(stem, kind, runs, out, opts, runs_text):
     said: list[str] = []
     status = _draw(rows, stem, kind, runs, out, opts, runs_text=runs_text, say=said.append)
     return rows, status, said
-
-
-def _draw_in_pool(stack: contextlib.ExitStack, tasks: list, jobs: int):
-    """Start drawing ``tasks`` on ``jobs`` worker processes (a pool entered on ``stack``); the futures in
-    task order, or None for one process.
-
-    The figures are independent, and drawing them was most of the pipeline's time once the runs were
-    simulated (measured: 38 s of a 56 s `make figures`, the two animations 19 s of it), so two cores
-    halve it. The slowest (animations, then the replay) start first; the caller writes the report
-    meanwhile.
-    """
-    if jobs <= 1:
-        return None
-    from repro.experiments.workers import guarded_pool
-
-    pool = stack.enter_context(guarded_pool(jobs))
-    order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "animation", tasks[i][1] != "hardware_replay"))
-    submitted = {i: pool.submit(_draw_task, *tasks[i]) for i in order}
-    return [submitted[i] for i in range(len(tasks))]
 
 
 def _draw(rows: list, stem: str, kind: str, runs: list[LoadedRun], out: Path, opts: dict, runs_text: str,
