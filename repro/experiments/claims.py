@@ -115,6 +115,10 @@ class ClaimContext:
         Seed of the random graphs of C3 and C18 (each claim derives its own stream).
     cases : mapping of name -> FormationCase, optional
         Formations to use instead of reading the configs (tests).
+    runs : mapping of name -> (Scenario, SimResult, RunMetrics, meta), optional
+        Saved runs already read, with their metrics (the figure pipeline reads every run for its figures): the
+        claims use them instead of reading ``results_root/<name>`` and computing the metrics again (measured:
+        0.7 s of the report's 9 s for the six runs of ``make figures``).
     """
 
     config_root: Path | str = "configs"
@@ -122,7 +126,12 @@ class ClaimContext:
     results_root: Path | str = "results"
     seed: int = 20240
     cases: Mapping[str, FormationCase] | None = None
+    runs: Mapping[str, tuple] | None = None
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        for name, (s, res, metrics, _meta) in (self.runs or {}).items():
+            self._cache[("run", name)] = (s, res, metrics)  # the key and value the run loader caches a run under
 
     def rng(self, stream: int) -> np.random.Generator:
         """An independent generator for one claim (``stream`` = claim number)."""

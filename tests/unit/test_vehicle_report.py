@@ -42,3 +42,21 @@ def test_the_vehicle_table_reads_the_hardware_flight_too_and_the_paper_table_doe
     per_run = [c for c in claims_report.VEHICLE_CLAIMS if c != "C8"]  # C8 is read on the hexagon alone
     assert all("'hardware'" in vehicle[c] for c in per_run)
     assert not any("hardware" in text for text in paper.values())
+
+
+def test_claims_use_the_runs_handed_in_instead_of_reading_the_results_root(tmp_path):
+    """The figure pipeline hands its loaded runs to the report: the claims read those, not ``results_root``."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    runs = {name: (None, None, SimpleNamespace(eps_v=np.array([[9.0, 9.0], [0.01, v]])), {})
+            for name, v in (("hexagon", 0.02), ("letters", 0.03))}
+    (handed,) = claims.evaluate(["C9"], claims.ClaimContext(config_root=CONFIGS, claims_path=CLAIMS,
+                                                            results_root=tmp_path, runs=runs))
+    assert handed.holds is True
+    assert "hexagon: max_i ||v_i - v*|| at end = 0.0200 m/s; letters: max_i ||v_i - v*|| at end = 0.0300" in \
+        handed.code_gives
+    (absent,) = claims.evaluate(["C9"], claims.ClaimContext(config_root=CONFIGS, claims_path=CLAIMS,
+                                                            results_root=tmp_path))
+    assert absent.holds is None  # the same empty results_root without them: nothing to read
