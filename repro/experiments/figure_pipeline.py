@@ -37,7 +37,9 @@ def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
     """Worker: simulate one manifest run (a separate process; no progress bar)."""
     from repro.io.config import load_scenario
     from repro.io.runner import run_scenario
+    from repro.sim.kernels import warm
 
+    warm()  # once per worker (the pool's initializer already did when every run is simulated)
     run_scenario(load_scenario(config, overrides=list(overrides)), run_dir, force=True, progress=False)
     return run_dir
 
@@ -99,24 +101,25 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     run_names |= need_results
     results_root, out = Path(results_root), Path(out)
     counts = opts.setdefault("_counts", {"simulated": 0, "reused": 0})
-    scenarios = {name: load_scenario(spec.config, overrides=list(spec.overrides))
-                 for name, spec in manifest.runs.items() if name in run_names}
-    todo = _runs_to_simulate(scenarios, need_results & run_names, results_root, force=force)
-    tasks = [(f.stem, f.kind, list(f.runs), out, {**opts, "figure": f},
-              os.path.normpath(f.log) if f.uses == "log"
-              else ", ".join(f.runs) + (" (config)" if f.uses == "config" else "")) for f in figs]
-    jobs = _jobs(jobs, len(todo) + len(tasks))
-    if todo:
-        from repro.sim import kernels
-
-        if jobs <= 1 or kernels.cold():  # compiled here, said once; the workers then load them from the cache
-            kernels.prepare(say)
-    loaded: dict[str, LoadedRun] = {name: LoadedRun(name, scenarios[name], None, None, {}, None)
-                                    for name in run_names - need_results}
-    lines: dict[str, str] = {name: f"  {name:<15} config only   {manifest.runs[name].config}" for name in loaded}
+    loaded: dict[str, LoadedRun] = {}
     rows, status, report_row = [], 0, None
     with contextlib.ExitStack() as stack:
-        pool = _pool(stack, jobs, simulate=bool(todo))
+        pool, started = None, False
+        if force and need_results:  # every run is simulated: the workers start while this process reads the configs
+            jobs = _jobs(jobs, len(need_results) + len(figs))
+            pool, started = _start_pool(stack, jobs, simulate=True, say=say), True
+        scenarios = {name: load_scenario(spec.config, overrides=list(spec.overrides))
+                     for name, spec in manifest.runs.items() if name in run_names}
+        todo = _runs_to_simulate(scenarios, need_results & run_names, results_root, force=force)
+        tasks = [(f.stem, f.kind, list(f.runs), out, {**opts, "figure": f},
+                  os.path.normpath(f.log) if f.uses == "log"
+                  else ", ".join(f.runs) + (" (config)" if f.uses == "config" else "")) for f in figs]
+        if not started:
+            jobs = _jobs(jobs, len(todo) + len(tasks))
+            pool = _start_pool(stack, jobs, simulate=bool(todo), say=say)
+        loaded.update({name: LoadedRun(name, scenarios[name], None, None, {}, None)
+                       for name in run_names - need_results})
+        lines = {name: f"  {name:<15} config only   {manifest.runs[name].config}" for name in loaded}
         sims = {}
         if pool is not None:
             sims = {pool.submit(_simulate_one, str(manifest.runs[name].config), tuple(manifest.runs[name].overrides),
@@ -207,11 +210,20 @@ def _load_run(name: str, s, config, results_root: Path, loaded: dict, counts: di
     return f"  {name:<15} {how}"
 
 
-def _pool(stack: contextlib.ExitStack, jobs: int, *, simulate: bool):
-    """The pool of ``jobs`` workers (entered on ``stack``) that simulates and draws, or None for one process.
+def _start_pool(stack: contextlib.ExitStack, jobs: int, *, simulate: bool, say: Say):
+    """The pool of ``jobs`` workers (entered on ``stack``) that simulates and draws, its workers started now; or None
+    for one process.
 
-    With runs to simulate each worker loads the compiled kernels first (:func:`repro.sim.kernels.warm`, ~1 s).
+    With runs to simulate the numba kernels are compiled here first when the cache is cold (said once; the workers
+    then load them from it), and each worker loads them before its first task (:func:`repro.sim.kernels.warm`,
+    ~1 s). Started before the configs are read (~0.9 s), a worker's start (interpreter, imports, kernels: 1.35 s,
+    measured) is not waited for after it.
     """
+    if simulate:
+        from repro.sim import kernels
+
+        if jobs <= 1 or kernels.cold():
+            kernels.prepare(say)
     if jobs <= 1:
         return None
     from repro.experiments.workers import guarded_pool
@@ -221,7 +233,10 @@ def _pool(stack: contextlib.ExitStack, jobs: int, *, simulate: bool):
         from repro.sim.kernels import warm
 
         initializer = warm
-    return stack.enter_context(guarded_pool(jobs, initializer=initializer))
+    pool = stack.enter_context(guarded_pool(jobs, initializer=initializer))
+    for _ in range(jobs):  # the executor starts a worker per task submitted while none is idle
+        pool.submit(int)
+    return pool
 
 
 class _Figures:
