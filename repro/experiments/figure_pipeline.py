@@ -89,6 +89,9 @@ def draw_manifest(manifest_path, out: Path, results_root: Path, opts: dict, *, o
     the runs as they finish and then writes the report while the workers draw. One pool instead of one for the
     runs and one for the figures: a worker's start (interpreter, imports) is paid once, and no core waits between
     the last run and the first figure (a figure of the first runs is drawn while the last ones simulate).
+    Measured with every run simulated, on 2 cores shared with other jobs (load 5-7), the previous two pools
+    against this one (with the cheaper animation frames): 36.0 and 36.5 s against 32.7 and 32.9 s wall, 62-64 s
+    against 56-58 s CPU.
     """
     from repro.io.config import load_scenario
 
