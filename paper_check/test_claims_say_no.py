@@ -719,3 +719,21 @@ def test_the_report_rows_and_counts_follow_the_verdicts():
     assert cells == {"C1": "yes", "C2": "**no**", "C3": "not evaluated", "C4": "yes"}
     two = claims_report.render_report([result("C1", False), result("C2", False)], [])
     assert "2 evaluated: 0 hold, 2 do not." in two
+
+
+@pytest.mark.parametrize("broken, holds", [(False, True), (True, False)])
+def test_the_vehicle_table_judges_the_hardware_flight_too(tmp_path, flights, broken, holds):
+    """Under ``<results>/vehicle`` the claims read the hardware scenario beside hexagon and letters: a pair inside
+    the ellipsoid in the hardware flight alone must make the vehicle table's C6 say no."""
+    root = tmp_path / "vehicle"
+    for name, (s, res) in flights.items():
+        _write(root, name, s, res)
+    hw = load_scenario(ROOT / "configs" / "vehicle" / "hardware.toml",
+                       overrides={"sim.duration": 10.0, "scenario.snapshot_times": [0.0]})
+    res = ideal_flight(hw)
+    if broken:  # UAV 2 at 0.9 of the ellipsoid from UAV 1 along z, once
+        k = len(res.t) // 2
+        res.x[k, 1, :3] = res.x[k, 0, :3] + np.array([0.0, 0.0, 0.9 * hw.nmpc.theta[2]])
+    _write(root, "hardware", hw, res)
+    (c6,) = claims.evaluate(("C6",), _ctx(root))
+    assert c6.holds is holds and "hardware" in c6.code_gives
