@@ -89,7 +89,8 @@ def _median_rows(reps: list[dict]) -> dict:
     row = dict(reps[0])
     for key in _TIMED:
         row[key] = float(np.median([r[key] for r in reps]))
-    row["realtime_factor"] = reps[0]["realtime_factor"] * reps[0]["median_ms_per_step"] / row["median_ms_per_step"]
+    h_ms = reps[0]["realtime_factor"] * reps[0]["median_ms_per_step"]  # the control period (factor = h / median)
+    row["realtime_factor"] = h_ms / row["median_ms_per_step"]
     per = [r["median_ms_per_step"] for r in reps]
     row["round_median_ms_per_step"] = per
     row["spread_ms_per_step"] = [min(per), max(per)]

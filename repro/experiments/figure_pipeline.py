@@ -37,9 +37,7 @@ def _simulate_one(config: str, overrides: tuple, run_dir: str) -> str:
     """Worker: simulate one manifest run (a separate process; no progress bar)."""
     from repro.io.config import load_scenario
     from repro.io.runner import run_scenario
-    from repro.sim.kernels import warm
 
-    warm()  # once per worker (the pool's initializer already did when every run is simulated)
     run_scenario(load_scenario(config, overrides=list(overrides)), run_dir, force=True, progress=False)
     return run_dir
 
@@ -222,21 +220,16 @@ def _start_pool(stack: contextlib.ExitStack, jobs: int, *, simulate: bool, say: 
     ~1 s). Started before the configs are read (~0.9 s), a worker's start (interpreter, imports, kernels: 1.35 s,
     measured) is not waited for after it.
     """
-    if simulate:
-        from repro.sim import kernels
+    from repro.sim import kernels
 
-        if jobs <= 1 or kernels.cold():
-            kernels.prepare(say)
+    if simulate and (jobs <= 1 or kernels.cold()):
+        kernels.prepare(say)
     if jobs <= 1:
         return None
     from repro.experiments.workers import guarded_pool
 
-    initializer = None
-    if simulate:
-        from repro.sim.kernels import warm
-
-        initializer = warm
-    pool = stack.enter_context(guarded_pool(jobs, initializer=initializer))
+    # every worker the pool starts, now or later, loads the kernels before its first task when runs are simulated
+    pool = stack.enter_context(guarded_pool(jobs, initializer=kernels.warm if simulate else None))
     for _ in range(jobs):  # the executor starts a worker per task submitted while none is idle
         pool.submit(int)
     return pool
